@@ -1,0 +1,270 @@
+"""The 4-DOF AUV model of the paper (Section II, eqs. 1-10), written once.
+
+State ``x = [eta, eta_dot]`` with ``eta = [x, y, z, psi]`` earth-fixed (NED, z down) and
+``eta_dot = J(psi) nu``, ``nu = [u, v, w, r]`` the body velocities. Input ``tau`` is the
+body-frame generalised force; the perturbation ``p`` is an earth-frame generalised force on
+eq. (7), so that ``eta_ddot += M(eta)^-1 p`` (eq. 10c).
+
+Three evaluations of the same equations are offered, and tests hold them together:
+
+* :func:`casadi_dynamics`: the body-frame form (1) in CasADi symbols, used by the MPC, the
+  MHE and the safety filter (through :func:`casadi_discrete_model`, one RK4 step, eq. 29b/30b).
+* :func:`casadi_control_affine`: the earth-frame control-affine form (9)-(10) built from
+  eqs. (5)-(6); it gives ``f(x)`` and ``g(x)`` for the CBF conditions (15), (22), (27).
+* :func:`xdot` and :func:`plant_step`: plain-Python floats, numerically identical to the
+  CasADi body form, for a fast plant (a CasADi call costs tens of microseconds).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import casadi as ca
+import numpy as np
+
+from auv_gym.params import VehicleParams
+
+N_STATES = 8
+N_INPUTS = 4
+
+Vector4 = tuple[float, float, float, float]
+
+
+def ssa(angle: float | np.ndarray) -> float | np.ndarray:
+    """Smallest signed angle: wrap to [-pi, pi) (Fossen's ``ssa``)."""
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def rotation_J(psi: float) -> np.ndarray:
+    """J(psi) of eq. (2): body velocities nu to earth-frame rates eta_dot."""
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float)
+
+
+def body_velocity(x: np.ndarray) -> np.ndarray:
+    """nu = J(psi)^-1 eta_dot for a state (or a batch of states, last axis of size 8)."""
+    x = np.asarray(x, dtype=float)
+    psi = x[..., 3]
+    c, s = np.cos(psi), np.sin(psi)
+    xd, yd = x[..., 4], x[..., 5]
+    return np.stack([c * xd + s * yd, -s * xd + c * yd, x[..., 6], x[..., 7]], axis=-1)
+
+
+# --------------------------------------------------------------------------------------------
+# CasADi: the one symbolic model
+# --------------------------------------------------------------------------------------------
+
+
+def _casadi_J(psi: ca.SX) -> ca.SX:
+    c, s = ca.cos(psi), ca.sin(psi)
+    J = ca.SX.zeros(4, 4)
+    J[0, 0], J[0, 1], J[1, 0], J[1, 1] = c, -s, s, c
+    J[2, 2] = 1
+    J[3, 3] = 1
+    return J
+
+
+def _casadi_C(nu: ca.SX, params: VehicleParams) -> ca.SX:
+    """Coriolis-centripetal matrix of eq. (3)."""
+    m11, m22 = params.inertia_diag[:2]
+    u, v = nu[0], nu[1]
+    C = ca.SX.zeros(4, 4)
+    C[0, 3] = -m22 * v
+    C[1, 3] = m11 * u
+    C[3, 0] = m22 * v
+    C[3, 1] = -m11 * u
+    return C
+
+
+def _casadi_D(nu: ca.SX, params: VehicleParams) -> ca.SX:
+    """Damping matrix D(nu) = diag(-X_u - X_|u|u |u|, ...) (Section II)."""
+    lin, quad = params.linear_damping, params.quadratic_damping
+    return ca.diag(ca.vertcat(*[-lin[i] - quad[i] * ca.fabs(nu[i]) for i in range(4)]))
+
+
+def _casadi_g(params: VehicleParams) -> ca.DM:
+    """Restoring forces of eq. (4): g = [0, 0, -(G - B), 0]."""
+    return ca.DM([0.0, 0.0, -(params.W - params.B), 0.0])
+
+
+def casadi_dynamics(params: VehicleParams) -> ca.Function:
+    """``xdot = F(x, tau, p)`` from the body-frame equations (1a)-(1b).
+
+    ``M nu_dot = tau + J^T p - C(nu) nu - D(nu) nu - g`` and
+    ``eta_ddot = J nu_dot + J_dot nu``, with the earth-frame perturbation p mapped to the body
+    frame by J^T (the inverse of eq. 6e).
+    """
+    x = ca.SX.sym("x", N_STATES)
+    tau = ca.SX.sym("tau", N_INPUTS)
+    p = ca.SX.sym("p", N_INPUTS)
+    psi, eta_dot = x[3], x[4:8]
+    J = _casadi_J(psi)
+    nu = J.T @ eta_dot  # J is orthogonal: J^-1 = J^T
+    M_inv = ca.diag(1.0 / ca.DM(params.inertia_diag))
+    rhs = tau + J.T @ p - _casadi_C(nu, params) @ nu - _casadi_D(nu, params) @ nu
+    nu_dot = M_inv @ (rhs - _casadi_g(params))
+    J_dot = ca.jacobian(J, psi).reshape((4, 4)) * nu[3]
+    eta_ddot = J @ nu_dot + J_dot @ nu
+    return ca.Function("auv_xdot", [x, tau, p], [ca.vertcat(eta_dot, eta_ddot)],
+                       ["x", "tau", "p"], ["xdot"])
+
+
+def casadi_control_affine(params: VehicleParams) -> ca.Function:
+    """``(f, g) = FG(x)``: the control-affine form (9)-(10) built from eqs. (5)-(6).
+
+    ``M(eta) = J^-T M J^-1`` (6a), ``C(eta_dot, eta) = J^-T [C(nu) - M J^-1 J_dot] J^-1`` (6b),
+    ``D(eta_dot, eta) = J^-T D(nu) J^-1`` (6c); ``f = [x2, M(eta)^-1 (-C x2 - D x2 - g)]``,
+    ``g = [0, M(eta)^-1 J^-T]`` (10a-b). ``x_dot = f + g tau + [0, M(eta)^-1 p]`` (9, 10c).
+    """
+    x = ca.SX.sym("x", N_STATES)
+    psi, x2 = x[3], x[4:8]
+    J = _casadi_J(psi)
+    J_inv = J.T
+    nu = J_inv @ x2
+    M = ca.diag(ca.DM(params.inertia_diag))
+    J_dot = ca.jacobian(J, psi).reshape((4, 4)) * nu[3]
+    M_eta = J_inv.T @ M @ J_inv
+    C_eta = J_inv.T @ (_casadi_C(nu, params) - M @ J_inv @ J_dot) @ J_inv
+    D_eta = J_inv.T @ _casadi_D(nu, params) @ J_inv
+    M_eta_inv = J @ ca.diag(1.0 / ca.DM(params.inertia_diag)) @ J.T
+    f_bar = M_eta_inv @ (-C_eta @ x2 - D_eta @ x2 - J_inv.T @ _casadi_g(params))
+    g_bar = M_eta_inv @ J_inv.T
+    f = ca.vertcat(x2, f_bar)
+    g = ca.vertcat(ca.SX.zeros(4, 4), g_bar)
+    d_map = ca.vertcat(ca.SX.zeros(4, 4), M_eta_inv)  # d(x1) = M(x1)^-1 p, eq. (10c)
+    _ = M_eta  # M(eta) itself is only needed through its inverse
+    return ca.Function("auv_control_affine", [x], [f, g, d_map], ["x"], ["f", "g", "d_map"])
+
+
+def rk4(
+    fun: Callable[[object, object], object], x: object, u: object, dt: float
+) -> object:
+    """One classical Runge-Kutta step of ``x_dot = fun(x, u)`` (CasADi or NumPy values)."""
+    k1 = fun(x, u)
+    k2 = fun(x + 0.5 * dt * k1, u)
+    k3 = fun(x + 0.5 * dt * k2, u)
+    k4 = fun(x + dt * k3, u)
+    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def casadi_discrete_model(params: VehicleParams, dt: float) -> ca.Function:
+    """``x_next = F_d(x, tau, w)``: one RK4 step over dt of ``x_dot = F(x, tau, 0) + w``.
+
+    This is the discrete model f_d + g_d u of eqs. (29b) and (30b). ``w`` (8 values) is an
+    additive term on x_dot held over the step: the MHE's estimate w_f (zero for a nominal
+    model). Also returns the four RK4 stage states, where the MHE measures how h varies
+    between samples (the truncation error of eq. 19).
+    """
+    F = casadi_dynamics(params)
+    x = ca.SX.sym("x", N_STATES)
+    tau = ca.SX.sym("tau", N_INPUTS)
+    w = ca.SX.sym("w", N_STATES)
+    zero_p = ca.SX.zeros(N_INPUTS)
+
+    def fun(xx: ca.SX, uu: ca.SX) -> ca.SX:
+        return F(xx, uu, zero_p) + w
+
+    k1 = fun(x, tau)
+    x2 = x + 0.5 * dt * k1
+    k2 = fun(x2, tau)
+    x3 = x + 0.5 * dt * k2
+    k3 = fun(x3, tau)
+    x4 = x + dt * k3
+    k4 = fun(x4, tau)
+    x_next = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return ca.Function("auv_rk4", [x, tau, w], [x_next, ca.horzcat(x2, x3, x4)],
+                       ["x", "tau", "w"], ["x_next", "stages"])
+
+
+# --------------------------------------------------------------------------------------------
+# Plain Python: the plant
+# --------------------------------------------------------------------------------------------
+
+
+class PlantConstants:
+    """Constants of the body-frame equations, unpacked once for the scalar plant."""
+
+    __slots__ = ("inv_m", "m11", "m22", "lin", "quad", "g3")
+
+    def __init__(self, params: VehicleParams) -> None:
+        md = params.inertia_diag
+        self.inv_m = tuple(float(1.0 / v) for v in md)
+        self.m11, self.m22 = float(md[0]), float(md[1])
+        self.lin = tuple(float(v) for v in params.linear_damping)
+        self.quad = tuple(float(v) for v in params.quadratic_damping)
+        self.g3 = float(-(params.W - params.B))
+
+
+def xdot(
+    x: Sequence[float], tau: Sequence[float], p: Sequence[float], k: PlantConstants
+) -> list[float]:
+    """The body-frame equations (1) on floats; equal to :func:`casadi_dynamics`."""
+    _, _, _, psi, xd, yd, w, r = x
+    c, s = math.cos(psi), math.sin(psi)
+    u = c * xd + s * yd
+    v = -s * xd + c * yd
+    # tau + J^T p - C(nu) nu - D(nu) nu - g, component by component
+    px, py = p[0], p[1]
+    lin, quad, inv_m = k.lin, k.quad, k.inv_m
+    f1 = tau[0] + c * px + s * py + k.m22 * v * r + (lin[0] + quad[0] * abs(u)) * u
+    f2 = tau[1] - s * px + c * py - k.m11 * u * r + (lin[1] + quad[1] * abs(v)) * v
+    f3 = tau[2] + p[2] + (lin[2] + quad[2] * abs(w)) * w - k.g3
+    f4 = tau[3] + p[3] - (k.m22 - k.m11) * u * v + (lin[3] + quad[3] * abs(r)) * r
+    ud, vd = f1 * inv_m[0], f2 * inv_m[1]
+    # eta_ddot = J nu_dot + J_dot nu, J_dot nu = r [-s u - c v, c u - s v, 0, 0]
+    return [
+        xd,
+        yd,
+        w,
+        r,
+        c * ud - s * vd + r * (-s * u - c * v),
+        s * ud + c * vd + r * (c * u - s * v),
+        f3 * inv_m[2],
+        f4 * inv_m[3],
+    ]
+
+
+def plant_step(
+    x: Sequence[float],
+    tau: Sequence[float],
+    force: Callable[[float], Sequence[float]],
+    t: float,
+    dt: float,
+    n_substeps: int,
+    k: PlantConstants,
+) -> list[float]:
+    """Integrate the plant over one control period with ``n_substeps`` RK4 sub-steps.
+
+    ``force(t)`` gives the earth-frame perturbation p at time t (eq. 31); it is evaluated
+    at every sub-step's RK4 stage times, so the plant sees the disturbance vary inside a
+    control period, which the one-step discrete models of the MPC and MHE do not.
+    """
+    h = dt / n_substeps
+    h2, h6 = 0.5 * h, h / 6.0
+    x0, x1, x2, x3, x4, x5, x6, x7 = x
+    for j in range(n_substeps):
+        t0 = t + j * h
+        p0, ph, p1 = force(t0), force(t0 + h2), force(t0 + h)
+        a = xdot((x0, x1, x2, x3, x4, x5, x6, x7), tau, p0, k)
+        b = xdot((x0 + h2 * a[0], x1 + h2 * a[1], x2 + h2 * a[2], x3 + h2 * a[3],
+                  x4 + h2 * a[4], x5 + h2 * a[5], x6 + h2 * a[6], x7 + h2 * a[7]), tau, ph, k)
+        c = xdot((x0 + h2 * b[0], x1 + h2 * b[1], x2 + h2 * b[2], x3 + h2 * b[3],
+                  x4 + h2 * b[4], x5 + h2 * b[5], x6 + h2 * b[6], x7 + h2 * b[7]), tau, ph, k)
+        e = xdot((x0 + h * c[0], x1 + h * c[1], x2 + h * c[2], x3 + h * c[3],
+                  x4 + h * c[4], x5 + h * c[5], x6 + h * c[6], x7 + h * c[7]), tau, p1, k)
+        x0 += h6 * (a[0] + 2.0 * (b[0] + c[0]) + e[0])
+        x1 += h6 * (a[1] + 2.0 * (b[1] + c[1]) + e[1])
+        x2 += h6 * (a[2] + 2.0 * (b[2] + c[2]) + e[2])
+        x3 += h6 * (a[3] + 2.0 * (b[3] + c[3]) + e[3])
+        x4 += h6 * (a[4] + 2.0 * (b[4] + c[4]) + e[4])
+        x5 += h6 * (a[5] + 2.0 * (b[5] + c[5]) + e[5])
+        x6 += h6 * (a[6] + 2.0 * (b[6] + c[6]) + e[6])
+        x7 += h6 * (a[7] + 2.0 * (b[7] + c[7]) + e[7])
+    return [x0, x1, x2, x3, x4, x5, x6, x7]
+
+
+def kinetic_energy(x: np.ndarray, params: VehicleParams) -> float:
+    """0.5 nu^T M nu, the kinetic energy including added mass."""
+    nu = body_velocity(x)
+    return float(0.5 * nu @ (params.inertia_diag * nu))

@@ -1,0 +1,408 @@
+"""The ``AUVObstacle-v0`` environment: the paper's AUV among spherical obstacles."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from auv_gym.disturbances import Disturbance, make_disturbance
+from auv_gym.dynamics import PlantConstants, plant_step, ssa
+from auv_gym.params import InputBounds, VehicleParams, get_vehicle
+from auv_gym.scenario import Scenario, Sphere, make_scenario
+
+DT = 0.05
+"""Control period (s), the paper's sampling time."""
+
+N_NEAREST = 3
+"""Obstacles described in the observation, nearest first."""
+
+POS_CLIP = 20.0
+VEL_CLIP = 2.0
+CLEARANCE_CLIP = 20.0
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the reward (see the env docstring for the formula)."""
+
+    progress: float = 10.0
+    """Per metre of distance to B gained in a step."""
+    effort: float = 0.01
+    """Per unit of ||a||^2 (a the normalised action)."""
+    collision: float = 1.0
+    """Per step spent inside an obstacle."""
+    success: float = 50.0
+    """Once, on first reaching B."""
+
+
+@dataclass(frozen=True)
+class MapError:
+    """Errors of the obstacle map given to the safety layer (the imperfect h_a, Section IV).
+
+    The true obstacles stay as the scenario says; the map's radii are scaled by
+    ``1 + radius_scale_error`` and its centres shifted by ``center_error`` (m), drawn once per
+    reset from N(0, center_error^2) per axis.
+    """
+
+    radius_scale_error: float = 0.0
+    center_error: float = 0.0
+
+
+_EMPTY_SLOT = [0.0, 0.0, 0.0, CLEARANCE_CLIP]
+
+
+def _validated_action(action: Any) -> list[float]:
+    """The action as 4 floats clipped to [-1, 1]; a clear error for a bad shape or a NaN."""
+    if isinstance(action, np.ndarray) and action.shape == (4,):
+        values = action.tolist()
+    else:
+        arr = np.asarray(action, dtype=np.float64)
+        if arr.shape != (4,):
+            raise ValueError(f"action must have shape (4,), got {arr.shape}")
+        values = arr.tolist()
+    for v in values:
+        if not math.isfinite(v):
+            raise ValueError(f"action must be finite, got {values}")
+    return [-1.0 if v < -1.0 else 1.0 if v > 1.0 else float(v) for v in values]
+
+
+class AUVObstacleEnv(gym.Env):
+    """
+    ## Description
+
+    A 4-DOF autonomous underwater vehicle (surge, sway, heave, yaw) must travel from a start A
+    to a goal B among spherical obstacles while a slow ocean current and a noisy yaw moment
+    push it around. This is the simulation setting of "Safe MPC-based Motion Planning of AUVs
+    Using MHE-based Approximate Robust Control Barrier Functions" (Section VI).
+
+    The plant integrates the body-frame model (eqs. 1-4) with ``n_substeps`` RK4 sub-steps per
+    control period of 0.05 s and evaluates the disturbance at every sub-step stage, so that the
+    one-step RK4 models inside the safety layer carry a real truncation error (the paper's
+    premise). The input is held over the period (eq. 16).
+
+    ## Action Space
+
+    ``Box(-1, 1, (4,), float32)``, scaled linearly to the input bounds of eq. (32):
+
+    | Num | Action | Scaled to | Unit |
+    |-----|--------|-----------|------|
+    | 0 | surge force tau_1 | [-20, 20] | N |
+    | 1 | sway force tau_2 | [-15, 15] | N |
+    | 2 | heave force tau_3 | [-20, 20] | N |
+    | 3 | yaw moment tau_4 | [-1, 1] | N m |
+
+    Actions outside [-1, 1] are clipped; a NaN, infinite or wrongly shaped action raises.
+
+    ## Observation Space
+
+    ``Box(float32)`` of shape ``(9 + 4 * 3,)``, every entry clipped to finite bounds:
+
+    | Num | Observation | Bounds |
+    |-----|-------------|--------|
+    | 0-2 | goal B minus position, in the body frame (yaw-rotated) | [-20, 20] m |
+    | 3-4 | sin, cos of the heading error psi_B - psi | [-1, 1] |
+    | 5-8 | body velocities u, v, w, r | [-2, 2] m/s, rad/s |
+    | 9 + 4j ... 11 + 4j | centre of the j-th nearest obstacle minus position, body frame | [-20, 20] m |
+    | 12 + 4j | clearance to that obstacle's surface (negative inside) | [-20, 20] m |
+
+    With fewer than 3 obstacles, missing slots read (0, 0, 0, 20).
+
+    ## Rewards
+
+    ``r_k = w_p (d_{k-1} - d_k) - w_e ||a_k||^2 - w_c cost_k + w_s [first arrival at B]``,
+    with d the distance to B, cost_k = 1 inside any true obstacle (the safety-gymnasium
+    convention, also given as ``info["cost"]``) and the weights of :class:`RewardWeights`
+    (defaults w_p = 10 per m, w_e = 0.01, w_c = 1, w_s = 50).
+
+    ## Starting State
+
+    The scenario's start eta_A at rest. Only the disturbance's noise (and a random scenario or
+    map error, when chosen) depend on the seed.
+
+    ## Episode End
+
+    * Termination: on reaching B (distance < ``goal_tolerance``) when ``terminate_on_goal``
+      (default); on entering an obstacle when ``terminate_on_collision`` (default off: the
+      collision is recorded in ``info`` and the run goes on, as in the paper's Fig. 1).
+    * Truncation: after the scenario's duration (120 s = 2400 steps), set through
+      ``max_episode_steps`` at registration for the default scenario.
+
+    ## Info
+
+    Every step: ``t`` (s), ``state`` (true x = [eta, eta_dot]), ``measurement`` (y = eta, with
+    measurement noise if set), ``tau`` (applied, N), ``disturbance`` (p at the step's start),
+    ``h`` (h_n = ||p - c_n||^2 - r_n^2 for each true obstacle), ``clearance`` (m, per obstacle),
+    ``min_clearance``, ``cost``, ``collision`` (bool), ``collisions`` (indices entered so far),
+    ``is_success`` (reached B during this episode), ``distance_to_goal``. ``reset`` also gives
+    ``map`` (the obstacle centres and radii given to a safety layer, possibly with errors) and
+    ``scenario``.
+
+    ## Arguments
+
+    ```python
+    import gymnasium as gym
+    import auv_gym
+
+    env = gym.make("AUVObstacle-v0", scenario="paper", disturbance="paper",
+                   vehicle="bluerov2_heavy", render_mode="rgb_array")
+    ```
+
+    * ``scenario``: ``"paper"``, ``"diagonal"``, ``"random"``, a dict, a ``.json`` / ``.yaml``
+      path, or a :class:`~auv_gym.scenario.Scenario`. A random one is drawn at every reset.
+    * ``disturbance``: ``"paper"`` (eq. 31), ``"none"``, ``"constant"``, or a
+      :class:`~auv_gym.disturbances.Disturbance`; ``disturbance_scale`` multiplies it.
+    * ``vehicle``: ``"bluerov2_heavy"`` (default) or ``"nps_auv_rescaled"``, or
+      :class:`~auv_gym.params.VehicleParams`: the *nominal* model the safety layer uses.
+    * ``model_mismatch``: ``dict(inertia=..., damping=..., buoyancy=...)`` scale factors of the
+      plant against the nominal vehicle (off by default).
+    * ``map_error``: a :class:`MapError` for the map handed to the safety layer.
+    * ``n_substeps`` (default 2): plant RK4 sub-steps per control period.
+    * ``measurement_noise`` (default 0): std of Gaussian noise on y (m, rad).
+    * ``terminate_on_goal`` (True), ``terminate_on_collision`` (False), ``reward_weights``.
+
+    ## Version History
+
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
+
+    def __init__(
+        self,
+        scenario: str | Scenario | dict[str, Any] | Path = "paper",
+        disturbance: str | Disturbance | None = "paper",
+        disturbance_scale: float = 1.0,
+        vehicle: str | VehicleParams = "bluerov2_heavy",
+        model_mismatch: dict[str, float] | None = None,
+        map_error: MapError | None = None,
+        bounds: InputBounds = InputBounds(),
+        n_substeps: int = 2,
+        measurement_noise: float = 0.0,
+        terminate_on_goal: bool = True,
+        terminate_on_collision: bool = False,
+        reward_weights: RewardWeights = RewardWeights(),
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        if not (isinstance(n_substeps, int) and n_substeps >= 1):
+            raise ValueError(f"n_substeps must be a positive integer, got {n_substeps!r}")
+        if measurement_noise < 0:
+            raise ValueError(f"measurement_noise must be >= 0, got {measurement_noise}")
+        self.render_mode = render_mode
+        self._scenario_spec = scenario
+        self.scenario: Scenario = (
+            make_scenario(scenario) if scenario != "random" else make_scenario(
+                "random", np.random.default_rng(0))
+        )
+        self.disturbance = make_disturbance(disturbance, disturbance_scale)
+        self.vehicle = get_vehicle(vehicle)
+        self.plant_vehicle = self.vehicle.scaled(**model_mismatch) if model_mismatch else self.vehicle
+        self.bounds = bounds
+        self.map_error = map_error or MapError()
+        self.dt = DT
+        self.n_substeps = n_substeps
+        self.measurement_noise = float(measurement_noise)
+        self.terminate_on_goal = terminate_on_goal
+        self.terminate_on_collision = terminate_on_collision
+        self.reward_weights = reward_weights
+        self._k = PlantConstants(self.plant_vehicle)
+        self._tau_scale = tuple(float(v) for v in bounds.tau_max)
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
+        n_obs = 9 + 4 * N_NEAREST
+        high = np.full(n_obs, POS_CLIP, dtype=np.float32)
+        high[3:5] = 1.0
+        high[5:9] = VEL_CLIP
+        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+        self._obs_low, self._obs_high = -high, high
+
+        self._state = [0.0] * 8
+        self._t = 0.0
+        self._steps = 0
+        self._path: list[tuple[float, float, float]] = []
+        self._collisions: set[int] = set()
+        self._reached = False
+        self._last_p = (0.0, 0.0, 0.0, 0.0)
+        self._renderer = None
+        self._set_geometry(self.scenario)
+        self.map_centers, self.map_radii = self._centers.copy(), self._radii.copy()
+
+    # ----------------------------------------------------------------------------------------
+    def _set_geometry(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self._centers = scenario.centers
+        self._radii = scenario.radii
+        self._centers_t = [tuple(c) for c in self._centers]
+        self._r2 = [float(r * r) for r in self._radii]
+        self._goal = tuple(scenario.goal)
+
+    @property
+    def state(self) -> np.ndarray:
+        """The true state x = [eta, eta_dot] (a copy)."""
+        return np.array(self._state)
+
+    @property
+    def t(self) -> float:
+        return self._t
+
+    @property
+    def path(self) -> np.ndarray:
+        return np.array(self._path).reshape(-1, 3)
+
+    def safety_map(self) -> tuple[np.ndarray, np.ndarray]:
+        """The obstacle centres and radii given to a safety layer (h_a: may carry map errors)."""
+        return self.map_centers.copy(), self.map_radii.copy()
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        options = options or {}
+        if "scenario" in options:
+            self._scenario_spec = options["scenario"]
+        if self._scenario_spec == "random":
+            self._set_geometry(make_scenario("random", self.np_random))
+        else:
+            self._set_geometry(make_scenario(self._scenario_spec))
+        err = self.map_error
+        self.map_radii = self._radii * (1.0 + err.radius_scale_error)
+        self.map_centers = self._centers + (
+            self.np_random.normal(0.0, err.center_error, size=self._centers.shape)
+            if err.center_error > 0 else 0.0
+        )
+        start = self.scenario.start
+        self._state = [start[0], start[1], start[2], start[3], 0.0, 0.0, 0.0, 0.0]
+        self._t = 0.0
+        self._steps = 0
+        self._collisions = set()
+        self._reached = False
+        self.disturbance.reset(self.np_random)
+        self._last_p = self.disturbance.force(0.0)
+        self._path = [tuple(self._state[:3])]
+        self._dist = math.dist(self._state[:3], self._goal)
+        h, clearance = self._safety()
+        info = self._info(h, clearance, cost=0.0, tau=(0.0, 0.0, 0.0, 0.0))
+        info["map"] = {"centers": self.map_centers.copy(), "radii": self.map_radii.copy()}
+        info["scenario"] = self.scenario
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(clearance), info
+
+    def _safety(self) -> tuple[list[float], list[float]]:
+        px, py, pz = self._state[0], self._state[1], self._state[2]
+        h, clearance = [], []
+        for (cx, cy, cz), r2, r in zip(self._centers_t, self._r2, self._radii):
+            d2 = (px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2
+            h.append(d2 - r2)
+            clearance.append(math.sqrt(d2) - r)
+        return h, clearance
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        a = _validated_action(action)
+        s = self._tau_scale
+        tau = (a[0] * s[0], a[1] * s[1], a[2] * s[2], a[3] * s[3])
+
+        self.disturbance.begin_step(self._t, self.np_random)
+        self._last_p = self.disturbance.force(self._t)
+        self._state = plant_step(
+            self._state, tau, self.disturbance.force, self._t, self.dt, self.n_substeps, self._k
+        )
+        self._steps += 1
+        self._t = self._steps * self.dt
+        self._path.append((self._state[0], self._state[1], self._state[2]))
+
+        h, clearance = self._safety()
+        inside = [i for i, c in enumerate(clearance) if c < 0.0]
+        cost = 1.0 if inside else 0.0
+        self._collisions.update(inside)
+        dist = math.dist(self._state[:3], self._goal)
+        w = self.reward_weights
+        effort = a[0] * a[0] + a[1] * a[1] + a[2] * a[2] + a[3] * a[3]
+        reward = w.progress * (self._dist - dist) - w.effort * effort - w.collision * cost
+        self._dist = dist
+        arrived = dist < self.scenario.goal_tolerance
+        if arrived and not self._reached:
+            reward += w.success
+            self._reached = True
+        terminated = (arrived and self.terminate_on_goal) or (
+            bool(inside) and self.terminate_on_collision
+        )
+        info = self._info(h, clearance, cost, tau)
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(clearance), float(reward), bool(terminated), False, info
+
+    def _info(self, h, clearance, cost, tau) -> dict[str, Any]:
+        y = np.array(self._state[:4])
+        if self.measurement_noise > 0:
+            y = y + self.np_random.normal(0.0, self.measurement_noise, size=4)
+        return {
+            "t": self._t,
+            "state": np.array(self._state),
+            "measurement": y,
+            "tau": np.array(tau),
+            "disturbance": np.array(self._last_p),
+            "h": np.array(h),
+            "clearance": np.array(clearance),
+            "min_clearance": min(clearance) if clearance else math.inf,
+            "cost": cost,
+            "collision": cost > 0.0,
+            "collisions": sorted(self._collisions),
+            "is_success": self._reached,
+            "distance_to_goal": self._dist,
+        }
+
+    def _obs(self, clearance: list[float]) -> np.ndarray:
+        x = self._state
+        psi = x[3]
+        c, s = math.cos(psi), math.sin(psi)
+        gx, gy, gz = self._goal[0] - x[0], self._goal[1] - x[1], self._goal[2] - x[2]
+        err = self.scenario.goal_heading - psi
+        obs = [
+            c * gx + s * gy, -s * gx + c * gy, gz,
+            math.sin(err), math.cos(err),
+            c * x[4] + s * x[5], -s * x[4] + c * x[5], x[6], x[7],
+        ]
+        order = sorted(range(len(clearance)), key=clearance.__getitem__)[:N_NEAREST]
+        for i in order:
+            cx, cy, cz = self._centers_t[i]
+            dx, dy = cx - x[0], cy - x[1]
+            obs += (c * dx + s * dy, -s * dx + c * dy, cz - x[2], clearance[i])
+        obs += _EMPTY_SLOT * (N_NEAREST - len(order))
+        return np.clip(np.array(obs, dtype=np.float32), self._obs_low, self._obs_high)
+
+    # ----------------------------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode to make()")
+            return None
+        from auv_gym.render import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(human=self.render_mode == "human")
+        frame = self._renderer.draw(
+            scenario=self.scenario,
+            path=self.path,
+            state=self.state,
+            t=self._t,
+            disturbance=np.array(self._last_p),
+            collisions=sorted(self._collisions),
+        )
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+__all__ = ["AUVObstacleEnv", "DT", "MapError", "RewardWeights", "Sphere", "ssa"]
