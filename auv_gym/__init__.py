@@ -26,8 +26,21 @@ register(
 )
 
 __all__ = [
-    "AUVObstacleEnv", "BLUEROV2_HEAVY", "ConstantCurrent", "DT", "Disturbance", "InputBounds",
-    "MapError", "NPS_AUV_RESCALED", "NoDisturbance", "RewardWeights", "Scenario",
-    "SinusoidalDisturbance", "Sphere", "VehicleParams", "make_disturbance", "make_scenario",
+    "AUVObstacleEnv",
+    "BLUEROV2_HEAVY",
+    "ConstantCurrent",
+    "DT",
+    "Disturbance",
+    "InputBounds",
+    "MapError",
+    "NPS_AUV_RESCALED",
+    "NoDisturbance",
+    "RewardWeights",
+    "Scenario",
+    "SinusoidalDisturbance",
+    "Sphere",
+    "VehicleParams",
+    "make_disturbance",
+    "make_scenario",
     "random_scenario",
 ]

@@ -164,8 +164,10 @@ def make_disturbance(spec: str | Disturbance | None, scale: float = 1.0) -> Dist
     elif isinstance(spec, str) and spec in DISTURBANCES:
         dist = DISTURBANCES[spec]()
     else:
-        raise ValueError(f"unknown disturbance {spec!r}; choose one of {sorted(DISTURBANCES)} "
-                         "or pass a Disturbance instance")
+        raise ValueError(
+            f"unknown disturbance {spec!r}; choose one of {sorted(DISTURBANCES)} "
+            "or pass a Disturbance instance"
+        )
     if not math.isfinite(scale):
         raise ValueError(f"disturbance scale must be finite, got {scale}")
     return dist if scale == 1.0 else ScaledDisturbance(dist, scale)

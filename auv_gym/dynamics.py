@@ -106,8 +106,9 @@ def casadi_dynamics(params: VehicleParams) -> ca.Function:
     nu_dot = M_inv @ (rhs - _casadi_g(params))
     J_dot = ca.jacobian(J, psi).reshape((4, 4)) * nu[3]
     eta_ddot = J @ nu_dot + J_dot @ nu
-    return ca.Function("auv_xdot", [x, tau, p], [ca.vertcat(eta_dot, eta_ddot)],
-                       ["x", "tau", "p"], ["xdot"])
+    return ca.Function(
+        "auv_xdot", [x, tau, p], [ca.vertcat(eta_dot, eta_ddot)], ["x", "tau", "p"], ["xdot"]
+    )
 
 
 def casadi_control_affine(params: VehicleParams) -> ca.Function:
@@ -137,9 +138,7 @@ def casadi_control_affine(params: VehicleParams) -> ca.Function:
     return ca.Function("auv_control_affine", [x], [f, g, d_map], ["x"], ["f", "g", "d_map"])
 
 
-def rk4(
-    fun: Callable[[object, object], object], x: object, u: object, dt: float
-) -> object:
+def rk4(fun: Callable[[object, object], object], x: object, u: object, dt: float) -> object:
     """One classical Runge-Kutta step of ``x_dot = fun(x, u)`` (CasADi or NumPy values)."""
     k1 = fun(x, u)
     k2 = fun(x + 0.5 * dt * k1, u)
@@ -173,8 +172,13 @@ def casadi_discrete_model(params: VehicleParams, dt: float) -> ca.Function:
     x4 = x + dt * k3
     k4 = fun(x4, tau)
     x_next = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    return ca.Function("auv_rk4", [x, tau, w], [x_next, ca.horzcat(x2, x3, x4)],
-                       ["x", "tau", "w"], ["x_next", "stages"])
+    return ca.Function(
+        "auv_rk4",
+        [x, tau, w],
+        [x_next, ca.horzcat(x2, x3, x4)],
+        ["x", "tau", "w"],
+        ["x_next", "stages"],
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -239,28 +243,89 @@ def plant_step(
     ``force(t)`` gives the earth-frame perturbation p at time t (eq. 31); it is evaluated
     at every sub-step's RK4 stage times, so the plant sees the disturbance vary inside a
     control period, which the one-step discrete models of the MPC and MHE do not.
+
+    Each RK4 stage is :func:`xdot` written out in place, operation for operation (so the
+    result is bit-identical to RK4 over :func:`xdot`, which the tests check): a Python call
+    per stage costs as much as the arithmetic. Stage ``s`` has velocities ``s0..s3`` (the
+    derivative of the position part) and accelerations ``s4..s7``; xdot's position inputs
+    are unused and not formed.
     """
     h = dt / n_substeps
     h2, h6 = 0.5 * h, h / 6.0
     x0, x1, x2, x3, x4, x5, x6, x7 = x
+    tau0, tau1, tau2, tau3 = tau
+    cos, sin = math.cos, math.sin
+    l0, l1, l2, l3 = k.lin
+    q0, q1, q2, q3 = k.quad
+    im0, im1, im2, im3 = k.inv_m
+    m11, m22, g3 = k.m11, k.m22, k.g3
+    dm = m22 - m11
     for j in range(n_substeps):
         t0 = t + j * h
         p0, ph, p1 = force(t0), force(t0 + h2), force(t0 + h)
-        a = xdot((x0, x1, x2, x3, x4, x5, x6, x7), tau, p0, k)
-        b = xdot((x0 + h2 * a[0], x1 + h2 * a[1], x2 + h2 * a[2], x3 + h2 * a[3],
-                  x4 + h2 * a[4], x5 + h2 * a[5], x6 + h2 * a[6], x7 + h2 * a[7]), tau, ph, k)
-        c = xdot((x0 + h2 * b[0], x1 + h2 * b[1], x2 + h2 * b[2], x3 + h2 * b[3],
-                  x4 + h2 * b[4], x5 + h2 * b[5], x6 + h2 * b[6], x7 + h2 * b[7]), tau, ph, k)
-        e = xdot((x0 + h * c[0], x1 + h * c[1], x2 + h * c[2], x3 + h * c[3],
-                  x4 + h * c[4], x5 + h * c[5], x6 + h * c[6], x7 + h * c[7]), tau, p1, k)
-        x0 += h6 * (a[0] + 2.0 * (b[0] + c[0]) + e[0])
-        x1 += h6 * (a[1] + 2.0 * (b[1] + c[1]) + e[1])
-        x2 += h6 * (a[2] + 2.0 * (b[2] + c[2]) + e[2])
-        x3 += h6 * (a[3] + 2.0 * (b[3] + c[3]) + e[3])
-        x4 += h6 * (a[4] + 2.0 * (b[4] + c[4]) + e[4])
-        x5 += h6 * (a[5] + 2.0 * (b[5] + c[5]) + e[5])
-        x6 += h6 * (a[6] + 2.0 * (b[6] + c[6]) + e[6])
-        x7 += h6 * (a[7] + 2.0 * (b[7] + c[7]) + e[7])
+        px, py, pz, pn = p0
+        c, s = cos(x3), sin(x3)
+        u = c * x4 + s * x5
+        v = -s * x4 + c * x5
+        f1 = tau0 + c * px + s * py + m22 * v * x7 + (l0 + q0 * abs(u)) * u
+        f2 = tau1 - s * px + c * py - m11 * u * x7 + (l1 + q1 * abs(v)) * v
+        f3 = tau2 + pz + (l2 + q2 * abs(x6)) * x6 - g3
+        f4 = tau3 + pn - dm * u * v + (l3 + q3 * abs(x7)) * x7
+        ud, vd = f1 * im0, f2 * im1
+        a4 = c * ud - s * vd + x7 * (-s * u - c * v)
+        a5 = s * ud + c * vd + x7 * (c * u - s * v)
+        a6 = f3 * im2
+        a7 = f4 * im3
+        b0, b1, b2, b3 = x4 + h2 * a4, x5 + h2 * a5, x6 + h2 * a6, x7 + h2 * a7
+        px, py, pz, pn = ph
+        c, s = cos(x3 + h2 * x7), sin(x3 + h2 * x7)
+        u = c * b0 + s * b1
+        v = -s * b0 + c * b1
+        f1 = tau0 + c * px + s * py + m22 * v * b3 + (l0 + q0 * abs(u)) * u
+        f2 = tau1 - s * px + c * py - m11 * u * b3 + (l1 + q1 * abs(v)) * v
+        f3 = tau2 + pz + (l2 + q2 * abs(b2)) * b2 - g3
+        f4 = tau3 + pn - dm * u * v + (l3 + q3 * abs(b3)) * b3
+        ud, vd = f1 * im0, f2 * im1
+        b4 = c * ud - s * vd + b3 * (-s * u - c * v)
+        b5 = s * ud + c * vd + b3 * (c * u - s * v)
+        b6 = f3 * im2
+        b7 = f4 * im3
+        c0, c1, c2, c3 = x4 + h2 * b4, x5 + h2 * b5, x6 + h2 * b6, x7 + h2 * b7
+        px, py, pz, pn = ph
+        c, s = cos(x3 + h2 * b3), sin(x3 + h2 * b3)
+        u = c * c0 + s * c1
+        v = -s * c0 + c * c1
+        f1 = tau0 + c * px + s * py + m22 * v * c3 + (l0 + q0 * abs(u)) * u
+        f2 = tau1 - s * px + c * py - m11 * u * c3 + (l1 + q1 * abs(v)) * v
+        f3 = tau2 + pz + (l2 + q2 * abs(c2)) * c2 - g3
+        f4 = tau3 + pn - dm * u * v + (l3 + q3 * abs(c3)) * c3
+        ud, vd = f1 * im0, f2 * im1
+        c4 = c * ud - s * vd + c3 * (-s * u - c * v)
+        c5 = s * ud + c * vd + c3 * (c * u - s * v)
+        c6 = f3 * im2
+        c7 = f4 * im3
+        e0, e1, e2, e3 = x4 + h * c4, x5 + h * c5, x6 + h * c6, x7 + h * c7
+        px, py, pz, pn = p1
+        c, s = cos(x3 + h * c3), sin(x3 + h * c3)
+        u = c * e0 + s * e1
+        v = -s * e0 + c * e1
+        f1 = tau0 + c * px + s * py + m22 * v * e3 + (l0 + q0 * abs(u)) * u
+        f2 = tau1 - s * px + c * py - m11 * u * e3 + (l1 + q1 * abs(v)) * v
+        f3 = tau2 + pz + (l2 + q2 * abs(e2)) * e2 - g3
+        f4 = tau3 + pn - dm * u * v + (l3 + q3 * abs(e3)) * e3
+        ud, vd = f1 * im0, f2 * im1
+        e4 = c * ud - s * vd + e3 * (-s * u - c * v)
+        e5 = s * ud + c * vd + e3 * (c * u - s * v)
+        e6 = f3 * im2
+        e7 = f4 * im3
+        x0 += h6 * (x4 + 2.0 * (b0 + c0) + e0)
+        x1 += h6 * (x5 + 2.0 * (b1 + c1) + e1)
+        x2 += h6 * (x6 + 2.0 * (b2 + c2) + e2)
+        x3 += h6 * (x7 + 2.0 * (b3 + c3) + e3)
+        x4 += h6 * (a4 + 2.0 * (b4 + c4) + e4)
+        x5 += h6 * (a5 + 2.0 * (b5 + c5) + e5)
+        x6 += h6 * (a6 + 2.0 * (b6 + c6) + e6)
+        x7 += h6 * (a7 + 2.0 * (b7 + c7) + e7)
     return [x0, x1, x2, x3, x4, x5, x6, x7]
 
 

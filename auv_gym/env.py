@@ -55,6 +55,8 @@ class MapError:
 
 
 _EMPTY_SLOT = [0.0, 0.0, 0.0, CLEARANCE_CLIP]
+_DEFAULT_BOUNDS = InputBounds()
+_DEFAULT_WEIGHTS = RewardWeights()
 
 
 def _validated_action(action: Any) -> list[float]:
@@ -66,9 +68,9 @@ def _validated_action(action: Any) -> list[float]:
         if arr.shape != (4,):
             raise ValueError(f"action must have shape (4,), got {arr.shape}")
         values = arr.tolist()
-    for v in values:
-        if not math.isfinite(v):
-            raise ValueError(f"action must be finite, got {values}")
+    # a sum of four finite float64 values is finite; any NaN or inf makes it NaN or inf
+    if not math.isfinite(values[0] + values[1] + values[2] + values[3]):
+        raise ValueError(f"action must be finite, got {values}")
     return [-1.0 if v < -1.0 else 1.0 if v > 1.0 else float(v) for v in values]
 
 
@@ -108,7 +110,7 @@ class AUVObstacleEnv(gym.Env):
     | 0-2 | goal B minus position, in the body frame (yaw-rotated) | [-20, 20] m |
     | 3-4 | sin, cos of the heading error psi_B - psi | [-1, 1] |
     | 5-8 | body velocities u, v, w, r | [-2, 2] m/s, rad/s |
-    | 9 + 4j ... 11 + 4j | centre of the j-th nearest obstacle minus position, body frame | [-20, 20] m |
+    | 9 + 4j ... 11 + 4j | j-th nearest obstacle centre minus position, body frame | [-20, 20] m |
     | 12 + 4j | clearance to that obstacle's surface (negative inside) | [-20, 20] m |
 
     With fewer than 3 obstacles, missing slots read (0, 0, 0, 20).
@@ -181,12 +183,12 @@ class AUVObstacleEnv(gym.Env):
         vehicle: str | VehicleParams = "bluerov2_heavy",
         model_mismatch: dict[str, float] | None = None,
         map_error: MapError | None = None,
-        bounds: InputBounds = InputBounds(),
+        bounds: InputBounds = _DEFAULT_BOUNDS,
         n_substeps: int = 2,
         measurement_noise: float = 0.0,
         terminate_on_goal: bool = True,
         terminate_on_collision: bool = False,
-        reward_weights: RewardWeights = RewardWeights(),
+        reward_weights: RewardWeights = _DEFAULT_WEIGHTS,
         render_mode: str | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -200,12 +202,15 @@ class AUVObstacleEnv(gym.Env):
         self.render_mode = render_mode
         self._scenario_spec = scenario
         self.scenario: Scenario = (
-            make_scenario(scenario) if scenario != "random" else make_scenario(
-                "random", np.random.default_rng(0))
+            make_scenario(scenario)
+            if scenario != "random"
+            else make_scenario("random", np.random.default_rng(0))
         )
         self.disturbance = make_disturbance(disturbance, disturbance_scale)
         self.vehicle = get_vehicle(vehicle)
-        self.plant_vehicle = self.vehicle.scaled(**model_mismatch) if model_mismatch else self.vehicle
+        self.plant_vehicle = (
+            self.vehicle.scaled(**model_mismatch) if model_mismatch else self.vehicle
+        )
         self.bounds = bounds
         self.map_error = map_error or MapError()
         self.dt = DT
@@ -243,7 +248,13 @@ class AUVObstacleEnv(gym.Env):
         self._radii = scenario.radii
         self._centers_t = [tuple(c) for c in self._centers]
         self._r2 = [float(r * r) for r in self._radii]
+        self._geom = [
+            (cx, cy, cz, r2, float(r))
+            for (cx, cy, cz), r2, r in zip(self._centers_t, self._r2, self._radii, strict=True)
+        ]
         self._goal = tuple(scenario.goal)
+        self._goal_tol = scenario.goal_tolerance
+        self._n_empty = max(0, N_NEAREST - len(self._geom))
 
     @property
     def state(self) -> np.ndarray:
@@ -277,7 +288,8 @@ class AUVObstacleEnv(gym.Env):
         self.map_radii = self._radii * (1.0 + err.radius_scale_error)
         self.map_centers = self._centers + (
             self.np_random.normal(0.0, err.center_error, size=self._centers.shape)
-            if err.center_error > 0 else 0.0
+            if err.center_error > 0
+            else 0.0
         )
         start = self.scenario.start
         self._state = [start[0], start[1], start[2], start[3], 0.0, 0.0, 0.0, 0.0]
@@ -298,12 +310,15 @@ class AUVObstacleEnv(gym.Env):
         return self._obs(clearance), info
 
     def _safety(self) -> tuple[list[float], list[float]]:
-        px, py, pz = self._state[0], self._state[1], self._state[2]
+        """h_n = ||p - c_n||^2 - r_n^2 and the clearance ||p - c_n|| - r_n, true obstacles."""
+        x = self._state
+        px, py, pz = x[0], x[1], x[2]
+        sqrt = math.sqrt
         h, clearance = [], []
-        for (cx, cy, cz), r2, r in zip(self._centers_t, self._r2, self._radii):
+        for cx, cy, cz, r2, r in self._geom:
             d2 = (px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2
             h.append(d2 - r2)
-            clearance.append(math.sqrt(d2) - r)
+            clearance.append(sqrt(d2) - r)
         return h, clearance
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -318,23 +333,25 @@ class AUVObstacleEnv(gym.Env):
         )
         self._steps += 1
         self._t = self._steps * self.dt
-        self._path.append((self._state[0], self._state[1], self._state[2]))
+        position = (self._state[0], self._state[1], self._state[2])
+        self._path.append(position)
 
         h, clearance = self._safety()
-        inside = [i for i, c in enumerate(clearance) if c < 0.0]
+        inside = min(clearance) < 0.0 if clearance else False
         cost = 1.0 if inside else 0.0
-        self._collisions.update(inside)
-        dist = math.dist(self._state[:3], self._goal)
+        if inside:
+            self._collisions.update(i for i, c in enumerate(clearance) if c < 0.0)
+        dist = math.dist(position, self._goal)
         w = self.reward_weights
         effort = a[0] * a[0] + a[1] * a[1] + a[2] * a[2] + a[3] * a[3]
         reward = w.progress * (self._dist - dist) - w.effort * effort - w.collision * cost
         self._dist = dist
-        arrived = dist < self.scenario.goal_tolerance
+        arrived = dist < self._goal_tol
         if arrived and not self._reached:
             reward += w.success
             self._reached = True
         terminated = (arrived and self.terminate_on_goal) or (
-            bool(inside) and self.terminate_on_collision
+            inside and self.terminate_on_collision
         )
         info = self._info(h, clearance, cost, tau)
         if self.render_mode == "human":
@@ -342,12 +359,13 @@ class AUVObstacleEnv(gym.Env):
         return self._obs(clearance), float(reward), bool(terminated), False, info
 
     def _info(self, h, clearance, cost, tau) -> dict[str, Any]:
-        y = np.array(self._state[:4])
+        state = np.array(self._state)
+        y = state[:4].copy()
         if self.measurement_noise > 0:
             y = y + self.np_random.normal(0.0, self.measurement_noise, size=4)
         return {
             "t": self._t,
-            "state": np.array(self._state),
+            "state": state,
             "measurement": y,
             "tau": np.array(tau),
             "disturbance": np.array(self._last_p),
@@ -356,7 +374,7 @@ class AUVObstacleEnv(gym.Env):
             "min_clearance": min(clearance) if clearance else math.inf,
             "cost": cost,
             "collision": cost > 0.0,
-            "collisions": sorted(self._collisions),
+            "collisions": sorted(self._collisions) if self._collisions else [],
             "is_success": self._reached,
             "distance_to_goal": self._dist,
         }
@@ -368,17 +386,26 @@ class AUVObstacleEnv(gym.Env):
         gx, gy, gz = self._goal[0] - x[0], self._goal[1] - x[1], self._goal[2] - x[2]
         err = self.scenario.goal_heading - psi
         obs = [
-            c * gx + s * gy, -s * gx + c * gy, gz,
-            math.sin(err), math.cos(err),
-            c * x[4] + s * x[5], -s * x[4] + c * x[5], x[6], x[7],
+            c * gx + s * gy,
+            -s * gx + c * gy,
+            gz,
+            math.sin(err),
+            math.cos(err),
+            c * x[4] + s * x[5],
+            -s * x[4] + c * x[5],
+            x[6],
+            x[7],
         ]
         order = sorted(range(len(clearance)), key=clearance.__getitem__)[:N_NEAREST]
+        geom, px, py, pz = self._geom, x[0], x[1], x[2]
         for i in order:
-            cx, cy, cz = self._centers_t[i]
-            dx, dy = cx - x[0], cy - x[1]
-            obs += (c * dx + s * dy, -s * dx + c * dy, cz - x[2], clearance[i])
-        obs += _EMPTY_SLOT * (N_NEAREST - len(order))
-        return np.clip(np.array(obs, dtype=np.float32), self._obs_low, self._obs_high)
+            cx, cy, cz = geom[i][:3]
+            dx, dy = cx - px, cy - py
+            obs += (c * dx + s * dy, -s * dx + c * dy, cz - pz, clearance[i])
+        if self._n_empty:
+            obs += _EMPTY_SLOT * self._n_empty
+        out = np.array(obs, dtype=np.float32)
+        return out.clip(self._obs_low, self._obs_high, out=out)
 
     # ----------------------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:

@@ -117,7 +117,10 @@ class Scenario:
             raise ValueError(f"scenario is missing {sorted(missing)}")
         kwargs = dict(data)
         kwargs.setdefault("name", "custom")
-        kwargs.setdefault("goal_heading", float(kwargs["start"][3]))
+        if "goal_heading" not in kwargs:
+            # the start's heading; a malformed start is reported by __post_init__
+            start = kwargs["start"]
+            kwargs["goal_heading"] = float(start[3]) if len(start) == 4 else 0.0
         kwargs["obstacles"] = tuple(
             o if isinstance(o, Sphere) else Sphere(center=tuple(o["center"]), radius=o["radius"])
             for o in kwargs["obstacles"]
@@ -211,7 +214,8 @@ def random_scenario(
         ok = all(
             np.linalg.norm(p - center) - radius >= min_clearance for p in (start, goal)
         ) and all(
-            np.linalg.norm(center - np.array(o.center)) >= radius + o.radius + 0.3 for o in obstacles
+            np.linalg.norm(center - np.array(o.center)) >= radius + o.radius + 0.3
+            for o in obstacles
         )
         if ok:
             obstacles.append(Sphere(tuple(center), radius))
@@ -237,7 +241,8 @@ def make_scenario(
         return spec
     if isinstance(spec, Mapping):
         return Scenario.from_dict(spec)
-    if isinstance(spec, Path) or (isinstance(spec, str) and spec.endswith((".json", ".yml", ".yaml"))):
+    is_file_name = isinstance(spec, str) and spec.endswith((".json", ".yml", ".yaml"))
+    if isinstance(spec, Path) or is_file_name:
         return Scenario.from_file(spec)
     if spec == "random":
         if rng is None:
@@ -252,5 +257,9 @@ def make_scenario(
 
 
 __all__: Sequence[str] = (
-    "Scenario", "Sphere", "SCENARIOS", "make_scenario", "random_scenario",
+    "Scenario",
+    "Sphere",
+    "SCENARIOS",
+    "make_scenario",
+    "random_scenario",
 )
