@@ -17,6 +17,7 @@ import statistics
 import time
 
 import gymnasium as gym
+
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 
 
