@@ -1,0 +1,143 @@
+"""Safety functions of spherical obstacles and the CBF conditions of the paper.
+
+The safety function of obstacle n (centre c_n, radius r_n) is
+
+    h_n(x) = ||p - c_n||^2 - r_n^2,       grad h_n(x) = [2 (p - c_n), 0, 0_4],
+
+with p = x[0:3] the position. Its gradient has no velocity part, so ``grad h^T g(x) = 0``:
+the input never appears in a CBF row directly; it acts through the model on the predicted
+states, which is why the rows are imposed at every stage of the horizon (DESIGN.md).
+
+Three variants, the rows of the paper's Fig. 1, each written as ``row >= 0``:
+
+* ``cbf`` (eq. 15/18, kappa(h) = h):
+  ``grad h(x_i)^T x_dot_i + h(x_i)``, x_dot_i = f(x_i) + g(x_i) u_i the nominal model.
+* ``dcbf`` (eq. 17): ``h(x_{i+1}) - h(x_i) + gamma h(x_i)``, 0 < gamma <= 1.
+* ``rcbf`` (eqs. 25, 27, 28 with H = [h, h^3], alpha = [1, 1]):
+  ``grad h_a(x_i)^T xi + kappa(h_a(x_i) - e_h) - ||xi|| e_grad_h``,
+  ``xi = f(x_i) + w_f + (g(x_i) + w_g) u_i``, ``kappa(s) = alpha_1 s + alpha_2 s^3``.
+  Eq. (27) writes ``(H(x) - e_h)^T alpha`` with a vector e_h; we implement the robust form
+  of eq. (25), kappa(h_a - e_h), i.e. e_h inside every odd power, which is the worst case
+  of -kappa(h_a + w_h) over |w_h| <= e_h that the proof of Theorem 1 takes. For alpha_2 = 0
+  the two coincide.
+
+Every function works on NumPy arrays and on CasADi symbols alike.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+METHODS = ("cbf", "dcbf", "rcbf")
+
+
+@dataclass(frozen=True)
+class CBFSpec:
+    """Which CBF condition the MPC or filter imposes, and its constants."""
+
+    method: str = "rcbf"
+    """``"cbf"``, ``"dcbf"`` or ``"rcbf"``."""
+    gamma: float = 0.1
+    """Decay rate of the DCBF (eq. 17), 0 < gamma <= 1."""
+    alpha: tuple[float, ...] = (1.0, 1.0)
+    """Coefficients of kappa(s) = sum_j alpha_j s^(2j-1) for the RCBF (eq. 28)."""
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"unknown CBF method {self.method!r}; choose one of {METHODS}")
+        if not (0.0 < self.gamma <= 1.0):
+            raise ValueError(f"gamma must lie in (0, 1] (eq. 17), got {self.gamma}")
+        if not self.alpha or any(a < 0 for a in self.alpha) or self.alpha[0] <= 0:
+            raise ValueError(f"alpha must be non-negative with alpha_1 > 0, got {self.alpha}")
+
+    @property
+    def robust(self) -> bool:
+        return self.method == "rcbf"
+
+    @property
+    def label(self) -> str:
+        return f"dcbf:{self.gamma:g}" if self.method == "dcbf" else self.method
+
+    @classmethod
+    def parse(cls, text: str | CBFSpec) -> CBFSpec:
+        """``"cbf"``, ``"rcbf"``, ``"dcbf:0.05"`` (gamma after the colon) -> CBFSpec."""
+        if isinstance(text, CBFSpec):
+            return text
+        name, _, arg = str(text).partition(":")
+        if name == "dcbf":
+            try:
+                return cls("dcbf", gamma=float(arg) if arg else 0.1)
+            except ValueError as exc:
+                raise ValueError(f"bad method {text!r}: {exc}") from None
+        if arg:
+            raise ValueError(f"method {name!r} takes no argument, got {text!r}")
+        return cls(name)
+
+
+def safety_function(p: Any, center: Any, radius: Any) -> Any:
+    """h = ||p - c||^2 - r^2 for a sphere (positive outside)."""
+    d = p - center
+    return _dot(d, d) - radius**2
+
+
+def safety_gradient(x: Any, center: Any) -> Any:
+    """grad h with respect to the full state x = [eta, eta_dot] (8 entries)."""
+    if isinstance(x, (ca.SX, ca.MX, ca.DM)):
+        return ca.vertcat(2.0 * (x[0:3] - center), ca.DM.zeros(5))
+    x = np.asarray(x, dtype=float)
+    grad = np.zeros(8)
+    grad[0:3] = 2.0 * (x[0:3] - np.asarray(center, dtype=float))
+    return grad
+
+
+def kappa(s: Any, alpha: tuple[float, ...]) -> Any:
+    """kappa(s) = sum_j alpha_j s^(2j-1): the odd-power class-K polynomial of eq. (28)."""
+    out = 0.0
+    for j, a in enumerate(alpha):
+        out = out + a * s ** (2 * j + 1)
+    return out
+
+
+def cbf_row(x: Any, x_dot: Any, center: Any, radius: Any) -> Any:
+    """Continuous-time condition (15) at a sample, kappa(h) = h: ``>= 0`` is safe."""
+    return _dot(safety_gradient(x, center), x_dot) + safety_function(x[0:3], center, radius)
+
+
+def dcbf_row(x: Any, x_next: Any, center: Any, radius: Any, gamma: float) -> Any:
+    """Discrete-time condition (17): ``h(x_{i+1}) - h(x_i) + gamma h(x_i) >= 0``."""
+    h0 = safety_function(x[0:3], center, radius)
+    return safety_function(x_next[0:3], center, radius) - h0 + gamma * h0
+
+
+def rcbf_row(
+    x: Any,
+    xi: Any,
+    center: Any,
+    radius: Any,
+    e_h: Any,
+    e_grad: Any,
+    alpha: tuple[float, ...] = (1.0, 1.0),
+    norm_eps: float = 1e-6,
+) -> Any:
+    """Approximate robust condition (25)/(27): ``>= 0`` is robustly safe.
+
+    ``xi = f(x) + w_f + (g(x) + w_g) u`` is the estimated state derivative. ``norm_eps``
+    smooths ||xi|| at zero (sqrt(||xi||^2 + eps^2)) so the row is differentiable.
+    """
+    h = safety_function(x[0:3], center, radius)
+    norm = _sqrt(_dot(xi, xi) + norm_eps**2)
+    return _dot(safety_gradient(x, center), xi) + kappa(h - e_h, alpha) - norm * e_grad
+
+
+def _dot(a: Any, b: Any) -> Any:
+    if isinstance(a, (ca.SX, ca.MX, ca.DM)) or isinstance(b, (ca.SX, ca.MX, ca.DM)):
+        return ca.dot(a, b)
+    return float(np.dot(np.asarray(a, dtype=float), np.asarray(b, dtype=float)))
+
+
+def _sqrt(v: Any) -> Any:
+    return ca.sqrt(v) if isinstance(v, (ca.SX, ca.MX, ca.DM)) else float(np.sqrt(v))

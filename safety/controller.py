@@ -1,0 +1,178 @@
+"""The safety layer in the loop: MHE (eq. 29) followed by the safe MPC (eq. 30).
+
+:class:`SafetyController` is what both the paper's planner (:class:`agents.MPCPolicy`,
+cost ``"track"``) and the safety filter (:class:`safety.SafetyFilter`, cost ``"filter"``)
+run every control step. It sees measurements y = eta and the inputs it applied, never the
+true state.
+
+A failed solve never raises: the controller falls back to the next input of the last
+feasible plan (shifted by the steps since it was made), or, when that plan is used up, to a
+braking input that opposes the estimated body velocity. Every fallback is counted and
+reported in the step's info.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from auv_gym.dynamics import body_velocity
+from auv_gym.params import InputBounds, VehicleParams
+from safety.cbf import CBFSpec
+from safety.mhe import MHE, MHEConfig, MHEEstimate
+from safety.mpc import MPCConfig, MPCSolution, SafeMPC
+
+SLACK_TOLERANCE = 1e-6
+"""A CBF slack above this (h units) means the solver could not keep the row."""
+
+BRAKE_TIME_CONSTANT = 0.5
+"""Seconds: the braking fallback applies tau = -M nu / T, clipped to the bounds."""
+
+
+@dataclass
+class ControlStep:
+    """What one step of the safety layer did."""
+
+    tau: np.ndarray
+    success: bool
+    status: str
+    fallback: str | None
+    """``None``, ``"shifted_plan"`` or ``"brake"``."""
+    estimate: MHEEstimate
+    solution: MPCSolution
+    solve_time: float
+    """MHE + MPC seconds."""
+    cbf_slack: float
+    """Largest CBF slack of the plan (0 when every row holds)."""
+
+    def as_info(self) -> dict[str, Any]:
+        est = self.estimate
+        return {
+            "status": self.status,
+            "success": self.success,
+            "fallback": self.fallback,
+            "solve_time": self.solve_time,
+            "mhe_time": est.solve_time,
+            "mpc_time": self.solution.solve_time,
+            "mpc_iterations": self.solution.iterations,
+            "cbf_slack": self.cbf_slack,
+            "x_hat": est.x_hat.copy(),
+            "w_f": est.w_f.copy(),
+            "e_h": est.e_h.copy(),
+            "e_grad": est.e_grad.copy(),
+        }
+
+
+class SafetyController:
+    """MHE + safe MPC for one vehicle, map size and CBF variant, built once.
+
+    Args:
+        vehicle: the nominal model (the plant may differ: model mismatch).
+        dt: control period (s).
+        n_obstacles: number of spheres in the map.
+        method: ``"cbf"``, ``"dcbf:GAMMA"``, ``"rcbf"`` or a :class:`CBFSpec`.
+        cost: ``"track"`` (the planner) or ``"filter"`` (project a proposed input).
+        bounds: input and speed bounds.
+        mpc_config, mhe_config: see :class:`MPCConfig`, :class:`MHEConfig`.
+        heading_weight: weight of the heading error in the tracking cost.
+    """
+
+    def __init__(
+        self,
+        vehicle: VehicleParams,
+        dt: float,
+        n_obstacles: int,
+        method: CBFSpec | str = "rcbf",
+        cost: str = "track",
+        bounds: InputBounds = InputBounds(),
+        mpc_config: MPCConfig = MPCConfig(),
+        mhe_config: MHEConfig = MHEConfig(),
+        heading_weight: float = 1.0,
+    ) -> None:
+        self.spec = CBFSpec.parse(method)
+        self.vehicle = vehicle
+        self.bounds = bounds
+        self.n_obstacles = n_obstacles
+        self.mhe = MHE(vehicle, dt, n_obstacles, mhe_config)
+        self.mpc = SafeMPC(
+            vehicle, dt, n_obstacles, self.spec, cost, bounds, mpc_config, heading_weight
+        )
+        self._tau_max = bounds.tau_max_array
+        self.failures = 0
+        self.steps = 0
+        self._plan: np.ndarray | None = None
+        self._plan_age = 0
+        self._u_prev = np.zeros(4)
+        self._goal = np.zeros(3)
+        self._goal_heading = 0.0
+        self._centers = np.zeros((n_obstacles, 3))
+        self._radii = np.ones(n_obstacles)
+
+    def reset(
+        self,
+        y0: np.ndarray,
+        goal: np.ndarray,
+        goal_heading: float,
+        centers: np.ndarray,
+        radii: np.ndarray,
+    ) -> None:
+        """Start a run at measurement y0 (at rest) with this goal and obstacle map."""
+        centers = np.asarray(centers, float).reshape(-1, 3)
+        radii = np.asarray(radii, float).reshape(-1)
+        if centers.shape[0] != self.n_obstacles or radii.shape[0] != self.n_obstacles:
+            raise ValueError(
+                f"this controller was built for {self.n_obstacles} obstacles, got a map of "
+                f"{centers.shape[0]} centres and {radii.shape[0]} radii"
+            )
+        self._centers, self._radii = centers, radii
+        self._goal = np.asarray(goal, float).reshape(3)
+        self._goal_heading = float(goal_heading)
+        self.mhe.reset(y0)
+        self.mpc.reset()
+        self._plan, self._plan_age = None, 0
+        self._u_prev = np.zeros(4)
+        self.failures = 0
+        self.steps = 0
+
+    def step(
+        self,
+        y: np.ndarray,
+        u_prop: np.ndarray | None = None,
+        u_applied: np.ndarray | None = None,
+    ) -> ControlStep:
+        """One control step: update the MHE with y_k and the input applied since y_{k-1}
+        (``u_applied``, by default the one this controller returned last), solve the MPC,
+        and return the input to apply now (N, N, N, N m). ``u_prop`` is the proposal a
+        filter projects."""
+        t0 = time.perf_counter()
+        if u_applied is not None:
+            self._u_prev = np.asarray(u_applied, float).reshape(4)
+        est = self.mhe.update(y, self._u_prev, self._centers, self._radii)
+        sol = self.mpc.solve(
+            est.x_hat, self._goal, self._goal_heading, self._centers, self._radii,
+            est.w_f, est.e_h, est.e_grad, u_prop,
+        )
+        fallback = None
+        if sol.success:
+            tau = sol.u0
+            self._plan, self._plan_age = sol.U.copy(), 0
+        else:
+            self.failures += 1
+            self._plan_age += 1
+            if self._plan is not None and self._plan_age < self._plan.shape[1]:
+                tau, fallback = self._plan[:, self._plan_age], "shifted_plan"
+            else:
+                nu = body_velocity(est.x_hat)
+                tau = -self.vehicle.inertia_diag * nu / BRAKE_TIME_CONSTANT
+                fallback = "brake"
+            tau = np.clip(tau, -self._tau_max, self._tau_max)
+        self._u_prev = np.asarray(tau, float).copy()
+        self.steps += 1
+        slack = float(sol.cbf_slack.max()) if sol.cbf_slack.size else 0.0
+        return ControlStep(
+            tau=self._u_prev.copy(), success=sol.success, status=sol.status, fallback=fallback,
+            estimate=est, solution=sol, solve_time=time.perf_counter() - t0, cbf_slack=slack,
+        )

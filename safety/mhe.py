@@ -1,0 +1,256 @@
+"""Moving horizon estimation of the state and the RCBF parameters (paper eq. 29).
+
+Given the last ``N_MHE + 1`` measurements ``y_i = eta_i`` and the ``N_MHE`` inputs applied
+between them, the MHE estimates the current state x_hat_k (the velocities are not measured),
+the augmented perturbation w_f and, per obstacle, the bounds e_h and e_grad_h of Assumption 1.
+
+Eq. (29) as printed is degenerate: w_f appears only in the CBF constraint (29c), so the
+measurements cannot identify it, and the penalty L_n drives the bounds to zero. Our reading
+(DESIGN.md, "Safety layer"):
+
+* **w_f** (8 values, an additive term on x_dot, constant over the window) enters the
+  prediction model (29b): ``x_{i+1} = F_d(x_i, u_i, w_f)``, one RK4 step of
+  ``f(x) + g(x) u + w_f``. It is identified from y = eta and lumps the external disturbance
+  M(eta)^-1 p of eq. (10c), the model mismatch delta of eq. (8) and the truncation error.
+  Its acceleration part (entries 4-7) is the estimate of d(x_1) = M(x_1)^-1 p; its rate part
+  (entries 0-3) is kept near zero by a prior, since it is hard to tell from an initial
+  velocity error over a short window.
+* **w_g** is fixed at zero: with the applied inputs known and w_f free, a w_g constant over
+  the window is not separable from w_f under the slowly varying inputs of a rollout.
+* **u_i**: the applied inputs are known exactly in simulation, so the input term of (29a)
+  is taken with R_E -> infinity (u_i = u_bar_i).
+* **e_h^n, e_grad_h^n**: the smallest non-negative bounds (29d) that cover, over the window,
+  (i) how h_n and grad h_n vary between samples along the estimated trajectory (at the RK4
+  stage states: the truncation error w_h, w_grad_h of eq. 19) and (ii) the mismatch between
+  h_n at the measured position and at the estimated one (the imperfect safety function of
+  Section IV). With the weight W of L_n taken large, the quadratic penalty picks exactly the
+  largest such deviation, so we evaluate that maximum after the fit (a lexicographic
+  solution: fit first, then the tightest bounds), which avoids bending the state estimate
+  to shrink the bounds. Two additions make the bounds usable in closed loop: they are held
+  as the largest value over the last ``bound_memory`` updates (2 s), and e_h has a floor
+  ``e_h_floor`` for what no measurement shows, the accuracy of the map h_a itself (Section
+  IV's imperfect safety function); without it a vehicle holding station against an obstacle
+  sees e_h -> 0 and rests on the surface, where the yaw noise pushes it a millimetre in.
+* The CBF constraint (29c) is not imposed on the past trajectory: the bounds are minimised,
+  so (29c) could only bind by distorting the estimate of what happened. It is imposed on
+  the future, in the MPC (30g).
+
+The window's least-squares problem (29a) with the model as an equality constraint is solved
+in single-shooting form (decision: x_{k-N}, w_f) by a damped Gauss-Newton method on a
+CasADi-generated residual and Jacobian: the problem has 16 unknowns and no inequality, and
+a warm-started Gauss-Newton step costs tens of microseconds (see benchmarks/bench_safety.py
+for the comparison with ipopt).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model, ssa
+from auv_gym.params import VehicleParams
+
+
+@dataclass(frozen=True)
+class MHEConfig:
+    """Weights and horizon of the MHE (29a). Weights are inverse variances."""
+
+    horizon: int = 8
+    """N_MHE: number of intervals in the window (the paper's 8)."""
+    q_measurement: float = 1e4
+    """Q_E on y = eta (1/m^2, 1/rad^2): a 1 cm standard deviation."""
+    a_position: float = 1e2
+    """Arrival weight A on the positions and heading at k - N."""
+    a_velocity: float = 1e2
+    """Arrival weight A on the velocities at k - N."""
+    a_disturbance: float = 1.0
+    """Arrival weight A_d on the change of the acceleration part of w_f."""
+    a_rate_prior: float = 1e4
+    """Weight pulling the rate part of w_f (entries 0-3) to zero."""
+    e_h_floor: float = 0.05
+    """Smallest e_h (m^2): the part of Assumption 1 that the data cannot show, i.e. the
+    accuracy of the obstacle map h_a itself. 0.05 m^2 is about 3 cm on a 0.8 m sphere."""
+    e_grad_floor: float = 0.0
+    """Smallest e_grad_h (m)."""
+    bound_memory: int = 40
+    """The bounds are the largest per-window values over this many past updates (2 s), so
+    that a lull inside the 8-step window does not shrink them to nothing."""
+    max_iterations: int = 5
+    """Gauss-Newton iterations per update."""
+    tolerance: float = 1e-10
+    """Stop when the step's squared norm falls below this."""
+
+
+@dataclass
+class MHEEstimate:
+    """What one MHE update returns."""
+
+    x_hat: np.ndarray
+    """Estimated current state x_hat_k (8)."""
+    w_f: np.ndarray
+    """Estimated augmented perturbation on x_dot (8); entries 4-7 estimate M(eta)^-1 p."""
+    e_h: np.ndarray
+    """Bound on the safety-function error, per obstacle (h units, m^2)."""
+    e_grad: np.ndarray
+    """Bound on the gradient error, per obstacle (m)."""
+    cost: float
+    iterations: int
+    solve_time: float
+    """Seconds spent in the update."""
+    success: bool
+
+
+class MHE:
+    """The moving horizon estimator of eq. (29), built once for a vehicle and a map size.
+
+    Example::
+
+        mhe = MHE(BLUEROV2_HEAVY, dt=0.05, n_obstacles=4)
+        mhe.reset(y0)
+        est = mhe.update(y, tau_applied, centers, radii)
+    """
+
+    def __init__(
+        self,
+        vehicle: VehicleParams,
+        dt: float,
+        n_obstacles: int,
+        config: MHEConfig = MHEConfig(),
+    ) -> None:
+        if config.horizon < 1:
+            raise ValueError(f"MHE horizon must be >= 1, got {config.horizon}")
+        self.config = config
+        self.dt = dt
+        self.n_obstacles = n_obstacles
+        N = config.horizon
+        F = casadi_discrete_model(vehicle, dt)
+
+        z = ca.SX.sym("z", 2 * N_STATES)
+        Y = ca.SX.sym("Y", 4, N + 1)
+        U = ca.SX.sym("U", N_INPUTS, N)
+        x_tilde = ca.SX.sym("x_tilde", N_STATES)
+        w_tilde = ca.SX.sym("w_tilde", N_STATES)
+        x, w = z[:N_STATES], z[N_STATES:]
+        sq = np.sqrt
+        res = []
+        a_sqrt = ca.DM([sq(config.a_position)] * 4 + [sq(config.a_velocity)] * 4)
+        d_arr = x - x_tilde
+        d_arr[3] = ca.atan2(ca.sin(d_arr[3]), ca.cos(d_arr[3]))
+        res.append(a_sqrt * d_arr)
+        res.append(sq(config.a_rate_prior) * w[0:4])
+        res.append(sq(config.a_disturbance) * (w[4:8] - w_tilde[4:8]))
+        states, stages = [x], []
+        for i in range(N + 1):
+            err = Y[:, i] - x[0:4]
+            err[3] = ca.atan2(ca.sin(err[3]), ca.cos(err[3]))
+            res.append(sq(config.q_measurement) * err)
+            if i < N:
+                x_next, st = F(x, U[:, i], w)
+                stages.append(st)
+                x = x_next
+                states.append(x)
+        r = ca.vertcat(*res)
+        self._residual = ca.Function(
+            "mhe_residual", [z, Y, U, x_tilde, w_tilde], [r, ca.jacobian(r, z)]
+        )
+        X = ca.horzcat(*states)
+        S = ca.horzcat(*stages)  # 8 x 3N: the RK4 stage states of every interval
+        # Bounds (29d): the largest deviation of h and grad h over the window.
+        C = ca.SX.sym("C", 3, max(n_obstacles, 1))
+        R = ca.SX.sym("R", max(n_obstacles, 1))
+        e_h, e_g = [], []
+        for n in range(max(n_obstacles, 1)):
+            c, rad = C[:, n], R[n]
+
+            def h_of(p: ca.SX, c: ca.SX = c, rad: ca.SX = rad) -> ca.SX:
+                return ca.sumsqr(p - c) - rad**2
+
+            devs, gdevs = [], []
+            for i in range(N):
+                h_i = h_of(X[0:3, i])
+                for j in range(3):
+                    p_s = S[0:3, 3 * i + j]
+                    devs.append(ca.fabs(h_of(p_s) - h_i))
+                    gdevs.append(2.0 * ca.norm_2(p_s - X[0:3, i]))
+            for i in range(N + 1):
+                devs.append(ca.fabs(h_of(Y[0:3, i]) - h_of(X[0:3, i])))
+            e_h.append(ca.mmax(ca.vertcat(*devs)))
+            e_g.append(ca.mmax(ca.vertcat(*gdevs)))
+        self._trajectory = ca.Function(
+            "mhe_bounds", [z, Y, U, C, R], [X, ca.vertcat(*e_h), ca.vertcat(*e_g)]
+        )
+        self._N = N
+        self.reset(np.zeros(4))
+
+    def reset(self, y0: np.ndarray, x0: np.ndarray | None = None) -> None:
+        """Start a new run at rest at measurement y0 (or at state x0 when given).
+
+        The window is prefilled with y0 and zero inputs: the vehicle is taken to have been
+        at rest there, which the env's start satisfies.
+        """
+        y0 = np.asarray(y0, dtype=float).reshape(4)
+        self._Y = np.tile(y0[:, None], (1, self._N + 1))
+        self._U = np.zeros((N_INPUTS, self._N))
+        x_start = np.concatenate([y0, np.zeros(4)]) if x0 is None else np.asarray(x0, float)
+        self._z = np.concatenate([x_start, np.zeros(N_STATES)])
+        self._x_tilde = x_start.copy()
+        self._w_tilde = np.zeros(N_STATES)
+        self._X = np.tile(x_start[:, None], (1, self._N + 1))
+        self.last: MHEEstimate | None = None
+        self._e_hist: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def update(
+        self, y: np.ndarray, u_applied: np.ndarray, centers: np.ndarray, radii: np.ndarray
+    ) -> MHEEstimate:
+        """Shift the window by the newest measurement y_k and the input applied since y_{k-1}."""
+        t0 = time.perf_counter()
+        y = np.asarray(y, dtype=float).reshape(4)
+        # Keep psi continuous along the window so residuals stay small across +-pi.
+        y = y.copy()
+        y[3] = self._Y[3, -1] + ssa(y[3] - self._Y[3, -1])
+        self._Y = np.column_stack([self._Y[:, 1:], y])
+        self._U = np.column_stack([self._U[:, 1:], np.asarray(u_applied, float).reshape(4)])
+        # Arrival cost reference and warm start: the previous estimate of x_{k-N}.
+        self._x_tilde = self._X[:, 1].copy()
+        self._w_tilde = self._z[N_STATES:].copy()
+        z = np.concatenate([self._x_tilde, self._w_tilde])
+        cost, it, ok = np.inf, 0, True
+        for it in range(1, self.config.max_iterations + 1):
+            r, J = self._residual(z, self._Y, self._U, self._x_tilde, self._w_tilde)
+            r, J = np.asarray(r).ravel(), np.asarray(J)
+            step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+            z = z + step
+            cost = float(r @ r)
+            if float(step @ step) < self.config.tolerance:
+                break
+        if not np.all(np.isfinite(z)):
+            ok = False
+            z = np.concatenate([self._x_tilde, self._w_tilde])
+        self._z = z
+        C = np.asarray(centers, float).reshape(-1, 3).T
+        R = np.asarray(radii, float).reshape(-1)
+        if self.n_obstacles == 0:
+            C, R = np.zeros((3, 1)), np.ones(1)
+        X, e_h, e_g = self._trajectory(z, self._Y, self._U, C, R)
+        self._X = np.asarray(X)
+        self._e_hist.append((np.asarray(e_h).ravel(), np.asarray(e_g).ravel()))
+        if len(self._e_hist) > self.config.bound_memory:
+            self._e_hist.pop(0)
+        e_h = np.maximum(np.max([e[0] for e in self._e_hist], axis=0), self.config.e_h_floor)
+        e_g = np.maximum(np.max([e[1] for e in self._e_hist], axis=0), self.config.e_grad_floor)
+        x_hat = self._X[:, -1].copy()
+        est = MHEEstimate(
+            x_hat=x_hat,
+            w_f=z[N_STATES:].copy(),
+            e_h=np.asarray(e_h).ravel()[: self.n_obstacles],
+            e_grad=np.asarray(e_g).ravel()[: self.n_obstacles],
+            cost=cost,
+            iterations=it,
+            solve_time=time.perf_counter() - t0,
+            success=ok,
+        )
+        self.last = est
+        return est
