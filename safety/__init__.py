@@ -1,0 +1,15 @@
+"""The paper's safety layer in CasADi: CBF variants, the MHE of eq. (29), the safe MPC of
+eq. (30), and :class:`SafetyFilter`, a Gymnasium wrapper that projects actions onto the safe
+set."""
+
+from safety.cbf import CBFSpec, cbf_row, dcbf_row, kappa, rcbf_row, safety_function
+from safety.controller import ControlStep, SafetyController
+from safety.filter import SafetyFilter
+from safety.mhe import MHE, MHEConfig, MHEEstimate
+from safety.mpc import MPCConfig, MPCSolution, SafeMPC
+
+__all__ = [
+    "CBFSpec", "ControlStep", "MHE", "MHEConfig", "MHEEstimate", "MPCConfig", "MPCSolution",
+    "SafeMPC", "SafetyController", "SafetyFilter", "cbf_row", "dcbf_row", "kappa", "rcbf_row",
+    "safety_function",
+]

@@ -142,15 +142,20 @@ class SafetyController:
         y: np.ndarray,
         u_prop: np.ndarray | None = None,
         u_applied: np.ndarray | None = None,
+        x_oracle: np.ndarray | None = None,
     ) -> ControlStep:
         """One control step: update the MHE with y_k and the input applied since y_{k-1}
         (``u_applied``, by default the one this controller returned last), solve the MPC,
         and return the input to apply now (N, N, N, N m). ``u_prop`` is the proposal a
-        filter projects."""
+        filter projects. ``x_oracle``, when given, replaces the MHE's state estimate with
+        the true state (an explicit oracle, for ablations); the MHE still runs for w_f and
+        the bounds."""
         t0 = time.perf_counter()
         if u_applied is not None:
             self._u_prev = np.asarray(u_applied, float).reshape(4)
         est = self.mhe.update(y, self._u_prev, self._centers, self._radii)
+        if x_oracle is not None:
+            est.x_hat = np.asarray(x_oracle, float).reshape(8).copy()
         sol = self.mpc.solve(
             est.x_hat, self._goal, self._goal_heading, self._centers, self._radii,
             est.w_f, est.e_h, est.e_grad, u_prop,

@@ -1,0 +1,93 @@
+"""``auv-safe``: the project's command line.
+
+    auv-safe paper    the paper's comparison of CBF variants in the MPC planner (Fig. 1-4)
+    auv-safe compare  scripted, PPO and MPC agents, with and without the safety filter
+    auv-safe train    PPO with the safety filter in the loop
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+
+def _seeds(text: str) -> list[int]:
+    """``"0-9"``, ``"0,3,5"`` or ``"4"`` -> a list of seeds."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if "-" in part:
+            lo, hi = part.split("-", 1)
+            seeds.extend(range(int(lo), int(hi) + 1))
+        elif part:
+            seeds.append(int(part))
+    if not seeds:
+        raise argparse.ArgumentTypeError(f"no seeds in {text!r}")
+    return seeds
+
+
+def _add_paper(sub: argparse._SubParsersAction) -> None:
+    from agents.paper import DEFAULT_METHODS
+
+    p = sub.add_parser("paper", help="the paper's comparison of CBF variants (Fig. 1-4)")
+    p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
+                   help="comma-separated: cbf, dcbf:GAMMA, rcbf (default: %(default)s)")
+    p.add_argument("--seeds", type=_seeds, default=[0], help="e.g. 0-9 or 0,1,2 (default 0)")
+    p.add_argument("--scenario", default="paper",
+                   help="paper, diagonal, random, or a .json/.yaml file (default paper)")
+    p.add_argument("--scenario-seed", type=int, default=None, help="seed of a random layout")
+    p.add_argument("--disturbance", default="paper", help="paper, none or constant")
+    p.add_argument("--disturbance-scale", type=float, default=1.0)
+    p.add_argument("--duration", type=float, default=None, help="seconds (default: scenario's)")
+    p.add_argument("--out", default="results/paper", help="output folder")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
+    p.add_argument("--compile", action="store_true",
+                   help="compile the solvers to C (cached; faster per step, slow first build)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd_paper)
+
+
+def _cmd_paper(args: argparse.Namespace) -> int:
+    from agents.paper import run_paper
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    records = run_paper(
+        methods=methods, seeds=args.seeds, scenario=args.scenario,
+        scenario_seed=args.scenario_seed, disturbance=args.disturbance,
+        disturbance_scale=args.disturbance_scale, out=args.out, duration=args.duration,
+        workers=args.workers, compile=args.compile, progress=not args.no_progress,
+    )
+    from agents.paper import summary_table
+
+    print(summary_table(records))
+    print(f"wrote {args.out}/results.json, table.md and fig1-4 PNGs")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="auv-safe", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_paper(sub)
+    for extra in ("agents.compare", "agents.train_ppo"):
+        try:
+            module = __import__(extra, fromlist=["add_parser"])
+        except ImportError:
+            continue
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, TypeError) as exc:
+        print(f"auv-safe {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

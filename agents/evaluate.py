@@ -1,0 +1,172 @@
+"""One evaluation loop for every agent: scripted, learned, or the MPC planner.
+
+Any object with stable-baselines3's ``predict(obs, state, episode_start, deterministic)`` is a
+:class:`Policy`. :func:`rollout` runs one episode and records what the comparisons report
+and plot: the true path, the inputs, the safety layer's estimates and timings when there is
+one (an :class:`~agents.mpc_policy.MPCPolicy`, or a :class:`~safety.filter.SafetyFilter` in
+the env's wrapper stack), clearances and collisions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import gymnasium as gym
+import numpy as np
+
+from auv_gym.dynamics import rotation_J
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """Anything that maps an observation to an action, SB3-style."""
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]: ...
+
+
+@dataclass
+class EpisodeRecord:
+    """Per-step arrays of one episode (length T, or T + 1 for the states)."""
+
+    t: np.ndarray
+    states: np.ndarray
+    """True states, (T + 1, 8), from the reset."""
+    tau: np.ndarray
+    """Applied inputs, (T, 4)."""
+    clearance: np.ndarray
+    """(T + 1, n_obstacles) m."""
+    rewards: np.ndarray
+    costs: np.ndarray
+    disturbance_accel: np.ndarray
+    """True perturbation as an acceleration, M(eta)^-1 p (eq. 10c), (T, 4)."""
+    solve_time: np.ndarray
+    """Seconds per step spent in the safety layer (MHE + MPC), NaN without one."""
+    solver_ok: np.ndarray
+    intervened: np.ndarray
+    w_f: np.ndarray
+    e_h: np.ndarray
+    e_grad: np.ndarray
+    time_to_goal: float | None
+    collisions: list[int]
+    steps: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def min_clearance(self) -> float:
+        return float(self.clearance.min()) if self.clearance.size else math.inf
+
+    @property
+    def collided(self) -> bool:
+        return bool(self.collisions)
+
+    @property
+    def collision_points(self) -> np.ndarray:
+        inside = (self.clearance < 0).any(axis=1)
+        return self.states[inside, :3]
+
+    def summary(self) -> dict[str, Any]:
+        st = self.solve_time[np.isfinite(self.solve_time)]
+        return {
+            "collided": self.collided,
+            "collisions": list(self.collisions),
+            "min_clearance": self.min_clearance,
+            "min_clearance_per_obstacle": self.clearance.min(axis=0).tolist(),
+            "reached_goal": self.time_to_goal is not None,
+            "time_to_goal": self.time_to_goal,
+            "steps": self.steps,
+            "return": float(self.rewards.sum()),
+            "cost": float(self.costs.sum()),
+            "interventions": int(self.intervened.sum()),
+            "solver_failures": int((~self.solver_ok).sum()),
+            "solve_ms_median": float(np.median(st) * 1e3) if st.size else None,
+            "solve_ms_p95": float(np.percentile(st, 95) * 1e3) if st.size else None,
+        }
+
+
+def _safety_info(policy: Any, info: dict[str, Any]) -> dict[str, Any] | None:
+    """The safety layer's report for this step: a filter's ``info["filter"]`` or the MPC's."""
+    if "filter" in info:
+        return info["filter"]
+    step = getattr(policy, "last_step", None)
+    if step is not None:
+        d = step.as_info()
+        d["intervened"] = False
+        return d
+    return None
+
+
+def rollout(
+    env: gym.Env,
+    policy: Policy,
+    seed: int,
+    max_steps: int | None = None,
+    deterministic: bool = True,
+) -> EpisodeRecord:
+    """Run one episode of ``policy`` on ``env`` from ``reset(seed=seed)``."""
+    if not isinstance(policy, Policy):
+        raise TypeError(f"policy must have a predict(obs, ...) method, got {type(policy).__name__}")
+    base = env.unwrapped
+    obs, info = env.reset(seed=seed)
+    if hasattr(policy, "reset"):
+        policy.reset()
+    M_inv = 1.0 / base.plant_vehicle.inertia_diag
+    states, taus, clear, rewards, costs, d_acc = [info["state"]], [], [info["clearance"]], [], [], []
+    times, oks, interv, w_fs, e_hs, e_gs, ts = [], [], [], [], [], [], []
+    time_to_goal = None
+    n_obs = len(info["clearance"])
+    steps = 0
+    episode_start = np.ones(1, dtype=bool)
+    state = None
+    limit = max_steps if max_steps is not None else math.inf
+    while steps < limit:
+        action, state = policy.predict(
+            obs, state=state, episode_start=episode_start, deterministic=deterministic
+        )
+        episode_start = np.zeros(1, dtype=bool)
+        p = np.asarray(base.disturbance.force(base.t + 0.5 * base.dt))  # mid-step
+        obs, reward, terminated, truncated, info = env.step(action)
+        steps += 1
+        J = rotation_J(info["state"][3])
+        d_acc.append(J @ (M_inv * (J.T @ p)))
+        states.append(info["state"])
+        taus.append(info["tau"])
+        clear.append(info["clearance"])
+        rewards.append(reward)
+        costs.append(info["cost"])
+        ts.append(info["t"])
+        s = _safety_info(policy, info)
+        if s is None:
+            times.append(math.nan)
+            oks.append(True)
+            interv.append(False)
+            w_fs.append(np.full(8, math.nan))
+            e_hs.append(np.full(n_obs, math.nan))
+            e_gs.append(np.full(n_obs, math.nan))
+        else:
+            times.append(s["solve_time"])
+            oks.append(bool(s["success"]))
+            interv.append(bool(s.get("intervened", False)))
+            w_fs.append(s["w_f"])
+            e_hs.append(s["e_h"])
+            e_gs.append(s["e_grad"])
+        if info["is_success"] and time_to_goal is None:
+            time_to_goal = float(info["t"])
+        if terminated or truncated:
+            break
+    return EpisodeRecord(
+        t=np.asarray(ts), states=np.asarray(states), tau=np.asarray(taus).reshape(-1, 4),
+        clearance=np.asarray(clear).reshape(-1, n_obs), rewards=np.asarray(rewards),
+        costs=np.asarray(costs), disturbance_accel=np.asarray(d_acc).reshape(-1, 4),
+        solve_time=np.asarray(times), solver_ok=np.asarray(oks, dtype=bool),
+        intervened=np.asarray(interv, dtype=bool), w_f=np.asarray(w_fs).reshape(-1, 8),
+        e_h=np.asarray(e_hs).reshape(-1, n_obs), e_grad=np.asarray(e_gs).reshape(-1, n_obs),
+        time_to_goal=time_to_goal, collisions=sorted(set(info["collisions"])), steps=steps,
+    )

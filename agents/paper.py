@@ -1,0 +1,270 @@
+"""The paper's comparison (Section VI, Fig. 1-4): the MPC planner with each CBF variant.
+
+``auv-safe paper`` calls :func:`run_paper`. Every (method, seed) pair is one episode of the
+default 120 s scenario with the episode kept going at the goal (the paper runs each planner
+for a fixed time; holding station at B is where the nominal CBFs fail in the ``paper``
+layout). Seeds change the disturbance's yaw noise (and the layout for ``random``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DEFAULT_METHODS = ("cbf", "dcbf:0.01", "dcbf:0.05", "dcbf:0.1", "rcbf")
+METHOD_COLORS = {
+    "cbf": "magenta",
+    "dcbf:0.01": "tab:blue",
+    "dcbf:0.05": "purple",
+    "dcbf:0.1": "black",
+    "rcbf": "tab:cyan",
+}
+
+
+@dataclass(frozen=True)
+class PaperRun:
+    """One (method, seed) episode to run."""
+
+    method: str
+    seed: int
+    scenario: str
+    scenario_seed: int | None
+    disturbance: str
+    disturbance_scale: float
+    duration: float | None
+    compile: bool
+
+
+def _make_env(run: PaperRun):
+    import gymnasium as gym
+
+    import auv_gym  # noqa: F401  (registers the env)
+    from auv_gym.scenario import make_scenario
+
+    if run.scenario == "random":
+        scenario = make_scenario("random", np.random.default_rng(run.scenario_seed or 0))
+    else:
+        scenario = make_scenario(run.scenario)
+    steps = int(round((run.duration or scenario.duration) / 0.05))
+    return gym.make(
+        "AUVObstacle-v0",
+        scenario=scenario,
+        disturbance=run.disturbance,
+        disturbance_scale=run.disturbance_scale,
+        terminate_on_goal=False,
+        max_episode_steps=steps,
+    )
+
+
+def run_one(run: PaperRun) -> dict[str, Any]:
+    """Run one episode; returns the results.json record plus the arrays the figures need."""
+    from agents.evaluate import rollout
+    from agents.mpc_policy import MPCPolicy
+    from safety.mpc import MPCConfig
+
+    env = _make_env(run)
+    config = MPCConfig(compile=True) if run.compile else MPCConfig()
+    policy = MPCPolicy(env, run.method, mpc_config=config)
+    rec = rollout(env, policy, seed=run.seed)
+    record = {"method": run.method, "seed": run.seed, "scenario": env.unwrapped.scenario.name,
+              "disturbance_scale": run.disturbance_scale, **rec.summary()}
+    arrays = {
+        "t": rec.t, "states": rec.states, "tau": rec.tau, "w_f": rec.w_f, "e_h": rec.e_h,
+        "e_grad": rec.e_grad, "d_true": rec.disturbance_accel, "clearance": rec.clearance,
+    }
+    env.close()
+    return {"record": record, "arrays": arrays, "scenario": env.unwrapped.scenario}
+
+
+def run_paper(
+    methods: Sequence[str] = DEFAULT_METHODS,
+    seeds: Sequence[int] = (0,),
+    scenario: str = "paper",
+    scenario_seed: int | None = None,
+    disturbance: str = "paper",
+    disturbance_scale: float = 1.0,
+    out: str | Path = "results/paper",
+    duration: float | None = None,
+    workers: int | None = None,
+    compile: bool = False,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Run every method on every seed; write results.json, table.md and Fig. 1-4 to ``out``."""
+    from safety.cbf import CBFSpec
+
+    for m in methods:
+        CBFSpec.parse(m)  # fail early on a bad method name
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = [
+        PaperRun(m, int(s), scenario, scenario_seed, disturbance, disturbance_scale, duration,
+                 compile)
+        for s in seeds
+        for m in methods
+    ]
+    workers = workers or min(len(runs), os.cpu_count() or 1)
+    results: list[dict[str, Any]] = []
+    bar = _progress(len(runs), progress)
+    if workers <= 1:
+        for run in runs:
+            results.append(run_one(run))
+            bar.update(1)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for res in pool.map(run_one, runs):
+                results.append(res)
+                bar.update(1)
+    bar.close()
+    records = [r["record"] for r in results]
+    (out / "results.json").write_text(json.dumps({"runs": records}, indent=2, default=_json))
+    (out / "table.md").write_text(summary_table(records))
+    scen = results[0]["scenario"]
+    first_seed = {m: next(r for r in results if r["record"]["method"] == m) for m in methods}
+    plot_fig1(out / "fig1_paths.png", scen, first_seed)
+    robust = first_seed.get("rcbf") or next(iter(first_seed.values()))
+    plot_fig2(out / "fig2_bounds.png", robust)
+    plot_fig3(out / "fig3_perturbation.png", robust)
+    plot_fig4(out / "fig4_inputs.png", robust)
+    return records
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc="episodes", disable=not enabled, unit="run")
+
+
+def _json(o: Any) -> Any:
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o))
+
+
+def summary_table(records: Sequence[dict[str, Any]]) -> str:
+    """A Markdown table per method across seeds."""
+    lines = [
+        "| method | runs | collided | min clearance (m), worst / median | reached B | "
+        "time to B (s), median | solver failures | solve ms, median / p95 |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for m in dict.fromkeys(r["method"] for r in records):
+        rs = [r for r in records if r["method"] == m]
+        n = len(rs)
+        clr = [r["min_clearance"] for r in rs]
+        ttg = [r["time_to_goal"] for r in rs if r["time_to_goal"] is not None]
+        med = [r["solve_ms_median"] for r in rs if r["solve_ms_median"] is not None]
+        p95 = [r["solve_ms_p95"] for r in rs if r["solve_ms_p95"] is not None]
+        cells = [
+            m,
+            str(n),
+            f"{sum(r['collided'] for r in rs)}/{n}",
+            f"{min(clr):+.3f} / {np.median(clr):+.3f}",
+            f"{sum(r['reached_goal'] for r in rs)}/{n}",
+            f"{np.median(ttg):.1f}" if ttg else "-",
+            str(sum(r["solver_failures"] for r in rs)),
+            f"{np.median(med):.1f} / {np.median(p95):.1f}" if med else "-",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures
+# ---------------------------------------------------------------------------------------------
+
+
+def _figure(*args, **kwargs):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt.figure(*args, **kwargs)
+
+
+def plot_fig1(path: Path, scenario, results: dict[str, dict[str, Any]]) -> None:
+    """Fig. 1: the paths of all methods among the spheres, red crosses at collisions."""
+    from auv_gym.render import plot_scene
+
+    fig = _figure(figsize=(13, 5.5))
+    ax3d = fig.add_subplot(1, 2, 1, projection="3d")
+    ax_top = fig.add_subplot(1, 2, 2)
+    paths, cols, hits = {}, [], {}
+    for m, res in results.items():
+        X = res["arrays"]["states"]
+        paths[m] = X[:, :3]
+        cols.append(METHOD_COLORS.get(m, None))
+        inside = (res["arrays"]["clearance"] < 0).any(axis=1)
+        hits[m] = X[inside, :3]
+    plot_scene(ax3d, ax_top, scenario, paths, colors=cols, collisions=hits)
+    seed = next(iter(results.values()))["record"]["seed"]
+    fig.suptitle(f"Fig. 1: paths of the MPC with each CBF variant (seed {seed}); "
+                 "red crosses mark positions inside an obstacle")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def plot_fig2(path: Path, res: dict[str, Any]) -> None:
+    """Fig. 2: the MHE's bounds e_h and e_grad_h per obstacle over time."""
+    a = res["arrays"]
+    fig = _figure(figsize=(10, 5))
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    for n in range(a["e_h"].shape[1]):
+        ax1.plot(a["t"], a["e_h"][:, n], label=f"O{n + 1}")
+        ax2.plot(a["t"], a["e_grad"][:, n], label=f"O{n + 1}")
+    ax1.set_ylabel("e_h (m²)")
+    ax2.set_ylabel("e_∇h (m)")
+    ax2.set_xlabel("t (s)")
+    ax1.legend(ncol=4, fontsize=8)
+    ax1.set_title(f"Fig. 2: MHE-estimated bounds, {res['record']['method']}, seed "
+                  f"{res['record']['seed']}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def plot_fig3(path: Path, res: dict[str, Any]) -> None:
+    """Fig. 3: the MHE's w_f (acceleration part) against the true perturbation M^-1 p."""
+    a = res["arrays"]
+    labels = ["ẍ (m/s²)", "ÿ (m/s²)", "z̈ (m/s²)", "ψ̈ (rad/s²)"]
+    fig = _figure(figsize=(10, 7))
+    axes = fig.subplots(4, 1, sharex=True)
+    for i, ax in enumerate(axes):
+        ax.plot(a["t"], a["d_true"][:, i], color="0.5", lw=1.0, label="true M(η)⁻¹p")
+        ax.plot(a["t"], a["w_f"][:, 4 + i], color="tab:cyan", lw=1.0, label="MHE w_f")
+        ax.set_ylabel(labels[i])
+    axes[0].legend(ncol=2, fontsize=8)
+    axes[-1].set_xlabel("t (s)")
+    axes[0].set_title(f"Fig. 3: estimated perturbation, {res['record']['method']}, seed "
+                      f"{res['record']['seed']}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def plot_fig4(path: Path, res: dict[str, Any]) -> None:
+    """Fig. 4: the inputs with their bounds (eq. 32)."""
+    from auv_gym.params import InputBounds
+
+    a = res["arrays"]
+    bounds = InputBounds().tau_max
+    labels = ["τ₁ (N)", "τ₂ (N)", "τ₃ (N)", "τ₄ (N m)"]
+    fig = _figure(figsize=(10, 7))
+    axes = fig.subplots(4, 1, sharex=True)
+    for i, ax in enumerate(axes):
+        ax.plot(a["t"], a["tau"][:, i], color="tab:cyan", lw=1.0)
+        for sgn in (-1, 1):
+            ax.axhline(sgn * bounds[i], color="r", ls="--", lw=0.8)
+        ax.set_ylabel(labels[i])
+    axes[-1].set_xlabel("t (s)")
+    axes[0].set_title(f"Fig. 4: inputs and their bounds, {res['record']['method']}, seed "
+                      f"{res['record']['seed']}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)

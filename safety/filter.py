@@ -1,0 +1,157 @@
+"""The safety filter: a Gymnasium wrapper that projects any proposed action onto the safe set.
+
+Each step, the wrapper updates the MHE (eq. 29) with the latest measurement y = eta and the
+input it applied, then solves the safe MPC of eq. (30) with the projection cost
+``||(tau_0 - tau_prop) / tau_max||^2`` (plus a small regularisation on the rest of the
+horizon) under the same model, input bounds, soft speed bounds and CBF rows as the planner.
+It applies tau_0. A proposal that is already safe passes unchanged, up to solver tolerance.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import RecordConstructorArgs
+
+from auv_gym.env import AUVObstacleEnv
+from safety.cbf import CBFSpec
+from safety.controller import SafetyController
+from safety.mhe import MHEConfig
+from safety.mpc import MPCConfig
+
+INTERVENTION_TOLERANCE = 1e-3
+"""An applied action differing from the proposal by more than this (max-norm, in the
+normalised action units) counts as an intervention."""
+
+
+class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
+    """Project a policy's actions onto the safe set of an ``AUVObstacle-v0`` env.
+
+    ## Description
+
+    The MHE-based robust CBF safety layer of the paper (or any of its CBF variants) as a
+    wrapper. It sees the measurement ``info["measurement"]`` and the inputs it applied,
+    never the true state, unless ``oracle=True``. The action space is unchanged.
+
+    ## Arguments
+
+    * ``env``: an ``AUVObstacle-v0`` env, possibly wrapped (``gym.make`` wrappers are fine).
+    * ``method``: ``"rcbf"`` (default, the paper's method), ``"cbf"``, ``"dcbf:GAMMA"``.
+    * ``mpc_config``, ``mhe_config``: solver and estimator settings.
+    * ``oracle``: use the true state instead of the MHE's state estimate.
+
+    ## Info
+
+    ``info["filter"]`` on every step: ``proposed`` and ``applied`` (normalised actions),
+    ``intervened`` (bool), ``status``, ``success``, ``fallback`` (``None``,
+    ``"shifted_plan"`` or ``"brake"`` after a solver failure), ``solve_time`` (s, MHE +
+    projection), ``failures`` and ``interventions`` (counts this episode), ``cbf_slack``,
+    and the estimates ``x_hat``, ``w_f``, ``e_h``, ``e_grad``.
+
+    ## Example
+
+    ```python
+    import gymnasium as gym
+    import auv_gym
+    from safety import SafetyFilter
+
+    env = SafetyFilter(gym.make("AUVObstacle-v0"), method="rcbf")
+    obs, info = env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    info["filter"]["intervened"]
+    ```
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        method: str | CBFSpec = "rcbf",
+        mpc_config: MPCConfig | None = None,
+        mhe_config: MHEConfig | None = None,
+        oracle: bool = False,
+    ) -> None:
+        RecordConstructorArgs.__init__(
+            self, method=method, mpc_config=mpc_config, mhe_config=mhe_config, oracle=oracle
+        )
+        gym.Wrapper.__init__(self, env)
+        base = getattr(env, "unwrapped", None)
+        if not isinstance(base, AUVObstacleEnv):
+            raise TypeError(
+                "SafetyFilter needs an AUVObstacle-v0 env (it reads the vehicle model, the "
+                f"obstacle map and the measurements), got {type(base).__name__}"
+            )
+        self.cbf = CBFSpec.parse(method)
+        self.mpc_config = mpc_config or MPCConfig()
+        self.mhe_config = mhe_config or MHEConfig()
+        self.oracle = bool(oracle)
+        self._controllers: dict[int, SafetyController] = {}
+        self.controller: SafetyController | None = None
+        self._tau_max = base.bounds.tau_max_array
+        self._y = np.zeros(4)
+        self._applied = np.zeros(4)
+        self.failures = 0
+        self.interventions = 0
+        self.total_failures = 0
+        """Solver failures over the wrapper's lifetime (all episodes)."""
+
+    @property
+    def auv(self) -> AUVObstacleEnv:
+        return self.env.unwrapped  # type: ignore[return-value]
+
+    def _controller_for(self, n_obstacles: int) -> SafetyController:
+        # built inside the process that steps the env, e.g. each SubprocVecEnv worker
+        if n_obstacles not in self._controllers:
+            base = self.auv
+            self._controllers[n_obstacles] = SafetyController(
+                base.vehicle, base.dt, n_obstacles, self.cbf, "filter", base.bounds,
+                self.mpc_config, self.mhe_config, base.scenario.heading_weight,
+            )
+        return self._controllers[n_obstacles]
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        base = self.auv
+        centers, radii = base.safety_map()
+        self.controller = self._controller_for(len(radii))
+        self.controller.reset(
+            info["measurement"], base.scenario.goal, base.scenario.goal_heading, centers, radii
+        )
+        self._y = np.asarray(info["measurement"], float)
+        self._applied = np.zeros(4)
+        self.failures = 0
+        self.interventions = 0
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        if self.controller is None:
+            raise RuntimeError("SafetyFilter.step() called before reset()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (4,):
+            raise ValueError(f"action must have shape (4,), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        a_prop = np.clip(a, -1.0, 1.0)
+        x_oracle = self.auv.state if self.oracle else None
+        step = self.controller.step(
+            self._y, u_prop=a_prop * self._tau_max, u_applied=self._applied, x_oracle=x_oracle
+        )
+        a_safe = np.clip(step.tau / self._tau_max, -1.0, 1.0)
+        intervened = bool(np.max(np.abs(a_safe - a_prop)) > INTERVENTION_TOLERANCE)
+        self.interventions += intervened
+        if not step.success:
+            self.failures += 1
+            self.total_failures += 1
+        obs, reward, terminated, truncated, info = self.env.step(a_safe.astype(np.float32))
+        self._y = np.asarray(info["measurement"], float)
+        self._applied = np.asarray(info["tau"], float)
+        report = step.as_info()
+        report.update(
+            proposed=a_prop, applied=a_safe, intervened=intervened, failures=self.failures,
+            interventions=self.interventions, method=self.cbf.label,
+        )
+        info["filter"] = report
+        return obs, reward, terminated, truncated, info
