@@ -1,0 +1,125 @@
+"""The SafetyFilter wrapper."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+import auv_gym  # noqa: F401
+from safety import SafetyFilter
+from safety.mpc import MPCConfig
+
+OPEN_WATER = {
+    "start": [0.0, 0.0, 0.0, 0.0], "goal": [6.0, 0.0, 0.0],
+    "obstacles": [{"center": [0.0, 6.0, 0.0], "radius": 0.5}],
+}
+WALL = {
+    "start": [0.0, 0.0, 0.0, 0.0], "goal": [6.0, 0.0, 0.0],
+    "obstacles": [{"center": [2.0, 0.0, 0.0], "radius": 0.8}],
+}
+
+
+def test_safe_proposal_passes_unchanged():
+    env = SafetyFilter(gym.make("AUVObstacle-v0", scenario=OPEN_WATER, disturbance="none"))
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        # small actions keep the speed far below the 0.2 m/s bound
+        a = (rng.uniform(-1, 1, size=4) * np.array([0.05, 0.05, 0.05, 0.2])).astype(np.float32)
+        _, _, _, _, info = env.step(a)
+        f = info["filter"]
+        assert f["success"]
+        np.testing.assert_allclose(f["applied"], a, atol=1e-4)
+        assert not f["intervened"]
+
+
+def test_unsafe_proposal_is_changed_and_collision_avoided():
+    full_ahead = np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32)
+    raw = gym.make("AUVObstacle-v0", scenario=WALL, disturbance="none", terminate_on_goal=False)
+    raw.reset(seed=0)
+    raw_min = min(raw.step(full_ahead)[4]["min_clearance"] for _ in range(400))
+    assert raw_min < 0.0, "without the filter, full ahead drives into the sphere"
+    env = SafetyFilter(
+        gym.make("AUVObstacle-v0", scenario=WALL, disturbance="none", terminate_on_goal=False)
+    )
+    env.reset(seed=0)
+    infos = [env.step(full_ahead)[4] for _ in range(400)]
+    assert min(i["min_clearance"] for i in infos) > 0.0
+    assert sum(i["filter"]["intervened"] for i in infos) > 10
+    assert infos[-1]["filter"]["failures"] == 0
+    keys = {"proposed", "applied", "intervened", "status", "solve_time", "x_hat", "w_f", "e_h",
+            "e_grad", "failures", "fallback"}
+    assert keys <= set(infos[-1]["filter"])
+
+
+def test_bad_actions_raise_clear_errors():
+    env = SafetyFilter(gym.make("AUVObstacle-v0", scenario=OPEN_WATER))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(3))
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan, 0, 0, 0]))
+
+
+def test_filter_refuses_an_env_it_cannot_read():
+    with pytest.raises(TypeError, match="AUVObstacle-v0"):
+        SafetyFilter(gym.make("CartPole-v1"))
+
+
+def test_step_before_reset_raises():
+    env = SafetyFilter(gym.make("AUVObstacle-v0", scenario=OPEN_WATER))
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.step(np.zeros(4))
+
+
+def test_solver_failure_inside_the_filter_falls_back_and_counts():
+    env = SafetyFilter(
+        gym.make("AUVObstacle-v0", scenario=WALL), mpc_config=MPCConfig(max_iterations=1)
+    )
+    env.reset(seed=0)
+    for _ in range(5):
+        _, _, _, _, info = env.step(np.ones(4, dtype=np.float32))
+        assert not info["filter"]["success"]
+        assert info["filter"]["fallback"] in ("shifted_plan", "brake")
+    assert info["filter"]["failures"] == 5 and env.total_failures == 5
+
+
+def _thunk(seed: int):
+    def make():
+        return SafetyFilter(gym.make("AUVObstacle-v0", scenario=WALL, disturbance="none"))
+
+    return make
+
+
+@pytest.mark.parametrize("vec_cls", [DummyVecEnv, SubprocVecEnv])
+def test_filter_in_sb3_vector_envs(vec_cls):
+    kwargs = {"start_method": "fork"} if vec_cls is SubprocVecEnv else {}
+    venv = vec_cls([_thunk(0), _thunk(1)], **kwargs)
+    venv.seed(0)
+    venv.reset()
+    for _ in range(5):
+        _, _, _, infos = venv.step(np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)).astype(np.float32))
+        assert all("filter" in i for i in infos)
+    venv.close()
+
+
+def test_filter_with_gym_make_vec():
+    venv = gym.make_vec(
+        "AUVObstacle-v0", num_envs=2, vectorization_mode="sync",
+        wrappers=[SafetyFilter], scenario=WALL, disturbance="none",
+    )
+    venv.reset(seed=0)
+    _, _, _, _, infos = venv.step(np.zeros((2, 4), dtype=np.float32))
+    assert "filter" in infos
+    venv.close()
+
+
+def test_filter_is_deterministic_given_a_seed():
+    def run():
+        env = SafetyFilter(gym.make("AUVObstacle-v0", scenario=WALL))
+        env.reset(seed=3)
+        return np.array([env.step(np.array([1, 0.2, 0, 0], np.float32))[0] for _ in range(30)])
+
+    np.testing.assert_array_equal(run(), run())
