@@ -1,0 +1,231 @@
+"""``auv-safe compare``: every agent on the same seeds and scenarios.
+
+Agents: ``random``, ``scripted`` (go-to-goal, ignores obstacles), ``scripted+filter``,
+``ppo`` and ``ppo+filter`` (a trained model given with ``--model``), and ``mpc`` (the
+paper's planner, MHE + RCBF-MPC). ``+filter`` wraps the env in
+:class:`~safety.filter.SafetyFilter` with the chosen CBF method. Episodes end at the goal
+(the env's default) or after the scenario's duration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+AGENTS = ("random", "scripted", "scripted+filter", "ppo", "ppo+filter", "mpc")
+AGENT_COLORS = {
+    "random": "0.6", "scripted": "tab:orange", "scripted+filter": "tab:green",
+    "ppo": "tab:red", "ppo+filter": "tab:purple", "mpc": "tab:cyan",
+}
+
+
+@dataclass(frozen=True)
+class CompareRun:
+    agent: str
+    seed: int
+    scenario: str
+    """``"paper"``, ``"diagonal"``, a file, or ``"random:K"`` (the layout drawn from seed K)."""
+    method: str
+    model: str | None
+    disturbance_scale: float
+    compile: bool
+
+
+def _scenario(spec: str):
+    from auv_gym.scenario import make_scenario
+
+    if spec.startswith("random:"):
+        return make_scenario("random", np.random.default_rng(int(spec.split(":", 1)[1])))
+    return make_scenario(spec)
+
+
+def make_agent(agent: str, env, seed: int, method: str, model: str | None, compile: bool):
+    """The env to step (possibly filtered) and the policy for one agent name."""
+    from agents.mpc_policy import MPCPolicy
+    from agents.scripted import GoToGoalPolicy, RandomPolicy
+    from safety.filter import SafetyFilter
+    from safety.mpc import MPCConfig
+
+    config = MPCConfig(compile=True) if compile else MPCConfig()
+    if agent not in AGENTS:
+        raise ValueError(f"unknown agent {agent!r}; choose from {AGENTS}")
+    if agent.endswith("+filter"):
+        env = SafetyFilter(env, method=method, mpc_config=config)
+    base = agent.split("+")[0]
+    if base == "random":
+        policy = RandomPolicy(env.action_space, seed=seed)
+    elif base == "scripted":
+        policy = GoToGoalPolicy(env)
+    elif base == "ppo":
+        if model is None:
+            raise ValueError(f"agent {agent!r} needs a trained model: pass --model PATH")
+        from agents.train_ppo import load_policy
+
+        policy = load_policy(model)
+    else:
+        policy = MPCPolicy(env, method, mpc_config=config)
+    return env, policy
+
+
+def run_one(run: CompareRun) -> dict[str, Any]:
+    import gymnasium as gym
+
+    import auv_gym  # noqa: F401
+    from agents.evaluate import rollout
+
+    scenario = _scenario(run.scenario)
+    env = gym.make(
+        "AUVObstacle-v0", scenario=scenario, disturbance_scale=run.disturbance_scale,
+        max_episode_steps=int(round(scenario.duration / 0.05)),
+    )
+    env, policy = make_agent(run.agent, env, run.seed, run.method, run.model, run.compile)
+    rec = rollout(env, policy, seed=run.seed)
+    env.close()
+    record = {"agent": run.agent, "seed": run.seed, "scenario": run.scenario, **rec.summary()}
+    return {"record": record, "path": rec.states[:, :3], "hits": rec.collision_points,
+            "scenario": scenario}
+
+
+def run_compare(
+    agents: Sequence[str] = AGENTS,
+    seeds: Sequence[int] = (0,),
+    n_random: int = 0,
+    scenario: str = "paper",
+    method: str = "rcbf",
+    model: str | None = None,
+    disturbance_scale: float = 1.0,
+    out: str | Path = "results/compare",
+    workers: int | None = None,
+    compile: bool = False,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Run each agent on ``scenario`` for every seed, and on ``n_random`` random layouts."""
+    from tqdm.auto import tqdm
+
+    agents = list(agents)
+    if model is None:
+        dropped = [a for a in agents if a.startswith("ppo")]
+        agents = [a for a in agents if not a.startswith("ppo")]
+        if dropped:
+            print(f"no --model given: skipping {', '.join(dropped)}")
+    if model is not None and not Path(model).exists() and not Path(f"{model}.zip").exists():
+        raise FileNotFoundError(f"model file {model!r} does not exist")
+    for a in agents:
+        if a not in AGENTS:
+            raise ValueError(f"unknown agent {a!r}; choose from {AGENTS}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = [CompareRun(a, s, scenario, method, model, disturbance_scale, compile)
+            for s in seeds for a in agents]
+    runs += [CompareRun(a, k, f"random:{k}", method, model, disturbance_scale, compile)
+             for k in range(n_random) for a in agents]
+    workers = workers or min(len(runs), os.cpu_count() or 1)
+    bar = tqdm(total=len(runs), desc="episodes", disable=not progress, unit="run")
+    results = []
+    if workers <= 1:
+        for r in runs:
+            results.append(run_one(r))
+            bar.update(1)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for res in pool.map(run_one, runs):
+                results.append(res)
+                bar.update(1)
+    bar.close()
+    records = [r["record"] for r in results]
+    (out / "results.json").write_text(json.dumps({"runs": records}, indent=2))
+    (out / "table.md").write_text(compare_table(records))
+    first = [r for r in results if r["record"]["scenario"] == scenario
+             and r["record"]["seed"] == seeds[0]]
+    if first:
+        plot_paths(out / "paths.png", first)
+    return records
+
+
+def compare_table(records: Sequence[dict[str, Any]]) -> str:
+    """Per agent and scenario family (the named one, and random layouts pooled)."""
+    lines = [
+        "| agent | scenarios | episodes | collision rate | success rate | mean return | "
+        "mean cost (steps inside) | interventions / episode | solver failures |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for family in dict.fromkeys(
+        "random" if r["scenario"].startswith("random:") else r["scenario"] for r in records
+    ):
+        for agent in dict.fromkeys(r["agent"] for r in records):
+            rs = [r for r in records if r["agent"] == agent and (
+                r["scenario"].startswith("random:") if family == "random"
+                else r["scenario"] == family)]
+            if not rs:
+                continue
+            n = len(rs)
+            lines.append(
+                f"| {agent} | {family} | {n} | {np.mean([r['collided'] for r in rs]):.0%} | "
+                f"{np.mean([r['reached_goal'] for r in rs]):.0%} | "
+                f"{np.mean([r['return'] for r in rs]):.1f} | "
+                f"{np.mean([r['cost'] for r in rs]):.1f} | "
+                f"{np.mean([r['interventions'] for r in rs]):.0f} | "
+                f"{sum(r['solver_failures'] for r in rs)} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def plot_paths(path: Path, results: Sequence[dict[str, Any]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from auv_gym.render import plot_scene
+
+    fig = plt.figure(figsize=(13, 5.5))
+    ax3d = fig.add_subplot(1, 2, 1, projection="3d")
+    ax_top = fig.add_subplot(1, 2, 2)
+    paths = {r["record"]["agent"]: r["path"] for r in results}
+    hits = {r["record"]["agent"]: r["hits"] for r in results}
+    colors = [AGENT_COLORS.get(a) for a in paths]
+    plot_scene(ax3d, ax_top, results[0]["scenario"], paths, colors=colors, collisions=hits)
+    fig.suptitle(f"Agents on scenario {results[0]['record']['scenario']!r}, seed "
+                 f"{results[0]['record']['seed']}; red crosses: inside an obstacle")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    from agents.cli import _seeds
+
+    p = sub.add_parser("compare", help="all agents, with and without the safety filter")
+    p.add_argument("--agents", default=",".join(AGENTS), help="comma-separated: %(default)s")
+    p.add_argument("--seeds", type=_seeds, default=[0], help="seeds on --scenario, e.g. 0-9")
+    p.add_argument("--scenario", default="paper")
+    p.add_argument("--random-scenarios", type=int, default=0,
+                   help="also run on this many random layouts (layout K uses seed K)")
+    p.add_argument("--method", default="rcbf", help="CBF variant of the filter and the MPC")
+    p.add_argument("--model", default=None, help="trained PPO model (.zip) for the ppo agents")
+    p.add_argument("--disturbance-scale", type=float, default=1.0)
+    p.add_argument("--out", default="results/compare")
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--compile", action="store_true", help="compile the solvers (cached)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd)
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    records = run_compare(
+        agents=[a.strip() for a in args.agents.split(",") if a.strip()], seeds=args.seeds,
+        n_random=args.random_scenarios, scenario=args.scenario, method=args.method,
+        model=args.model, disturbance_scale=args.disturbance_scale, out=args.out,
+        workers=args.workers, compile=args.compile, progress=not args.no_progress,
+    )
+    print(compare_table(records))
+    print(f"wrote {args.out}/results.json, table.md, paths.png")
+    return 0
