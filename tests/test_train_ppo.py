@@ -1,0 +1,190 @@
+"""PPO training: tiny runs with and without the filter, save/load, safety metrics, CLI."""
+
+from __future__ import annotations
+
+import csv
+import json
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+from stable_baselines3.common.logger import configure
+
+from agents.cli import build_parser
+from agents.train_ppo import (
+    SafetyMetricsCallback,
+    TrainedPolicy,
+    TrainSettings,
+    load_hyperparams,
+    load_policy,
+    settings_from_args,
+    train,
+)
+
+TINY = {
+    "name": "tiny",
+    "start": [0.0, 0.0, 0.0, 0.0],
+    "goal": [2.0, 0.0, 0.0],
+    "obstacles": [{"center": [1.0, 0.05, 0.0], "radius": 0.3}],
+    "duration": 10.0,
+}
+TINY_PPO = {"n_steps": 64, "batch_size": 64, "n_epochs": 2}
+
+
+def _settings(tmp: Path, use_filter: bool) -> TrainSettings:
+    return TrainSettings(
+        seed=0,
+        total_timesteps=256,
+        n_envs=2,
+        use_filter=use_filter,
+        scenario=TINY,
+        max_episode_steps=40,
+        out=str(tmp),
+        checkpoint_freq=128,
+        progress_bar=False,
+        hyperparam_overrides=TINY_PPO,
+    )
+
+
+def _progress(run_dir: Path) -> list[dict[str, str]]:
+    with (run_dir / "progress.csv").open() as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def no_filter_run(tmp_path_factory) -> Path:
+    return train(_settings(tmp_path_factory.mktemp("ppo"), use_filter=False))
+
+
+def test_training_without_filter_writes_model_settings_and_logs(no_filter_run):
+    run_dir = no_filter_run.parent
+    assert no_filter_run.name == "model.zip" and no_filter_run.is_file()
+    assert run_dir.name == "ppo_no-filter_tiny_s0_256"
+    saved = json.loads((run_dir / "settings.json").read_text())
+    assert saved["use_filter"] is False and saved["seed"] == 0 and saved["env_steps"] == 256
+    assert saved["scenario"] == TINY
+    assert (run_dir / "vecnormalize.pkl").is_file()
+    assert list((run_dir / "checkpoints").glob("ppo_*_steps.zip"))
+    assert list(run_dir.glob("events.out.tfevents.*"))
+    rows = _progress(run_dir)
+    assert rows and "safety/cost_rate" in rows[-1] and "safety/episode_success_rate" in rows[-1]
+    # 40-step episodes: both rollouts of 2 x 64 steps end episodes
+    assert all(float(r["safety/episodes"]) >= 2 for r in rows)
+    assert all(float(r["safety/intervention_rate"]) == 0.0 for r in rows)  # no filter
+
+
+def test_load_policy_round_trips(no_filter_run):
+    model = load_policy(no_filter_run)
+    again = load_policy(no_filter_run.parent)  # the run folder works too
+    obs = np.random.default_rng(0).normal(size=(5, 21)).astype(np.float32)
+    a1, _ = model.predict(obs, deterministic=True)
+    a2, _ = again.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(a1, a2)
+    assert a1.shape == (5, 4)
+    agent = TrainedPolicy(no_filter_run)
+    assert agent.settings.scenario == TINY and agent.obs_rms is not None
+    b1, _ = agent.predict(obs[0])
+    b2, _ = agent.predict(obs[0])
+    np.testing.assert_array_equal(b1, b2)
+
+
+def test_load_policy_names_a_missing_path(tmp_path):
+    missing = tmp_path / "nowhere" / "model.zip"
+    with pytest.raises(FileNotFoundError, match="nowhere"):
+        load_policy(missing)
+
+
+def test_training_with_the_filter_records_interventions(tmp_path):
+    path = train(_settings(tmp_path, use_filter=True))
+    assert path.is_file() and path.parent.name == "ppo_rcbf-filter_tiny_s0_256"
+    saved = json.loads((path.parent / "settings.json").read_text())
+    assert saved["use_filter"] is True and saved["filter_method"] == "rcbf"
+    rows = _progress(path.parent)
+    assert "safety/solver_failure_rate" in rows[-1]
+    rates = [float(r["safety/intervention_rate"]) for r in rows]
+    assert all(0.0 <= r <= 1.0 for r in rates) and max(rates) > 0.0
+
+
+def test_safety_callback_computes_the_rates():
+    cb = SafetyMetricsCallback()
+    logger = configure(None, [])
+    cb.model = types.SimpleNamespace(logger=logger)
+    step = {"cost": 0.0, "filter": {"intervened": True, "success": True}, "collisions": []}
+    hit = {"cost": 1.0, "filter": {"intervened": False, "success": False}, "collisions": [0]}
+    goal = {
+        "cost": 0.0,
+        "filter": {"intervened": False, "success": True},
+        "collisions": [],
+        "is_success": True,
+    }
+    for infos, dones in (([step, hit], [False, True]), ([goal, step], [True, False])):
+        cb.locals = {"infos": infos, "dones": np.array(dones)}
+        cb._on_step()
+    cb._on_rollout_end()
+    got = logger.name_to_value
+    assert got["safety/cost_rate"] == pytest.approx(0.25)
+    assert got["safety/intervention_rate"] == pytest.approx(0.5)
+    assert got["safety/solver_failure_rate"] == pytest.approx(0.25)
+    assert got["safety/episode_success_rate"] == pytest.approx(0.5)
+    assert got["safety/episode_collision_rate"] == pytest.approx(0.5)
+    assert cb.history[-1]["safety/episodes"] == 2.0
+
+
+def test_hyperparams_file_is_rl_zoo_format():
+    hp = load_hyperparams(TrainSettings())
+    for key in (
+        "n_envs",
+        "n_timesteps",
+        "policy",
+        "n_steps",
+        "batch_size",
+        "gamma",
+        "learning_rate",
+        "ent_coef",
+        "clip_range",
+        "n_epochs",
+        "gae_lambda",
+    ):
+        assert key in hp
+    assert isinstance(hp["policy_kwargs"], dict) and "net_arch" in hp["policy_kwargs"]
+
+
+def test_run_name_says_what_ran():
+    assert TrainSettings().run_name(1000) == "ppo_rcbf-filter_paper_s0_1000"
+    s = TrainSettings(use_filter=False, seed=3, residual=True)
+    assert s.run_name(5) == "ppo_residual_no-filter_paper_s3_5"
+    assert s.resolved_terminate_on_collision() is True
+    assert TrainSettings().resolved_terminate_on_collision() is False
+
+
+def test_cli_train_options_map_to_settings():
+    args = build_parser().parse_args(
+        [
+            "train",
+            "--timesteps",
+            "1000",
+            "--seed",
+            "4",
+            "--n-envs",
+            "3",
+            "--no-filter",
+            "--method",
+            "cbf",
+            "--out",
+            "x",
+            "--vec-env",
+            "subproc",
+        ]
+    )
+    s = settings_from_args(args)
+    assert (
+        s.total_timesteps,
+        s.seed,
+        s.n_envs,
+        s.use_filter,
+        s.filter_method,
+        s.out,
+        s.vec_env,
+    ) == (1000, 4, 3, False, "cbf", "x", "subproc")
+    assert args.func.__name__ == "_cmd_train"
