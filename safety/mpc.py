@@ -28,7 +28,17 @@ control step with new parameter values and a warm start:
   the closest input to the proposal that keeps a safe continuation.
 
 The solver is ipopt with an exact Hessian (the default) or fatrop; see
-``benchmarks/bench_safety.py`` for the measurements behind that choice.
+``benchmarks/bench_safety.py`` for the measurements behind that choice. With
+``MPCConfig(compile=True)`` the NLP's functions are generated as C, compiled once per
+distinct problem (gcc -O1, about 25 s for N = 8 and 4 obstacles) into a cache and loaded on
+later builds (:mod:`safety.codegen`). Measured on closed-loop rollouts of the default
+scenario (300 steps, rcbf and dcbf:0.1, no failures in any configuration): compiled ipopt
+about 4.5 ms median per solve against 8 ms uncompiled, with the same iterations (median 4);
+fatrop compiled 6.2 ms (15 iterations: it takes no dual warm start); -O0 code was slower
+than CasADi's SX virtual machine (11.7 ms), -O2 takes twice as long to compile. ipopt
+options (mu_init 1e-3..1e-5, monotone mu, no NLP scaling, smaller warm-start pushes,
+bound_relax_factor 0, MUMPS scaling/ordering, spral) left the iteration count unchanged or
+raised it and gave no difference above the noise of this machine, so the defaults stay.
 """
 
 from __future__ import annotations
@@ -42,7 +52,9 @@ import numpy as np
 
 from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model, casadi_dynamics
 from auv_gym.params import InputBounds, VehicleParams
+from safety import codegen
 from safety.cbf import CBFSpec, cbf_row, dcbf_row, rcbf_row
+from safety.codegen import compiled_nlpsol
 
 N_SPEED = 3  # soft bounds on |u|, |v|, |w|
 
@@ -77,6 +89,15 @@ class MPCConfig:
     tolerance: float = 1e-6
     solver_options: dict = field(default_factory=dict)
     """Extra options passed to ``casadi.nlpsol`` (merged over the defaults)."""
+    compile: bool = False
+    """Generate C for the NLP's functions, compile it once per distinct problem into the
+    cache (``$AUV_SAFE_GYM_CACHE``, default ``~/.cache/auv-safe-gym``) and load the library
+    on later builds (:mod:`safety.codegen`). Falls back to the uncompiled solver, with a
+    warning, if the compiler is missing or fails."""
+    compiler: str = "gcc"
+    """C compiler used when ``compile`` is set."""
+    compile_flags: tuple[str, ...] = ("-O1",)
+    """Flags for the compiler (part of the cache key)."""
 
 
 @dataclass
@@ -234,7 +255,18 @@ class SafeMPC:
                 ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
         if config.solver == "fatrop":
             opts["equality"] = [bool(lo == hi) for lo, hi in zip(lbg, ubg)]
-        self.solver = ca.nlpsol("safe_mpc", config.solver, nlp, opts)
+        t_build = time.perf_counter()
+        if config.compile:
+            extra = [opts["hess_lag"]] if "hess_lag" in opts else None
+            self.solver = compiled_nlpsol(
+                "safe_mpc", config.solver, nlp, opts, config.compiler,
+                tuple(config.compile_flags), extra_key=extra)
+            self.compiled = not codegen.LAST.get("fallback")
+        else:
+            self.solver = ca.nlpsol("safe_mpc", config.solver, nlp, opts)
+            self.compiled = False
+        self.build_time = time.perf_counter() - t_build
+        """Seconds to create the solver (including any compilation)."""
         self._nw = int(nlp["x"].numel())
         self._ng = int(nlp["g"].numel())
         # index maps to read the solution back

@@ -1,0 +1,114 @@
+"""Solver construction of the safe MPC: compiled vs uncompiled, the cache, the fallback."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import warnings
+
+import numpy as np
+import pytest
+
+from auv_gym.params import InputBounds, get_vehicle
+from safety import codegen
+from safety.mpc import MPCConfig, SafeMPC
+
+DT = 0.05
+# A small problem (N = 2, one obstacle) so that compiling takes a few seconds at -O0.
+SMALL = dict(horizon=2)
+CENTERS = np.array([[2.0, 0.3, 0.0]])
+RADII = np.array([0.8])
+GOAL = np.array([5.0, 0.0, 0.0])
+X0 = np.array([0.0, 0.0, 0.0, 0.05, 0.1, 0.0, 0.0, 0.0])
+W_F = np.array([0, 0, 0, 0, 0.01, -0.02, 0.0, 0.0])
+
+needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available")
+
+
+def _mpc(config: MPCConfig, method: str = "rcbf", cost: str = "track") -> SafeMPC:
+    return SafeMPC(get_vehicle("bluerov2_heavy"), DT, 1, method, cost, InputBounds(), config)
+
+
+def _solve(mpc: SafeMPC):
+    return mpc.solve(X0, GOAL, 0.0, CENTERS, RADII, W_F, np.array([0.05]), np.array([0.01]))
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv(codegen.CACHE_ENV, str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+def test_cache_dir_env(cache):
+    assert codegen.cache_dir() == cache
+    os.environ.pop(codegen.CACHE_ENV)
+    assert codegen.cache_dir() == codegen.Path.home() / ".cache" / "auv-safe-gym"
+
+
+@needs_gcc
+def test_compiled_matches_uncompiled_and_cache_hits(cache):
+    cfg = MPCConfig(**SMALL, compile=True, compile_flags=("-O0",))
+    plain = _mpc(MPCConfig(**SMALL))
+    compiled = _mpc(cfg)
+    assert compiled.compiled and codegen.LAST["compiled"]
+    libs = list(cache.glob("*.so"))
+    assert len(libs) == 1
+    mtime = libs[0].stat().st_mtime_ns
+    compiles = codegen.STATS["compiles"]
+
+    a, b = _solve(plain), _solve(compiled)
+    assert a.success and b.success
+    np.testing.assert_allclose(b.X, a.X, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(b.U, a.U, atol=1e-6 * InputBounds().tau_max_array.max(), rtol=0)
+    assert abs(a.cost - b.cost) <= 1e-6 * max(1.0, abs(a.cost))
+
+    # second build of the same problem: loaded from the cache, no compiler run
+    again = _mpc(cfg)
+    assert again.compiled and not codegen.LAST["compiled"]
+    assert codegen.STATS["compiles"] == compiles
+    assert libs[0].stat().st_mtime_ns == mtime
+    np.testing.assert_allclose(_solve(again).X, a.X, atol=1e-6, rtol=0)
+
+    # a different problem (another CBF variant) gets its own library
+    _mpc(cfg, method="dcbf:0.1")
+    assert len(list(cache.glob("*.so"))) == 2
+    assert codegen.STATS["compiles"] == compiles + 1
+
+
+def test_key_depends_on_problem_not_on_solve_options():
+    import casadi as ca
+
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 2)
+    nlp1 = {"x": x, "p": p, "f": ca.sumsqr(x - p), "g": x[0] * x[1]}
+    nlp2 = {"x": x, "p": p, "f": ca.sumsqr(x - 2 * p), "g": x[0] * x[1]}
+    k1 = codegen.problem_key(nlp1, "ipopt", "gcc", ("-O1",))
+    assert k1 == codegen.problem_key(nlp1, "ipopt", "gcc", ("-O1",))
+    assert k1 != codegen.problem_key(nlp2, "ipopt", "gcc", ("-O1",))
+    assert k1 != codegen.problem_key(nlp1, "ipopt", "gcc", ("-O2",))
+    assert k1 != codegen.problem_key(nlp1, "fatrop", "gcc", ("-O1",))
+
+
+def test_broken_compiler_falls_back_with_warning(cache):
+    cfg = MPCConfig(**SMALL, compile=True, compiler="/nonexistent/bin/gcc")
+    with pytest.warns(RuntimeWarning, match="uncompiled"):
+        mpc = _mpc(cfg)
+    assert not mpc.compiled
+    assert not list(cache.glob("*.so"))
+    ref = _mpc(MPCConfig(**SMALL))
+    np.testing.assert_allclose(_solve(mpc).X, _solve(ref).X, atol=1e-9, rtol=0)
+
+
+@needs_gcc
+def test_failing_compilation_falls_back(cache):
+    # a flag gcc rejects: the compiler runs and fails
+    cfg = MPCConfig(**SMALL, compile=True, compile_flags=("-fno-such-flag-xyz",))
+    with pytest.warns(RuntimeWarning, match="uncompiled"):
+        mpc = _mpc(cfg, cost="filter")
+    assert not mpc.compiled and _solve(mpc).success
+
+
+def test_uncompiled_by_default():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        mpc = _mpc(MPCConfig(**SMALL))
+    assert not MPCConfig().compile and not mpc.compiled
