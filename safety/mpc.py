@@ -214,10 +214,13 @@ class SafeMPC:
             if k == 0:
                 add_con(X[0] - p_x0, 0.0, 0.0)
             # soft speed bounds on the body velocities of x_{k+1} (30e-f)
-            psi = x_next[3]
+            # fatrop needs stage-local rows, written on F_d(x_k, u_k); ipopt takes them on the
+            # variable x_{k+1}, which gives the same solution with a far smaller Hessian.
+            x_row = x_next if config.solver == "fatrop" else X[k + 1]
+            psi = x_row[3]
             c, s = ca.cos(psi), ca.sin(psi)
-            nu_b = ca.vertcat(c * x_next[4] + s * x_next[5], -s * x_next[4] + c * x_next[5],
-                              x_next[6])
+            nu_b = ca.vertcat(c * x_row[4] + s * x_row[5], -s * x_row[4] + c * x_row[5],
+                              x_row[6])
             add_con(nu_b - speed_max - S_v[k], -inf, 0.0)
             add_con(-nu_b - speed_max - S_v[k], -inf, 0.0)
             # CBF rows on x_{k+1} (30g); u_k is the input held over the step into x_{k+1}
@@ -225,12 +228,12 @@ class SafeMPC:
             for n in range(no):
                 c_n, r_n = p_C[:, n], p_R[n]
                 if self.cbf.method == "cbf":
-                    rows.append(cbf_row(x_next, F_c(x_next, U[k], zero_p), c_n, r_n))
+                    rows.append(cbf_row(x_row, F_c(x_row, U[k], zero_p), c_n, r_n))
                 elif self.cbf.method == "dcbf":
-                    rows.append(dcbf_row(X[k], x_next, c_n, r_n, self.cbf.gamma))
+                    rows.append(dcbf_row(X[k], x_row, c_n, r_n, self.cbf.gamma))
                 else:
-                    xi = F_c(x_next, U[k], zero_p) + p_w
-                    rows.append(rcbf_row(x_next, xi, c_n, r_n, p_eh[n], p_eg[n], self.cbf.alpha))
+                    xi = F_c(x_row, U[k], zero_p) + p_w
+                    rows.append(rcbf_row(x_row, xi, c_n, r_n, p_eh[n], p_eg[n], self.cbf.alpha))
             if no:
                 add_con(ca.vertcat(*rows) + S_c[k], 0.0, inf)
                 J += config.cbf_slack_weight * ca.sum1(S_c[k])
