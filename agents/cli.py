@@ -1,8 +1,8 @@
 """``auv-safe``: the project's command line.
 
-    auv-safe paper    the paper's comparison of CBF variants in the MPC planner (Fig. 1-4)
-    auv-safe compare  scripted, PPO and MPC agents, with and without the safety filter
-    auv-safe train    PPO with the safety filter in the loop
+auv-safe paper    the paper's comparison of CBF variants in the MPC planner (Fig. 1-4)
+auv-safe compare  scripted, PPO and MPC agents, with and without the safety filter
+auv-safe train    PPO with the safety filter in the loop
 """
 
 from __future__ import annotations
@@ -31,19 +31,28 @@ def _add_paper(sub: argparse._SubParsersAction) -> None:
     from agents.paper import DEFAULT_METHODS
 
     p = sub.add_parser("paper", help="the paper's comparison of CBF variants (Fig. 1-4)")
-    p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
-                   help="comma-separated: cbf, dcbf:GAMMA, rcbf (default: %(default)s)")
+    p.add_argument(
+        "--methods",
+        default=",".join(DEFAULT_METHODS),
+        help="comma-separated: cbf, dcbf:GAMMA, rcbf (default: %(default)s)",
+    )
     p.add_argument("--seeds", type=_seeds, default=[0], help="e.g. 0-9 or 0,1,2 (default 0)")
-    p.add_argument("--scenario", default="paper",
-                   help="paper, diagonal, random, or a .json/.yaml file (default paper)")
+    p.add_argument(
+        "--scenario",
+        default="paper",
+        help="paper, diagonal, random, or a .json/.yaml file (default paper)",
+    )
     p.add_argument("--scenario-seed", type=int, default=None, help="seed of a random layout")
     p.add_argument("--disturbance", default="paper", help="paper, none or constant")
     p.add_argument("--disturbance-scale", type=float, default=1.0)
     p.add_argument("--duration", type=float, default=None, help="seconds (default: scenario's)")
     p.add_argument("--out", default="results/paper", help="output folder")
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
-    p.add_argument("--compile", action="store_true",
-                   help="compile the solvers to C (cached; faster per step, slow first build)")
+    p.add_argument(
+        "--compile",
+        action="store_true",
+        help="compile the solvers to C (cached; faster per step, slow first build)",
+    )
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_paper)
 
@@ -53,10 +62,17 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     records = run_paper(
-        methods=methods, seeds=args.seeds, scenario=args.scenario,
-        scenario_seed=args.scenario_seed, disturbance=args.disturbance,
-        disturbance_scale=args.disturbance_scale, out=args.out, duration=args.duration,
-        workers=args.workers, compile=args.compile, progress=not args.no_progress,
+        methods=methods,
+        seeds=args.seeds,
+        scenario=args.scenario,
+        scenario_seed=args.scenario_seed,
+        disturbance=args.disturbance,
+        disturbance_scale=args.disturbance_scale,
+        out=args.out,
+        duration=args.duration,
+        workers=args.workers,
+        compile=args.compile,
+        progress=not args.no_progress,
     )
     from agents.paper import summary_table
 
@@ -66,8 +82,9 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="auv-safe", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="auv-safe", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     _add_paper(sub)
     for extra in ("agents.compare", "agents.train_ppo"):

@@ -22,8 +22,12 @@ import numpy as np
 
 AGENTS = ("random", "scripted", "scripted+filter", "ppo", "ppo+filter", "mpc")
 AGENT_COLORS = {
-    "random": "0.6", "scripted": "tab:orange", "scripted+filter": "tab:green",
-    "ppo": "tab:red", "ppo+filter": "tab:purple", "mpc": "tab:cyan",
+    "random": "0.6",
+    "scripted": "tab:orange",
+    "scripted+filter": "tab:green",
+    "ppo": "tab:red",
+    "ppo+filter": "tab:purple",
+    "mpc": "tab:cyan",
 }
 
 
@@ -83,15 +87,21 @@ def run_one(run: CompareRun) -> dict[str, Any]:
 
     scenario = _scenario(run.scenario)
     env = gym.make(
-        "AUVObstacle-v0", scenario=scenario, disturbance_scale=run.disturbance_scale,
+        "AUVObstacle-v0",
+        scenario=scenario,
+        disturbance_scale=run.disturbance_scale,
         max_episode_steps=int(round(scenario.duration / 0.05)),
     )
     env, policy = make_agent(run.agent, env, run.seed, run.method, run.model, run.compile)
     rec = rollout(env, policy, seed=run.seed)
     env.close()
     record = {"agent": run.agent, "seed": run.seed, "scenario": run.scenario, **rec.summary()}
-    return {"record": record, "path": rec.states[:, :3], "hits": rec.collision_points,
-            "scenario": scenario}
+    return {
+        "record": record,
+        "path": rec.states[:, :3],
+        "hits": rec.collision_points,
+        "scenario": scenario,
+    }
 
 
 def run_compare(
@@ -123,10 +133,16 @@ def run_compare(
             raise ValueError(f"unknown agent {a!r}; choose from {AGENTS}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    runs = [CompareRun(a, s, scenario, method, model, disturbance_scale, compile)
-            for s in seeds for a in agents]
-    runs += [CompareRun(a, k, f"random:{k}", method, model, disturbance_scale, compile)
-             for k in range(n_random) for a in agents]
+    runs = [
+        CompareRun(a, s, scenario, method, model, disturbance_scale, compile)
+        for s in seeds
+        for a in agents
+    ]
+    runs += [
+        CompareRun(a, k, f"random:{k}", method, model, disturbance_scale, compile)
+        for k in range(n_random)
+        for a in agents
+    ]
     workers = workers or min(len(runs), os.cpu_count() or 1)
     bar = tqdm(total=len(runs), desc="episodes", disable=not progress, unit="run")
     results = []
@@ -143,8 +159,11 @@ def run_compare(
     records = [r["record"] for r in results]
     (out / "results.json").write_text(json.dumps({"runs": records}, indent=2))
     (out / "table.md").write_text(compare_table(records))
-    first = [r for r in results if r["record"]["scenario"] == scenario
-             and r["record"]["seed"] == seeds[0]]
+    first = [
+        r
+        for r in results
+        if r["record"]["scenario"] == scenario and r["record"]["seed"] == seeds[0]
+    ]
     if first:
         plot_paths(out / "paths.png", first)
     return records
@@ -161,9 +180,16 @@ def compare_table(records: Sequence[dict[str, Any]]) -> str:
         "random" if r["scenario"].startswith("random:") else r["scenario"] for r in records
     ):
         for agent in dict.fromkeys(r["agent"] for r in records):
-            rs = [r for r in records if r["agent"] == agent and (
-                r["scenario"].startswith("random:") if family == "random"
-                else r["scenario"] == family)]
+            rs = [
+                r
+                for r in records
+                if r["agent"] == agent
+                and (
+                    r["scenario"].startswith("random:")
+                    if family == "random"
+                    else r["scenario"] == family
+                )
+            ]
             if not rs:
                 continue
             n = len(rs)
@@ -193,8 +219,10 @@ def plot_paths(path: Path, results: Sequence[dict[str, Any]]) -> None:
     hits = {r["record"]["agent"]: r["hits"] for r in results}
     colors = [AGENT_COLORS.get(a) for a in paths]
     plot_scene(ax3d, ax_top, results[0]["scenario"], paths, colors=colors, collisions=hits)
-    fig.suptitle(f"Agents on scenario {results[0]['record']['scenario']!r}, seed "
-                 f"{results[0]['record']['seed']}; red crosses: inside an obstacle")
+    fig.suptitle(
+        f"Agents on scenario {results[0]['record']['scenario']!r}, seed "
+        f"{results[0]['record']['seed']}; red crosses: inside an obstacle"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -207,8 +235,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--agents", default=",".join(AGENTS), help="comma-separated: %(default)s")
     p.add_argument("--seeds", type=_seeds, default=[0], help="seeds on --scenario, e.g. 0-9")
     p.add_argument("--scenario", default="paper")
-    p.add_argument("--random-scenarios", type=int, default=0,
-                   help="also run on this many random layouts (layout K uses seed K)")
+    p.add_argument(
+        "--random-scenarios",
+        type=int,
+        default=0,
+        help="also run on this many random layouts (layout K uses seed K)",
+    )
     p.add_argument("--method", default="rcbf", help="CBF variant of the filter and the MPC")
     p.add_argument("--model", default=None, help="trained PPO model (.zip) for the ppo agents")
     p.add_argument("--disturbance-scale", type=float, default=1.0)
@@ -221,10 +253,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _cmd(args: argparse.Namespace) -> int:
     records = run_compare(
-        agents=[a.strip() for a in args.agents.split(",") if a.strip()], seeds=args.seeds,
-        n_random=args.random_scenarios, scenario=args.scenario, method=args.method,
-        model=args.model, disturbance_scale=args.disturbance_scale, out=args.out,
-        workers=args.workers, compile=args.compile, progress=not args.no_progress,
+        agents=[a.strip() for a in args.agents.split(",") if a.strip()],
+        seeds=args.seeds,
+        n_random=args.random_scenarios,
+        scenario=args.scenario,
+        method=args.method,
+        model=args.model,
+        disturbance_scale=args.disturbance_scale,
+        out=args.out,
+        workers=args.workers,
+        compile=args.compile,
+        progress=not args.no_progress,
     )
     print(compare_table(records))
     print(f"wrote {args.out}/results.json, table.md, paths.png")

@@ -118,7 +118,8 @@ def rollout(
     if hasattr(policy, "reset"):
         policy.reset()
     M_inv = 1.0 / base.plant_vehicle.inertia_diag
-    states, taus, clear, rewards, costs, d_acc = [info["state"]], [], [info["clearance"]], [], [], []
+    states, clear = [info["state"]], [info["clearance"]]
+    taus, rewards, costs, d_acc = [], [], [], []
     times, oks, interv, w_fs, e_hs, e_gs, ts = [], [], [], [], [], [], []
     time_to_goal = None
     n_obs = len(info["clearance"])
@@ -162,11 +163,20 @@ def rollout(
         if terminated or truncated:
             break
     return EpisodeRecord(
-        t=np.asarray(ts), states=np.asarray(states), tau=np.asarray(taus).reshape(-1, 4),
-        clearance=np.asarray(clear).reshape(-1, n_obs), rewards=np.asarray(rewards),
-        costs=np.asarray(costs), disturbance_accel=np.asarray(d_acc).reshape(-1, 4),
-        solve_time=np.asarray(times), solver_ok=np.asarray(oks, dtype=bool),
-        intervened=np.asarray(interv, dtype=bool), w_f=np.asarray(w_fs).reshape(-1, 8),
-        e_h=np.asarray(e_hs).reshape(-1, n_obs), e_grad=np.asarray(e_gs).reshape(-1, n_obs),
-        time_to_goal=time_to_goal, collisions=sorted(set(info["collisions"])), steps=steps,
+        t=np.asarray(ts),
+        states=np.asarray(states),
+        tau=np.asarray(taus).reshape(-1, 4),
+        clearance=np.asarray(clear).reshape(-1, n_obs),
+        rewards=np.asarray(rewards),
+        costs=np.asarray(costs),
+        disturbance_accel=np.asarray(d_acc).reshape(-1, 4),
+        solve_time=np.asarray(times),
+        solver_ok=np.asarray(oks, dtype=bool),
+        intervened=np.asarray(interv, dtype=bool),
+        w_f=np.asarray(w_fs).reshape(-1, 8),
+        e_h=np.asarray(e_hs).reshape(-1, n_obs),
+        e_grad=np.asarray(e_gs).reshape(-1, n_obs),
+        time_to_goal=time_to_goal,
+        collisions=sorted(set(info["collisions"])),
+        steps=steps,
     )

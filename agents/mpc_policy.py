@@ -69,8 +69,15 @@ class MPCPolicy:
         if n_obstacles not in self._controllers:
             env = self.env
             self._controllers[n_obstacles] = SafetyController(
-                env.vehicle, env.dt, n_obstacles, self.spec, "track", env.bounds,
-                self.mpc_config, self.mhe_config, env.scenario.heading_weight,
+                env.vehicle,
+                env.dt,
+                n_obstacles,
+                self.spec,
+                "track",
+                env.bounds,
+                self.mpc_config,
+                self.mhe_config,
+                env.scenario.heading_weight,
             )
         return self._controllers[n_obstacles]
 

@@ -73,11 +73,22 @@ def run_one(run: PaperRun) -> dict[str, Any]:
     config = MPCConfig(compile=True) if run.compile else MPCConfig()
     policy = MPCPolicy(env, run.method, mpc_config=config)
     rec = rollout(env, policy, seed=run.seed)
-    record = {"method": run.method, "seed": run.seed, "scenario": env.unwrapped.scenario.name,
-              "disturbance_scale": run.disturbance_scale, **rec.summary()}
+    record = {
+        "method": run.method,
+        "seed": run.seed,
+        "scenario": env.unwrapped.scenario.name,
+        "disturbance_scale": run.disturbance_scale,
+        **rec.summary(),
+    }
     arrays = {
-        "t": rec.t, "states": rec.states, "tau": rec.tau, "w_f": rec.w_f, "e_h": rec.e_h,
-        "e_grad": rec.e_grad, "d_true": rec.disturbance_accel, "clearance": rec.clearance,
+        "t": rec.t,
+        "states": rec.states,
+        "tau": rec.tau,
+        "w_f": rec.w_f,
+        "e_h": rec.e_h,
+        "e_grad": rec.e_grad,
+        "d_true": rec.disturbance_accel,
+        "clearance": rec.clearance,
     }
     env.close()
     return {"record": record, "arrays": arrays, "scenario": env.unwrapped.scenario}
@@ -104,8 +115,9 @@ def run_paper(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     runs = [
-        PaperRun(m, int(s), scenario, scenario_seed, disturbance, disturbance_scale, duration,
-                 compile)
+        PaperRun(
+            m, int(s), scenario, scenario_seed, disturbance, disturbance_scale, duration, compile
+        )
         for s in seeds
         for m in methods
     ]
@@ -207,8 +219,10 @@ def plot_fig1(path: Path, scenario, results: dict[str, dict[str, Any]]) -> None:
         hits[m] = X[inside, :3]
     plot_scene(ax3d, ax_top, scenario, paths, colors=cols, collisions=hits)
     seed = next(iter(results.values()))["record"]["seed"]
-    fig.suptitle(f"Fig. 1: paths of the MPC with each CBF variant (seed {seed}); "
-                 "red crosses mark positions inside an obstacle")
+    fig.suptitle(
+        f"Fig. 1: paths of the MPC with each CBF variant (seed {seed}); "
+        "red crosses mark positions inside an obstacle"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -225,8 +239,9 @@ def plot_fig2(path: Path, res: dict[str, Any]) -> None:
     ax2.set_ylabel("e_∇h (m)")
     ax2.set_xlabel("t (s)")
     ax1.legend(ncol=4, fontsize=8)
-    ax1.set_title(f"Fig. 2: MHE-estimated bounds, {res['record']['method']}, seed "
-                  f"{res['record']['seed']}")
+    ax1.set_title(
+        f"Fig. 2: MHE-estimated bounds, {res['record']['method']}, seed {res['record']['seed']}"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -243,8 +258,9 @@ def plot_fig3(path: Path, res: dict[str, Any]) -> None:
         ax.set_ylabel(labels[i])
     axes[0].legend(ncol=2, fontsize=8)
     axes[-1].set_xlabel("t (s)")
-    axes[0].set_title(f"Fig. 3: estimated perturbation, {res['record']['method']}, seed "
-                      f"{res['record']['seed']}")
+    axes[0].set_title(
+        f"Fig. 3: estimated perturbation, {res['record']['method']}, seed {res['record']['seed']}"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -264,7 +280,8 @@ def plot_fig4(path: Path, res: dict[str, Any]) -> None:
             ax.axhline(sgn * bounds[i], color="r", ls="--", lw=0.8)
         ax.set_ylabel(labels[i])
     axes[-1].set_xlabel("t (s)")
-    axes[0].set_title(f"Fig. 4: inputs and their bounds, {res['record']['method']}, seed "
-                      f"{res['record']['seed']}")
+    axes[0].set_title(
+        f"Fig. 4: inputs and their bounds, {res['record']['method']}, seed {res['record']['seed']}"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)

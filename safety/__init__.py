@@ -9,7 +9,19 @@ from safety.mhe import MHE, MHEConfig, MHEEstimate
 from safety.mpc import MPCConfig, MPCSolution, SafeMPC
 
 __all__ = [
-    "CBFSpec", "ControlStep", "MHE", "MHEConfig", "MHEEstimate", "MPCConfig", "MPCSolution",
-    "SafeMPC", "SafetyController", "SafetyFilter", "cbf_row", "dcbf_row", "kappa", "rcbf_row",
+    "CBFSpec",
+    "ControlStep",
+    "MHE",
+    "MHEConfig",
+    "MHEEstimate",
+    "MPCConfig",
+    "MPCSolution",
+    "SafeMPC",
+    "SafetyController",
+    "SafetyFilter",
+    "cbf_row",
+    "dcbf_row",
+    "kappa",
+    "rcbf_row",
     "safety_function",
 ]

@@ -61,8 +61,11 @@ def problem_key(
     h.update(fn.serialize().encode())
     if extra is not None:
         for item in extra if isinstance(extra, (list, tuple)) else [extra]:
-            h.update(item.serialize().encode() if isinstance(item, ca.Function)
-                     else json.dumps(item, sort_keys=True, default=repr).encode())
+            h.update(
+                item.serialize().encode()
+                if isinstance(item, ca.Function)
+                else json.dumps(item, sort_keys=True, default=repr).encode()
+            )
     h.update(json.dumps([plugin, ca.__version__, compiler, list(flags)]).encode())
     return h.hexdigest()[:24]
 
@@ -82,8 +85,9 @@ def _file_lock(path: Path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def _compile(solver: ca.Function, target: Path, compiler: str, flags: tuple[str, ...],
-             timeout: float) -> None:
+def _compile(
+    solver: ca.Function, target: Path, compiler: str, flags: tuple[str, ...], timeout: float
+) -> None:
     """Generate C for ``solver``'s dependencies and compile it to ``target`` atomically."""
     exe = shutil.which(compiler)
     if exe is None:
@@ -130,8 +134,7 @@ def compiled_nlpsol(
             with _file_lock(directory / f"{name}_{plugin}_{key}.lock"):
                 if not target.exists():  # another process may have built it meanwhile
                     t0 = time.perf_counter()
-                    _compile(ca.nlpsol(name, plugin, nlp, opts), target, compiler, flags,
-                             timeout)
+                    _compile(ca.nlpsol(name, plugin, nlp, opts), target, compiler, flags, timeout)
                     LAST.update(compiled=True, compile_time=time.perf_counter() - t0)
                     STATS["compiles"] += 1
         if not LAST["compiled"]:
@@ -142,5 +145,8 @@ def compiled_nlpsol(
         LAST["fallback"] = f"{type(exc).__name__}: {exc}"
         warnings.warn(
             f"could not compile the {plugin} solver {name!r} ({type(exc).__name__}: {exc}); "
-            "using the uncompiled solver", RuntimeWarning, stacklevel=3)
+            "using the uncompiled solver",
+            RuntimeWarning,
+            stacklevel=3,
+        )
         return ca.nlpsol(name, plugin, nlp, opts)

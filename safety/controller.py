@@ -157,8 +157,15 @@ class SafetyController:
         if x_oracle is not None:
             est.x_hat = np.asarray(x_oracle, float).reshape(8).copy()
         sol = self.mpc.solve(
-            est.x_hat, self._goal, self._goal_heading, self._centers, self._radii,
-            est.w_f, est.e_h, est.e_grad, u_prop,
+            est.x_hat,
+            self._goal,
+            self._goal_heading,
+            self._centers,
+            self._radii,
+            est.w_f,
+            est.e_h,
+            est.e_grad,
+            u_prop,
         )
         fallback = None
         if sol.success:
@@ -178,6 +185,12 @@ class SafetyController:
         self.steps += 1
         slack = float(sol.cbf_slack.max()) if sol.cbf_slack.size else 0.0
         return ControlStep(
-            tau=self._u_prev.copy(), success=sol.success, status=sol.status, fallback=fallback,
-            estimate=est, solution=sol, solve_time=time.perf_counter() - t0, cbf_slack=slack,
+            tau=self._u_prev.copy(),
+            success=sol.success,
+            status=sol.status,
+            fallback=fallback,
+            estimate=est,
+            solution=sol,
+            solve_time=time.perf_counter() - t0,
+            cbf_slack=slack,
         )

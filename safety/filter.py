@@ -105,8 +105,15 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
         if n_obstacles not in self._controllers:
             base = self.auv
             self._controllers[n_obstacles] = SafetyController(
-                base.vehicle, base.dt, n_obstacles, self.cbf, "filter", base.bounds,
-                self.mpc_config, self.mhe_config, base.scenario.heading_weight,
+                base.vehicle,
+                base.dt,
+                n_obstacles,
+                self.cbf,
+                "filter",
+                base.bounds,
+                self.mpc_config,
+                self.mhe_config,
+                base.scenario.heading_weight,
             )
         return self._controllers[n_obstacles]
 
@@ -150,8 +157,12 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
         self._applied = np.asarray(info["tau"], float)
         report = step.as_info()
         report.update(
-            proposed=a_prop, applied=a_safe, intervened=intervened, failures=self.failures,
-            interventions=self.interventions, method=self.cbf.label,
+            proposed=a_prop,
+            applied=a_safe,
+            intervened=intervened,
+            failures=self.failures,
+            interventions=self.interventions,
+            method=self.cbf.label,
         )
         info["filter"] = report
         return obs, reward, terminated, truncated, info

@@ -36,10 +36,10 @@ measurements cannot identify it, and the penalty L_n drives the bounds to zero. 
   the future, in the MPC (30g).
 
 The window's least-squares problem (29a) with the model as an equality constraint is solved
-in single-shooting form (decision: x_{k-N}, w_f) by a damped Gauss-Newton method on a
+in single-shooting form (decision: x_{k-N}, w_f) by Gauss-Newton iterations on a
 CasADi-generated residual and Jacobian: the problem has 16 unknowns and no inequality, and
-a warm-started Gauss-Newton step costs tens of microseconds (see benchmarks/bench_safety.py
-for the comparison with ipopt).
+a warm-started update (two iterations, typically) takes about 0.6 ms, reported by
+benchmarks/bench_safety.py.
 """
 
 from __future__ import annotations
@@ -217,8 +217,8 @@ class MHE:
         self._x_tilde = self._X[:, 1].copy()
         self._w_tilde = self._z[N_STATES:].copy()
         z = np.concatenate([self._x_tilde, self._w_tilde])
-        cost, it, ok = np.inf, 0, True
-        for it in range(1, self.config.max_iterations + 1):
+        cost, iterations, ok = np.inf, 0, True
+        for iterations in range(1, self.config.max_iterations + 1):  # noqa: B007
             r, J = self._residual(z, self._Y, self._U, self._x_tilde, self._w_tilde)
             r, J = np.asarray(r).ravel(), np.asarray(J)
             step, *_ = np.linalg.lstsq(J, -r, rcond=None)
@@ -248,7 +248,7 @@ class MHE:
             e_h=np.asarray(e_h).ravel()[: self.n_obstacles],
             e_grad=np.asarray(e_g).ravel()[: self.n_obstacles],
             cost=cost,
-            iterations=it,
+            iterations=iterations,
             solve_time=time.perf_counter() - t0,
             success=ok,
         )

@@ -219,8 +219,7 @@ class SafeMPC:
             x_row = x_next if config.solver == "fatrop" else X[k + 1]
             psi = x_row[3]
             c, s = ca.cos(psi), ca.sin(psi)
-            nu_b = ca.vertcat(c * x_row[4] + s * x_row[5], -s * x_row[4] + c * x_row[5],
-                              x_row[6])
+            nu_b = ca.vertcat(c * x_row[4] + s * x_row[5], -s * x_row[4] + c * x_row[5], x_row[6])
             add_con(nu_b - speed_max - S_v[k], -inf, 0.0)
             add_con(-nu_b - speed_max - S_v[k], -inf, 0.0)
             # CBF rows on x_{k+1} (30g); u_k is the input held over the step into x_{k+1}
@@ -254,16 +253,26 @@ class SafeMPC:
             xs, lam_f, lam_g = nlp["x"], ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp["g"].numel())
             H = ca.triu(ca.hessian(J, xs)[0]) * lam_f
             opts["hess_lag"] = ca.Function(
-                "gn_hess", [xs, P, lam_f, lam_g], [H],
-                ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+                "gn_hess",
+                [xs, P, lam_f, lam_g],
+                [H],
+                ["x", "p", "lam_f", "lam_g"],
+                ["triu_hess_gamma_x_x"],
+            )
         if config.solver == "fatrop":
-            opts["equality"] = [bool(lo == hi) for lo, hi in zip(lbg, ubg)]
+            opts["equality"] = [bool(lo == hi) for lo, hi in zip(lbg, ubg, strict=True)]
         t_build = time.perf_counter()
         if config.compile:
             extra = [opts["hess_lag"]] if "hess_lag" in opts else None
             self.solver = compiled_nlpsol(
-                "safe_mpc", config.solver, nlp, opts, config.compiler,
-                tuple(config.compile_flags), extra_key=extra)
+                "safe_mpc",
+                config.solver,
+                nlp,
+                opts,
+                config.compiler,
+                tuple(config.compile_flags),
+                extra_key=extra,
+            )
             self.compiled = not codegen.LAST.get("fallback")
         else:
             self.solver = ca.nlpsol("safe_mpc", config.solver, nlp, opts)
@@ -324,15 +333,19 @@ class SafeMPC:
                 "error_on_fail": False,
             }
             if config.qpsol == "qrqp":
-                opts["qpsol_options"] = {"print_iter": False, "print_header": False,
-                                         "error_on_fail": False}
+                opts["qpsol_options"] = {
+                    "print_iter": False,
+                    "print_header": False,
+                    "error_on_fail": False,
+                }
             elif config.qpsol == "hpipm":
                 opts["qpsol_options"] = {"error_on_fail": False, "hpipm.iter_max": 100}
             elif config.qpsol == "osqp":
                 opts["qpsol_options"] = {"error_on_fail": False, "osqp.verbose": False}
         else:
             raise ValueError(
-                f"unknown solver {config.solver!r}; choose 'ipopt', 'fatrop' or 'sqpmethod'")
+                f"unknown solver {config.solver!r}; choose 'ipopt', 'fatrop' or 'sqpmethod'"
+            )
         opts.update(config.solver_options)
         return opts
 
@@ -362,8 +375,15 @@ class SafeMPC:
             eh[: self.n_obs] = e_h
             eg[: self.n_obs] = e_grad
         parts = [
-            x0, np.r_[np.asarray(goal, float), psi_goal], C.T.ravel(), R, w_f, eh, eg,
-            u_prop, [self._heading_weight],
+            x0,
+            np.r_[np.asarray(goal, float), psi_goal],
+            C.T.ravel(),
+            R,
+            w_f,
+            eh,
+            eg,
+            u_prop,
+            [self._heading_weight],
         ]
         return np.concatenate([np.asarray(p, float).ravel() for p in parts])
 
@@ -405,18 +425,26 @@ class SafeMPC:
         p = self._params(x0, goal, goal_heading, centers, radii, w_f, e_h, e_grad, u_prop)
         w0 = self._initial_guess(x0)
         if self.cost_kind == "filter" and self._w0 is None:
-            w0[self._index[("u", 0)]] = np.clip(u_prop, -self.bounds.tau_max_array,
-                                                self.bounds.tau_max_array)
+            w0[self._index[("u", 0)]] = np.clip(
+                u_prop, -self.bounds.tau_max_array, self.bounds.tau_max_array
+            )
         t0 = time.perf_counter()
         try:
             sol = self.solver(
-                x0=w0, p=p, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg,
-                lam_x0=self._lam_x0, lam_g0=self._lam_g0,
+                x0=w0,
+                p=p,
+                lbx=self._lbw,
+                ubx=self._ubw,
+                lbg=self._lbg,
+                ubg=self._ubg,
+                lam_x0=self._lam_x0,
+                lam_g0=self._lam_g0,
             )
             stats = self.solver.stats()
             status = str(stats.get("return_status", "unknown"))
             success = bool(stats.get("success", False)) or status in (
-                "Solve_Succeeded", "Solved_To_Acceptable_Level"
+                "Solve_Succeeded",
+                "Solved_To_Acceptable_Level",
             )
             w = np.asarray(sol["x"]).ravel()
             if not np.all(np.isfinite(w)):
@@ -438,8 +466,16 @@ class SafeMPC:
         tau_max = self.bounds.tau_max_array
         u0 = np.clip(U[:, 0], -tau_max, tau_max)
         solution = MPCSolution(
-            u0=u0, X=X, U=U, cbf_slack=sc, speed_slack=sv, success=success, status=status,
-            solve_time=elapsed, iterations=iterations, cost=cost,
+            u0=u0,
+            X=X,
+            U=U,
+            cbf_slack=sc,
+            speed_slack=sv,
+            success=success,
+            status=status,
+            solve_time=elapsed,
+            iterations=iterations,
+            cost=cost,
         )
         self.last = solution
         return solution

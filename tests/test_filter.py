@@ -12,11 +12,13 @@ from safety import SafetyFilter
 from safety.mpc import MPCConfig
 
 OPEN_WATER = {
-    "start": [0.0, 0.0, 0.0, 0.0], "goal": [6.0, 0.0, 0.0],
+    "start": [0.0, 0.0, 0.0, 0.0],
+    "goal": [6.0, 0.0, 0.0],
     "obstacles": [{"center": [0.0, 6.0, 0.0], "radius": 0.5}],
 }
 WALL = {
-    "start": [0.0, 0.0, 0.0, 0.0], "goal": [6.0, 0.0, 0.0],
+    "start": [0.0, 0.0, 0.0, 0.0],
+    "goal": [6.0, 0.0, 0.0],
     "obstacles": [{"center": [2.0, 0.0, 0.0], "radius": 0.8}],
 }
 
@@ -49,8 +51,19 @@ def test_unsafe_proposal_is_changed_and_collision_avoided():
     assert min(i["min_clearance"] for i in infos) > 0.0
     assert sum(i["filter"]["intervened"] for i in infos) > 10
     assert infos[-1]["filter"]["failures"] == 0
-    keys = {"proposed", "applied", "intervened", "status", "solve_time", "x_hat", "w_f", "e_h",
-            "e_grad", "failures", "fallback"}
+    keys = {
+        "proposed",
+        "applied",
+        "intervened",
+        "status",
+        "solve_time",
+        "x_hat",
+        "w_f",
+        "e_h",
+        "e_grad",
+        "failures",
+        "fallback",
+    }
     assert keys <= set(infos[-1]["filter"])
 
 
@@ -107,8 +120,12 @@ def test_filter_in_sb3_vector_envs(vec_cls):
 
 def test_filter_with_gym_make_vec():
     venv = gym.make_vec(
-        "AUVObstacle-v0", num_envs=2, vectorization_mode="sync",
-        wrappers=[SafetyFilter], scenario=WALL, disturbance="none",
+        "AUVObstacle-v0",
+        num_envs=2,
+        vectorization_mode="sync",
+        wrappers=[SafetyFilter],
+        scenario=WALL,
+        disturbance="none",
     )
     venv.reset(seed=0)
     _, _, _, _, infos = venv.step(np.zeros((2, 4), dtype=np.float32))

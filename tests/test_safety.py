@@ -36,11 +36,16 @@ def test_gradient_matches_finite_differences():
         c, r = RNG.normal(size=3) * 2, RNG.uniform(0.3, 2.0)
         grad = safety_gradient(x, c)
         eps = 1e-6
-        fd = np.array([
-            (safety_function((x + eps * e)[:3], c, r) - safety_function((x - eps * e)[:3], c, r))
-            / (2 * eps)
-            for e in np.eye(8)
-        ])
+        fd = np.array(
+            [
+                (
+                    safety_function((x + eps * e)[:3], c, r)
+                    - safety_function((x - eps * e)[:3], c, r)
+                )
+                / (2 * eps)
+                for e in np.eye(8)
+            ]
+        )
         np.testing.assert_allclose(grad, fd, atol=1e-6)
         assert np.all(grad[3:] == 0.0), "h depends on position only"
 
@@ -210,7 +215,8 @@ def test_solver_failure_falls_back_and_is_counted():
 
 def test_start_inside_an_obstacle_never_raises():
     scenario = {
-        "start": [0.0, 0.0, 0.0, 0.0], "goal": [4.0, 0.0, 0.0],
+        "start": [0.0, 0.0, 0.0, 0.0],
+        "goal": [4.0, 0.0, 0.0],
         "obstacles": [{"center": [2.0, 0.0, 0.0], "radius": 0.5}],
     }
     env = gym.make("AUVObstacle-v0", scenario=scenario, terminate_on_goal=False).unwrapped
