@@ -71,9 +71,11 @@ def make_agent(agent: str, env, seed: int, method: str, model: str | None, compi
     elif base == "ppo":
         if model is None:
             raise ValueError(f"agent {agent!r} needs a trained model: pass --model PATH")
-        from agents.train_ppo import load_policy
+        from agents.train_ppo import GoToGoalResidual, TrainedPolicy
 
-        policy = load_policy(model)
+        policy = TrainedPolicy(model)  # applies the saved observation normalisation
+        if policy.settings.residual:  # the action is a residual on the go-to-goal law
+            env = GoToGoalResidual(env, scale=policy.settings.residual_scale)
     else:
         policy = MPCPolicy(env, method, mpc_config=config)
     return env, policy

@@ -148,7 +148,7 @@ def run_paper(
 
 
 def _progress(total: int, enabled: bool):
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     return tqdm(total=total, desc="episodes", disable=not enabled, unit="run")
 
@@ -195,12 +195,10 @@ def summary_table(records: Sequence[dict[str, Any]]) -> str:
 
 
 def _figure(*args, **kwargs):
-    import matplotlib
+    # a Figure outside pyplot's registry: nothing stays open after savefig
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt.figure(*args, **kwargs)
+    return Figure(*args, **kwargs)
 
 
 def plot_fig1(path: Path, scenario, results: dict[str, dict[str, Any]]) -> None:

@@ -224,6 +224,7 @@ class Renderer:
     def _setup(self, scenario: Scenario, hit: frozenset[int]) -> None:
         self.ax3d.cla()
         self.ax_top.cla()
+        self._dynamic = []  # cla() removed them already
         _draw_static(self.ax3d, self.ax_top, scenario, hit)
         _set_limits(self.ax3d, self.ax_top, _scene_bounds(scenario))
         self.ax3d.view_init(elev=25, azim=-60)
