@@ -11,9 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -120,7 +118,7 @@ def run_compare(
     progress: bool = True,
 ) -> list[dict[str, Any]]:
     """Run each agent on ``scenario`` for every seed, and on ``n_random`` random layouts."""
-    from tqdm.auto import tqdm
+    from agents.evaluate import run_episodes
 
     agents = list(agents)
     if model is None:
@@ -145,19 +143,7 @@ def run_compare(
         for k in range(n_random)
         for a in agents
     ]
-    workers = workers or min(len(runs), os.cpu_count() or 1)
-    bar = tqdm(total=len(runs), desc="episodes", disable=not progress, unit="run")
-    results = []
-    if workers <= 1:
-        for r in runs:
-            results.append(run_one(r))
-            bar.update(1)
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for res in pool.map(run_one, runs):
-                results.append(res)
-                bar.update(1)
-    bar.close()
+    results = run_episodes(run_one, runs, workers, progress)
     records = [r["record"] for r in results]
     (out / "results.json").write_text(json.dumps({"runs": records}, indent=2))
     (out / "table.md").write_text(compare_table(records))

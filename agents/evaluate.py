@@ -10,6 +10,9 @@ the env's wrapper stack), clearances and collisions.
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -180,3 +183,28 @@ def rollout(
         collisions=sorted(set(info["collisions"])),
         steps=steps,
     )
+
+
+def run_episodes(
+    fn: Callable[[Any], Any],
+    runs: Sequence[Any],
+    workers: int | None = None,
+    progress: bool = True,
+) -> list[Any]:
+    """``[fn(run) for run in runs]``, in ``workers`` processes (default: the CPU count), in
+    order, with a progress bar. Each process builds its own solvers."""
+    from tqdm import tqdm
+
+    workers = workers or min(len(runs), os.cpu_count() or 1)
+    results: list[Any] = []
+    with tqdm(total=len(runs), desc="episodes", disable=not progress, unit="run") as bar:
+        if workers <= 1:
+            for run in runs:
+                results.append(fn(run))
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                for res in pool.map(fn, runs):
+                    results.append(res)
+                    bar.update(1)
+    return results

@@ -9,9 +9,7 @@ layout). Seeds change the disturbance's yaw noise (and the layout for ``random``
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -108,6 +106,7 @@ def run_paper(
     progress: bool = True,
 ) -> list[dict[str, Any]]:
     """Run every method on every seed; write results.json, table.md and Fig. 1-4 to ``out``."""
+    from agents.evaluate import run_episodes
     from safety.cbf import CBFSpec
 
     for m in methods:
@@ -121,19 +120,7 @@ def run_paper(
         for s in seeds
         for m in methods
     ]
-    workers = workers or min(len(runs), os.cpu_count() or 1)
-    results: list[dict[str, Any]] = []
-    bar = _progress(len(runs), progress)
-    if workers <= 1:
-        for run in runs:
-            results.append(run_one(run))
-            bar.update(1)
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for res in pool.map(run_one, runs):
-                results.append(res)
-                bar.update(1)
-    bar.close()
+    results = run_episodes(run_one, runs, workers, progress)
     records = [r["record"] for r in results]
     (out / "results.json").write_text(json.dumps({"runs": records}, indent=2, default=_json))
     (out / "table.md").write_text(summary_table(records))
@@ -145,12 +132,6 @@ def run_paper(
     plot_fig3(out / "fig3_perturbation.png", robust)
     plot_fig4(out / "fig4_inputs.png", robust)
     return records
-
-
-def _progress(total: int, enabled: bool):
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc="episodes", disable=not enabled, unit="run")
 
 
 def _json(o: Any) -> Any:
