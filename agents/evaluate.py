@@ -67,6 +67,10 @@ class EpisodeRecord:
         return float(self.clearance.min()) if self.clearance.size else math.inf
 
     @property
+    def min_clearance_per_obstacle(self) -> list[float]:
+        return self.clearance.min(axis=0).tolist() if self.clearance.shape[0] else []
+
+    @property
     def collided(self) -> bool:
         return bool(self.collisions)
 
@@ -80,8 +84,8 @@ class EpisodeRecord:
         return {
             "collided": self.collided,
             "collisions": list(self.collisions),
-            "min_clearance": self.min_clearance,
-            "min_clearance_per_obstacle": self.clearance.min(axis=0).tolist(),
+            "min_clearance": self.min_clearance if math.isfinite(self.min_clearance) else None,
+            "min_clearance_per_obstacle": self.min_clearance_per_obstacle,
             "reached_goal": self.time_to_goal is not None,
             "time_to_goal": self.time_to_goal,
             "steps": self.steps,
@@ -169,7 +173,7 @@ def rollout(
         t=np.asarray(ts),
         states=np.asarray(states),
         tau=np.asarray(taus).reshape(-1, 4),
-        clearance=np.asarray(clear).reshape(-1, n_obs),
+        clearance=np.asarray(clear).reshape(len(clear), n_obs),
         rewards=np.asarray(rewards),
         costs=np.asarray(costs),
         disturbance_accel=np.asarray(d_acc).reshape(-1, 4),
@@ -177,8 +181,8 @@ def rollout(
         solver_ok=np.asarray(oks, dtype=bool),
         intervened=np.asarray(interv, dtype=bool),
         w_f=np.asarray(w_fs).reshape(-1, 8),
-        e_h=np.asarray(e_hs).reshape(-1, n_obs),
-        e_grad=np.asarray(e_gs).reshape(-1, n_obs),
+        e_h=np.asarray(e_hs).reshape(len(e_hs), n_obs),
+        e_grad=np.asarray(e_gs).reshape(len(e_gs), n_obs),
         time_to_goal=time_to_goal,
         collisions=sorted(set(info["collisions"])),
         steps=steps,
