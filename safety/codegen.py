@@ -95,9 +95,12 @@ def _compile(
     with tempfile.TemporaryDirectory(dir=target.parent, prefix=".build-") as tmp:
         c_name = "deps.c"
         cwd = os.getcwd()
-        try:  # generate_dependencies writes into the working directory
+        try:  # code generation writes into the working directory
             os.chdir(tmp)
-            solver.generate_dependencies(c_name)
+            if solver.is_a("Nlpsol", True):
+                solver.generate_dependencies(c_name)
+            else:
+                solver.generate(c_name)
         finally:
             os.chdir(cwd)
         so_tmp = Path(tmp) / "deps.so"
@@ -150,3 +153,41 @@ def compiled_nlpsol(
             stacklevel=3,
         )
         return ca.nlpsol(name, plugin, nlp, opts)
+
+
+def compiled_function(
+    fn: ca.Function,
+    compiler: str = "gcc",
+    flags: tuple[str, ...] = ("-O1",),
+    timeout: float = 600.0,
+) -> ca.Function:
+    """``fn`` as compiled C (``casadi.external``), from the cache when possible.
+
+    The same key, lock and fallback as :func:`compiled_nlpsol`: on any failure a
+    :class:`RuntimeWarning` says so and ``fn`` itself is returned.
+    """
+    flags = tuple(flags)
+    try:
+        h = hashlib.sha256(fn.serialize().encode())
+        h.update(json.dumps([ca.__version__, compiler, list(flags)]).encode())
+        key = h.hexdigest()[:24]
+        directory = cache_dir()
+        directory.mkdir(parents=True, exist_ok=True)
+        target = directory / f"{fn.name()}_{key}.so"
+        if not target.exists():
+            with _file_lock(directory / f"{fn.name()}_{key}.lock"):
+                if not target.exists():
+                    _compile(fn, target, compiler, flags, timeout)
+                    STATS["compiles"] += 1
+        else:
+            STATS["hits"] += 1
+        return ca.external(fn.name(), str(target))
+    except Exception as exc:  # noqa: BLE001 - any failure means: run uncompiled
+        STATS["fallbacks"] += 1
+        warnings.warn(
+            f"could not compile the function {fn.name()!r} ({type(exc).__name__}: {exc}); "
+            "using it uncompiled",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return fn

@@ -13,6 +13,7 @@ reported in the step's info.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -76,7 +77,8 @@ class SafetyController:
         method: ``"cbf"``, ``"dcbf:GAMMA"``, ``"rcbf"`` or a :class:`CBFSpec`.
         cost: ``"track"`` (the planner) or ``"filter"`` (project a proposed input).
         bounds: input and speed bounds.
-        mpc_config, mhe_config: see :class:`MPCConfig`, :class:`MHEConfig`.
+        mpc_config, mhe_config: see :class:`MPCConfig`, :class:`MHEConfig`;
+            ``mpc_config.compile`` compiles the MHE's functions too.
         heading_weight: weight of the heading error in the tracking cost.
     """
 
@@ -96,6 +98,8 @@ class SafetyController:
         self.vehicle = vehicle
         self.bounds = bounds
         self.n_obstacles = n_obstacles
+        if mpc_config.compile and not mhe_config.compile:  # one switch compiles both
+            mhe_config = dataclasses.replace(mhe_config, compile=True)
         self.mhe = MHE(vehicle, dt, n_obstacles, mhe_config)
         self.mpc = SafeMPC(
             vehicle, dt, n_obstacles, self.spec, cost, bounds, mpc_config, heading_weight

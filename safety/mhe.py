@@ -52,6 +52,7 @@ import numpy as np
 
 from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model, ssa
 from auv_gym.params import VehicleParams
+from safety.fastcall import BufferedFunction
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,8 @@ class MHEConfig:
     bound_memory: int = 40
     """The bounds are the largest per-window values over this many past updates (2 s), so
     that a lull inside the 8-step window does not shrink them to nothing."""
+    compile: bool = False
+    """Compile the residual and bound functions to C (cached, see :mod:`safety.codegen`)."""
     max_iterations: int = 5
     """Gauss-Newton iterations per update."""
     tolerance: float = 1e-10
@@ -182,6 +185,13 @@ class MHE:
         self._trajectory = ca.Function(
             "mhe_bounds", [z, Y, U, C, R], [X, ca.vertcat(*e_h), ca.vertcat(*e_g)]
         )
+        if config.compile:
+            from safety.codegen import compiled_function
+
+            self._residual = compiled_function(self._residual)
+            self._trajectory = compiled_function(self._trajectory)
+        self._residual = BufferedFunction(self._residual)
+        self._trajectory = BufferedFunction(self._trajectory)
         self._N = N
         self.reset(np.zeros(4))
 
@@ -220,7 +230,7 @@ class MHE:
         cost, iterations, ok = np.inf, 0, True
         for iterations in range(1, self.config.max_iterations + 1):  # noqa: B007
             r, J = self._residual(z, self._Y, self._U, self._x_tilde, self._w_tilde)
-            r, J = np.asarray(r).ravel(), np.asarray(J)
+            r = r.ravel()
             step, *_ = np.linalg.lstsq(J, -r, rcond=None)
             z = z + step
             cost = float(r @ r)
@@ -235,8 +245,8 @@ class MHE:
         if self.n_obstacles == 0:
             C, R = np.zeros((3, 1)), np.ones(1)
         X, e_h, e_g = self._trajectory(z, self._Y, self._U, C, R)
-        self._X = np.asarray(X)
-        self._e_hist.append((np.asarray(e_h).ravel(), np.asarray(e_g).ravel()))
+        self._X = X.copy()  # the buffers are reused by the next call
+        self._e_hist.append((e_h.ravel().copy(), e_g.ravel().copy()))
         if len(self._e_hist) > self.config.bound_memory:
             self._e_hist.pop(0)
         e_h = np.maximum(np.max([e[0] for e in self._e_hist], axis=0), self.config.e_h_floor)

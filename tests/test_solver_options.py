@@ -6,6 +6,7 @@ import os
 import shutil
 import warnings
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -112,3 +113,38 @@ def test_uncompiled_by_default():
         warnings.simplefilter("error")
         mpc = _mpc(MPCConfig(**SMALL))
     assert not MPCConfig().compile and not mpc.compiled
+
+
+def test_buffered_function_equals_a_plain_call():
+    from safety.fastcall import BufferedFunction
+
+    x, y = ca.SX.sym("x", 3), ca.SX.sym("y", 2, 2)
+    f = ca.Function("f", [x, y], [ca.sin(x) * y[0, 1], ca.jacobian(ca.sin(x) * x[0], x)])
+    fast = BufferedFunction(f)  # the sparse Jacobian output is densified
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        xv, yv = rng.normal(size=3), rng.normal(size=(2, 2))
+        a, b = (np.asarray(v) for v in f(xv, yv))
+        fa, fb = fast(xv, yv)
+        np.testing.assert_array_equal(fa, a)
+        np.testing.assert_array_equal(fb, b)
+    with pytest.raises(TypeError, match="takes 2 arguments"):
+        fast(xv)
+
+
+@needs_gcc
+def test_compiled_mhe_matches_uncompiled(cache):
+    from auv_gym.params import BLUEROV2_HEAVY
+    from safety.mhe import MHE, MHEConfig
+
+    centers, radii = np.array([[2.0, 1.0, 0.0]]), np.array([0.5])
+    estimates = []
+    for compile_ in (False, True):
+        mhe = MHE(BLUEROV2_HEAVY, 0.05, 1, MHEConfig(horizon=3, compile=compile_))
+        mhe.reset(np.zeros(4))
+        for k in range(5):
+            est = mhe.update(np.array([0.01 * k, 0.0, 0.0, 0.0]), np.ones(4), centers, radii)
+        estimates.append(est)
+    np.testing.assert_allclose(estimates[1].x_hat, estimates[0].x_hat, atol=1e-10)
+    np.testing.assert_allclose(estimates[1].e_h, estimates[0].e_h, atol=1e-10)
+    assert codegen.STATS["compiles"] >= 2  # residual and bounds, into the test's cache
