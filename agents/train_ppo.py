@@ -77,6 +77,9 @@ class TrainSettings:
     """Put the :class:`~safety.filter.SafetyFilter` between the policy and the env."""
     filter_method: str = "rcbf"
     """CBF variant of the filter: ``rcbf`` (the paper's), ``cbf`` or ``dcbf:GAMMA``."""
+    compile: bool = False
+    """Compile the filter's solvers to C (cached; about 25 s the first time, then ~1.5x
+    faster per step)."""
     scenario: str | dict[str, Any] = "paper"
     """Training scenario: a name (``paper``, ``diagonal``, ``random``), a file or a dict."""
     disturbance: str = "paper"
@@ -185,8 +188,11 @@ def make_env(
         env = gym.make(ENV_ID, **kwargs)
         if settings.use_filter:
             from safety import SafetyFilter
+            from safety.mpc import MPCConfig
 
-            env = SafetyFilter(env, method=settings.filter_method)
+            env = SafetyFilter(
+                env, method=settings.filter_method, mpc_config=MPCConfig(compile=settings.compile)
+            )
         if settings.residual:
             env = GoToGoalResidual(env, scale=settings.residual_scale)
         if not evaluation:
@@ -452,6 +458,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--vec-env", choices=["dummy", "subproc"], default=d.vec_env)
     p.add_argument("--no-filter", action="store_true", help="train without the safety filter")
     p.add_argument("--method", default=d.filter_method, help="rcbf, cbf or dcbf:GAMMA")
+    p.add_argument("--compile", action="store_true", help="compile the filter's solvers")
     p.add_argument("--scenario", default=d.scenario, help="paper, diagonal, random or a file")
     p.add_argument("--disturbance", default=d.disturbance, help="paper, none or constant")
     p.add_argument("--disturbance-scale", type=float, default=d.disturbance_scale)
@@ -481,6 +488,7 @@ def settings_from_args(args: argparse.Namespace) -> TrainSettings:
         vec_env=args.vec_env,
         use_filter=not args.no_filter,
         filter_method=args.method,
+        compile=args.compile,
         scenario=args.scenario,
         disturbance=args.disturbance,
         disturbance_scale=args.disturbance_scale,
