@@ -292,6 +292,21 @@ class SafeMPC:
         for kind, i, size in sizes:
             self._index[(kind, i)] = slice(k, k + size)
             k += size
+        idx = self._index
+
+        def stack(kind: str, n: int) -> np.ndarray:
+            return np.array(
+                [np.arange(idx[(kind, i)].start, idx[(kind, i)].stop) for i in range(n)], dtype=int
+            ).reshape(n, -1)
+
+        self._ix, self._iu = stack("x", N + 1), stack("u", N)
+        self._isc, self._isv = stack("sc", N), stack("sv", N)
+        shift = np.arange(self._nw)
+        for i in range(N + 1):
+            shift[self._ix[i]] = self._ix[min(i + 1, N)]
+            if i < N:
+                shift[self._iu[i]] = self._iu[min(i + 1, N - 1)]
+        self._shift = shift
         self._heading_weight = heading_weight
         self.reset()
 
@@ -390,18 +405,10 @@ class SafeMPC:
     def _initial_guess(self, x0: np.ndarray) -> np.ndarray:
         if self._w0 is None:
             w = np.zeros(self._nw)
-            for i in range(self.N + 1):
-                w[self._index[("x", i)]] = x0
+            w[self._ix] = x0
             return w
-        # shift the previous solution by one stage
-        w_prev = self._w0
-        w = w_prev.copy()
-        for i in range(self.N + 1):
-            j = min(i + 1, self.N)
-            w[self._index[("x", i)]] = w_prev[self._index[("x", j)]]
-            if i < self.N:
-                w[self._index[("u", i)]] = w_prev[self._index[("u", min(i + 1, self.N - 1))]]
-        w[self._index[("x", 0)]] = x0
+        w = self._w0[self._shift]  # the previous solution shifted by one stage
+        w[self._ix[0]] = x0
         return w
 
     def solve(
@@ -459,10 +466,8 @@ class SafeMPC:
             self._w0 = w
             self._lam_x0 = np.asarray(sol["lam_x"]).ravel()
             self._lam_g0 = np.asarray(sol["lam_g"]).ravel()
-        X = np.column_stack([w[self._index[("x", i)]] for i in range(self.N + 1)])
-        U = np.column_stack([w[self._index[("u", i)]] for i in range(self.N)])
-        sc = np.array([w[self._index[("sc", i)]] for i in range(self.N)])
-        sv = np.array([w[self._index[("sv", i)]] for i in range(self.N)])
+        X, U = w[self._ix].T, w[self._iu].T
+        sc, sv = w[self._isc], w[self._isv]
         tau_max = self.bounds.tau_max_array
         u0 = np.clip(U[:, 0], -tau_max, tau_max)
         solution = MPCSolution(
