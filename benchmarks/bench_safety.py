@@ -16,8 +16,8 @@ Rows:
 * ``rcbf uncompiled``: ``MPCConfig()``, the same solver in CasADi's SX virtual machine;
 * ``rcbf Opti+ipopt``: a straightforward ``casadi.Opti`` formulation of the same problem
   (below, written plainly: MX, default ipopt options except printing, primal warm start with
-  ``set_initial`` from the previous solution). It is solved at every step of the compiled
-  rollout with that rollout's MHE estimates, so both see identical parameters; its
+  ``set_initial`` from the previous solution). After the compiled rollout it is solved on
+  that rollout's MHE estimates, step by step in order, so both see identical parameters; its
   ``MHE+MPC`` is the same MHE time plus its own solve. ``|du0|`` is the largest difference of
   its first input from the compiled solver's, relative to tau_max: the two are one problem.
 * ``filter``: the safety-filter cost, compiled and uncompiled.
@@ -52,8 +52,9 @@ CHOSEN = MPCConfig(compile=True)
 class OptiRCBF:
     """The RCBF-MPC of eq. (30), written plainly with ``casadi.Opti``."""
 
-    def __init__(self, env, n_obs: int, cfg: MPCConfig | None = None,
-                 spec: CBFSpec | None = None) -> None:
+    def __init__(
+        self, env, n_obs: int, cfg: MPCConfig | None = None, spec: CBFSpec | None = None
+    ) -> None:
         t0 = time.perf_counter()
         cfg = MPCConfig() if cfg is None else cfg
         spec = CBFSpec("rcbf") if spec is None else spec
@@ -70,8 +71,11 @@ class OptiRCBF:
         hw = env.scenario.heading_weight
 
         def l_x(x):
-            return (cfg.position_weight * ca.sumsqr(x[0:3] - goal[0:3])
-                    + hw * (x[3] - goal[3]) ** 2 + cfg.velocity_weight * ca.sumsqr(x[4:8]))
+            return (
+                cfg.position_weight * ca.sumsqr(x[0:3] - goal[0:3])
+                + hw * (x[3] - goal[3]) ** 2
+                + cfg.velocity_weight * ca.sumsqr(x[4:8])
+            )
 
         J = cfg.terminal_scale * l_x(X[:, N])
         opti.subject_to(X[:, 0] == x0)
@@ -80,8 +84,11 @@ class OptiRCBF:
             opti.subject_to(x1 == F_d(X[:, k], U[:, k], w_f)[0])
             opti.subject_to(opti.bounded(-tau_max, U[:, k], tau_max))
             psi = x1[3]
-            nu = ca.vertcat(ca.cos(psi) * x1[4] + ca.sin(psi) * x1[5],
-                            -ca.sin(psi) * x1[4] + ca.cos(psi) * x1[5], x1[6])
+            nu = ca.vertcat(
+                ca.cos(psi) * x1[4] + ca.sin(psi) * x1[5],
+                -ca.sin(psi) * x1[4] + ca.cos(psi) * x1[5],
+                x1[6],
+            )
             opti.subject_to(nu <= b.speed_max + Sv[:, k])
             opti.subject_to(-nu <= b.speed_max + Sv[:, k])
             opti.subject_to(Sv[:, k] >= 0)
@@ -89,10 +96,14 @@ class OptiRCBF:
             xi = F_c(x1, U[:, k], ca.DM.zeros(4)) + w_f
             for n in range(n_obs):
                 opti.subject_to(
-                    rcbf_row(x1, xi, C[:, n], R[n], e_h[n], e_g[n], spec.alpha) + Sc[n, k] >= 0)
-            J += (l_x(X[:, k]) + ca.sum1(ca.DM(cfg.input_weights) * U[:, k] ** 2)
-                  + cfg.cbf_slack_weight * ca.sum1(Sc[:, k])
-                  + cfg.speed_slack_weight * ca.sum1(Sv[:, k]))
+                    rcbf_row(x1, xi, C[:, n], R[n], e_h[n], e_g[n], spec.alpha) + Sc[n, k] >= 0
+                )
+            J += (
+                l_x(X[:, k])
+                + ca.sum1(ca.DM(cfg.input_weights) * U[:, k] ** 2)
+                + cfg.cbf_slack_weight * ca.sum1(Sc[:, k])
+                + cfg.speed_slack_weight * ca.sum1(Sv[:, k])
+            )
         opti.minimize(J)
         opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes"})
         self.opti, self.X, self.U, self.Sc, self.Sv = opti, X, U, Sc, Sv
@@ -174,23 +185,35 @@ def run_track(cfg: MPCConfig, steps: int, name: str, opti: bool = False) -> list
         ro = Rec("rcbf Opti+ipopt", o.build_time)
         recs.append(ro)
     tau_max = base.bounds.tau_max_array
+    replay = []  # (estimate, first input, success) of every step, for the Opti replay
     for k in range(steps):
         action, _ = policy.predict(obs)
         st = policy.last_step
         est = st.estimate
-        rec.add(est.solve_time, st.solution.solve_time, st.solve_time, st.solution.iterations,
-                st.success, st.status)
-        if opti:
-            sc = base.scenario
-            centers, radii = base.safety_map()
-            u0, t, ok, it = o.solve(est.x_hat, sc.goal, sc.goal_heading, centers, radii,
-                                    est.w_f, est.e_h, est.e_grad)
-            ro.add(est.solve_time, t, est.solve_time + t, it, ok, "opti failed")
-            if ok and st.success:
-                ro.du = max(ro.du, float(np.max(np.abs(u0 - st.solution.u0) / tau_max)))
+        rec.add(
+            est.solve_time,
+            st.solution.solve_time,
+            st.solve_time,
+            st.solution.iterations,
+            st.success,
+            st.status,
+        )
+        replay.append((est, st.solution.u0.copy(), st.success))
         obs, _, term, trunc, info = env.step(action)
         if term or trunc:
             obs, info = env.reset(seed=k + 1)
+    if opti:
+        # Solved after the rollout, on the same estimates in the same order (warm-started
+        # from its own previous solution), so the two solvers do not share the caches.
+        sc = base.scenario
+        centers, radii = base.safety_map()
+        for est, u_ref, ok_ref in replay:
+            u0, t, ok, it = o.solve(
+                est.x_hat, sc.goal, sc.goal_heading, centers, radii, est.w_f, est.e_h, est.e_grad
+            )
+            ro.add(est.solve_time, t, est.solve_time + t, it, ok, "opti failed")
+            if ok and ok_ref:
+                ro.du = max(ro.du, float(np.max(np.abs(u0 - u_ref) / tau_max)))
     return recs
 
 
@@ -201,8 +224,16 @@ def run_filter(cfg: MPCConfig, steps: int, name: str) -> Rec:
     sc = base.scenario
     centers, radii = base.safety_map()
     t0 = time.perf_counter()
-    ctrl = SafetyController(base.vehicle, base.dt, len(radii), "rcbf", "filter", base.bounds,
-                            cfg, heading_weight=sc.heading_weight)
+    ctrl = SafetyController(
+        base.vehicle,
+        base.dt,
+        len(radii),
+        "rcbf",
+        "filter",
+        base.bounds,
+        cfg,
+        heading_weight=sc.heading_weight,
+    )
     rec = Rec(name, time.perf_counter() - t0)
     tau_max = base.bounds.tau_max_array
     ctrl.reset(info["measurement"], sc.goal, sc.goal_heading, centers, radii)
@@ -210,12 +241,19 @@ def run_filter(cfg: MPCConfig, steps: int, name: str) -> Rec:
     x_hat = None
     for k in range(steps):
         # the proposal is computed from the last estimate (the filter sees no true state)
-        prop = np.zeros(4) if x_hat is None else go_to_goal(x_hat, sc.goal, sc.goal_heading,
-                                                            tau_max)
+        prop = (
+            np.zeros(4) if x_hat is None else go_to_goal(x_hat, sc.goal, sc.goal_heading, tau_max)
+        )
         st = ctrl.step(info["measurement"], u_prop=prop, u_applied=u_applied)
         x_hat = st.estimate.x_hat
-        rec.add(st.estimate.solve_time, st.solution.solve_time, st.solve_time,
-                st.solution.iterations, st.success, st.status)
+        rec.add(
+            st.estimate.solve_time,
+            st.solution.solve_time,
+            st.solve_time,
+            st.solution.iterations,
+            st.success,
+            st.status,
+        )
         obs, _, term, trunc, info = env.step(st.tau / tau_max)
         u_applied = info["tau"]
         if term or trunc:
@@ -232,13 +270,17 @@ def _ms(a) -> str:
 
 
 def report(recs: list[Rec]) -> None:
-    print(f"{'configuration':22s} {'build s':>8s} | {'MHE med':>7s} {'p95':>6s} | "
-          f"{'MPC med':>7s} {'p95':>6s} | {'MHE+MPC':>7s} {'p95':>6s} | iters med/max | fails")
+    print(
+        f"{'configuration':22s} {'build s':>8s} | {'MHE med':>7s} {'p95':>6s} | "
+        f"{'MPC med':>7s} {'p95':>6s} | {'MHE+MPC':>7s} {'p95':>6s} | iters med/max | fails"
+    )
     for r in recs:
         extra = f"  |du0|/tau_max {r.du:.1e}" if r.name.endswith("Opti+ipopt") else ""
-        print(f"{r.name:22s} {r.build:8.2f} | {_ms(r.mhe):>14s} | {_ms(r.mpc):>14s} | "
-              f"{_ms(r.step):>14s} | {np.median(r.its):5.0f}/{np.max(r.its):<5.0f} | "
-              f"{r.fails} {r.statuses if r.fails else ''}{extra}")
+        print(
+            f"{r.name:22s} {r.build:8.2f} | {_ms(r.mhe):>14s} | {_ms(r.mpc):>14s} | "
+            f"{_ms(r.step):>14s} | {np.median(r.its):5.0f}/{np.max(r.its):<5.0f} | "
+            f"{r.fails} {r.statuses if r.fails else ''}{extra}"
+        )
 
 
 def main() -> None:
@@ -247,8 +289,10 @@ def main() -> None:
     ap.add_argument("--no-opti", action="store_true", help="skip the Opti + ipopt baseline")
     ap.add_argument("--no-filter", action="store_true", help="skip the filter-cost rows")
     args = ap.parse_args()
-    print(f"default scenario, rcbf, {args.steps} closed-loop steps per row; casadi "
-          f"{ca.__version__}; times in ms (median, p95)")
+    print(
+        f"default scenario, rcbf, {args.steps} closed-loop steps per row; casadi "
+        f"{ca.__version__}; times in ms (median, p95)"
+    )
     recs = run_track(CHOSEN, args.steps, "rcbf compiled", opti=not args.no_opti)
     recs += run_track(MPCConfig(), args.steps, "rcbf uncompiled")
     if not args.no_filter:
@@ -260,9 +304,11 @@ def main() -> None:
     for other in ("rcbf uncompiled", "rcbf Opti+ipopt"):
         if other in by:
             b = by[other]
-            print(f"ratio of medians {other} / rcbf compiled: MPC "
-                  f"{np.median(b.mpc) / np.median(a.mpc):.2f}x, MHE+MPC "
-                  f"{np.median(b.step) / np.median(a.step):.2f}x")
+            print(
+                f"ratio of medians {other} / rcbf compiled: MPC "
+                f"{np.median(b.mpc) / np.median(a.mpc):.2f}x, MHE+MPC "
+                f"{np.median(b.step) / np.median(a.step):.2f}x"
+            )
 
 
 if __name__ == "__main__":
