@@ -17,9 +17,10 @@ control step with new parameter values and a warm start:
 * The CBF rows are those of :mod:`safety.cbf`. Because grad h has no velocity part, the rows
   constrain predicted states; they are imposed at stages 1..N (the row at stage 0 depends on
   x_hat_k only and cannot be influenced). The DCBF rows link stages i and i + 1, i = 0..N-1.
-  Every row on x_{i+1} is written at stage i through x_{i+1} = F_d(x_i, u_i), which keeps
-  the problem stage-wise (fatrop's structure); in the rcbf row the input is u_i, held over
-  the step into x_{i+1} (it enters only through ||xi||, since grad h^T g = 0).
+  For ipopt every row on x_{i+1} is written on that variable; for fatrop, through
+  x_{i+1} = F_d(x_i, u_i), which keeps the problem stage-wise (the same solution, a larger
+  Hessian). In the rcbf row the input is u_i, held over the step into x_{i+1} (it enters
+  only through ||xi||, since grad h^T g = 0).
 * All rows are soft with L1 penalties (an exact penalty: a feasible solution has zero
   slack), so the problem is always feasible and a violation is visible in the slacks.
 * Cost ``"track"`` (the planner): ``l = ||p - p_B||^2 + w_psi (psi - psi_B)^2 +
@@ -32,9 +33,12 @@ The solver is ipopt with an exact Hessian (the default) or fatrop; see
 ``MPCConfig(compile=True)`` the NLP's functions are generated as C, compiled once per
 distinct problem (gcc -O1, about 25 s for N = 8 and 4 obstacles) into a cache and loaded on
 later builds (:mod:`safety.codegen`). Measured on closed-loop rollouts of the default
-scenario (300 steps, rcbf and dcbf:0.1, no failures in any configuration): compiled ipopt
-about 4.5 ms median per solve against 8 ms uncompiled, with the same iterations (median 4);
-fatrop compiled 6.2 ms (15 iterations: it takes no dual warm start); -O0 code was slower
+scenario (300-400 steps, rcbf and dcbf:0.1, no failures in any configuration): compiled
+ipopt 3.8 ms median per solve against 6.3 ms uncompiled, with the same iterations (median
+4; bench_safety.py); fatrop compiled 6.2 ms (15 iterations: it takes no dual warm start);
+sqpmethod + qrqp failed 47 of 300 solves ("search direction becomes too small") with a p95
+of 3.6 s; a Gauss-Newton Hessian (the cost's only) made ipopt run to its iteration limit on
+the cubic rcbf rows. -O0 code was slower
 than CasADi's SX virtual machine (11.7 ms), -O2 takes twice as long to compile. ipopt
 options (mu_init 1e-3..1e-5, monotone mu, no NLP scaling, smaller warm-start pushes,
 bound_relax_factor 0, MUMPS scaling/ordering, spral) left the iteration count unchanged or
