@@ -66,18 +66,10 @@ class MPCPolicy:
         return f"mpc-{self.spec.label}"
 
     def _controller_for(self, n_obstacles: int) -> SafetyController:
+        # built lazily, inside the process that steps the env (e.g. a SubprocVecEnv worker)
         if n_obstacles not in self._controllers:
-            env = self.env
-            self._controllers[n_obstacles] = SafetyController(
-                env.vehicle,
-                env.dt,
-                n_obstacles,
-                self.spec,
-                "track",
-                env.bounds,
-                self.mpc_config,
-                self.mhe_config,
-                env.scenario.heading_weight,
+            self._controllers[n_obstacles] = SafetyController.for_env(
+                self.env, self.spec, "track", self.mpc_config, self.mhe_config
             )
         return self._controllers[n_obstacles]
 

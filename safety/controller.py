@@ -115,6 +115,28 @@ class SafetyController:
         self._centers = np.zeros((n_obstacles, 3))
         self._radii = np.ones(n_obstacles)
 
+    @classmethod
+    def for_env(
+        cls,
+        env: Any,
+        method: CBFSpec | str,
+        cost: str,
+        mpc_config: MPCConfig = MPCConfig(),
+        mhe_config: MHEConfig = MHEConfig(),
+    ) -> SafetyController:
+        """A controller for an ``AUVObstacleEnv``'s nominal vehicle, bounds and current map."""
+        return cls(
+            env.vehicle,
+            env.dt,
+            len(env.map_radii),
+            method,
+            cost,
+            env.bounds,
+            mpc_config,
+            mhe_config,
+            env.scenario.heading_weight,
+        )
+
     def reset(
         self,
         y0: np.ndarray,

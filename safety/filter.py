@@ -101,19 +101,10 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
         return self.env.unwrapped  # type: ignore[return-value]
 
     def _controller_for(self, n_obstacles: int) -> SafetyController:
-        # built inside the process that steps the env, e.g. each SubprocVecEnv worker
+        # built lazily, inside the process that steps the env (e.g. a SubprocVecEnv worker)
         if n_obstacles not in self._controllers:
-            base = self.auv
-            self._controllers[n_obstacles] = SafetyController(
-                base.vehicle,
-                base.dt,
-                n_obstacles,
-                self.cbf,
-                "filter",
-                base.bounds,
-                self.mpc_config,
-                self.mhe_config,
-                base.scenario.heading_weight,
+            self._controllers[n_obstacles] = SafetyController.for_env(
+                self.auv, self.cbf, "filter", self.mpc_config, self.mhe_config
             )
         return self._controllers[n_obstacles]
 
