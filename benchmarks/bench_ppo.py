@@ -76,6 +76,7 @@ def main() -> None:
     ap.add_argument("--seeds", default="0-9", help="evaluation seeds, e.g. 0-9")
     ap.add_argument("--out", default="runs/bench_ppo")
     ap.add_argument("--skip-mpc", action="store_true")
+    ap.add_argument("--compile", action="store_true", help="compile the filter's solvers")
     args = ap.parse_args()
     lo, _, hi = args.seeds.partition("-")
     seeds = list(range(int(lo), int(hi or lo) + 1))
@@ -88,6 +89,7 @@ def main() -> None:
         use_filter=True,
         filter_method=args.method,
         residual=args.residual,
+        compile=args.compile,
         out=args.out,
         progress_bar=False,
     )
