@@ -140,3 +140,48 @@ def test_filter_is_deterministic_given_a_seed():
         return np.array([env.step(np.array([1, 0.2, 0, 0], np.float32))[0] for _ in range(30)])
 
     np.testing.assert_array_equal(run(), run())
+
+
+def test_map_error_changes_the_safety_map_only():
+    from auv_gym.env import MapError
+
+    kw = dict(scenario=WALL, disturbance="none")
+    exact = gym.make("AUVObstacle-v0", **kw).unwrapped
+    noisy = gym.make("AUVObstacle-v0", map_error=MapError(0.1, 0.05), **kw).unwrapped
+    _, info_exact = exact.reset(seed=0)
+    _, info_noisy = noisy.reset(seed=0)
+    np.testing.assert_allclose(noisy.safety_map()[1], exact.safety_map()[1] * 1.1)
+    assert not np.allclose(noisy.safety_map()[0], exact.safety_map()[0])
+    np.testing.assert_array_equal(info_noisy["h"], info_exact["h"])  # the truth is unchanged
+    noisy.reset(seed=0)
+    centers_again = noisy.safety_map()[0]
+    noisy.reset(seed=0)
+    np.testing.assert_array_equal(noisy.safety_map()[0], centers_again)  # seeded
+
+
+def test_filter_keeps_clear_of_an_enlarged_map():
+    from auv_gym.env import MapError
+
+    env = SafetyFilter(
+        gym.make(
+            "AUVObstacle-v0",
+            scenario=WALL,
+            disturbance="none",
+            map_error=MapError(radius_scale_error=0.25),
+            terminate_on_goal=False,
+        )
+    )
+    env.reset(seed=0)
+    worst = min(
+        env.step(np.array([1.0, 0, 0, 0], np.float32))[4]["min_clearance"] for _ in range(300)
+    )
+    assert worst > 0.15, "the filter keeps the map's 0.2 m larger sphere out, so >= ~0.2 m"
+
+
+def test_oracle_filter_uses_the_true_state():
+    env = SafetyFilter(gym.make("AUVObstacle-v0", scenario=WALL), oracle=True)
+    env.reset(seed=0)
+    for _ in range(5):
+        before = env.unwrapped.state
+        _, _, _, _, info = env.step(np.array([1.0, 0, 0, 0], np.float32))
+        np.testing.assert_array_equal(info["filter"]["x_hat"], before)
