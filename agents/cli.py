@@ -27,6 +27,19 @@ def _seeds(text: str) -> list[int]:
     return seeds
 
 
+def _mismatch(text: str) -> dict[str, float]:
+    """``"inertia=1.2,damping=0.8"`` -> {"inertia": 1.2, "damping": 0.8}."""
+    out: dict[str, float] = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        key, sep, value = part.partition("=")
+        if not sep or key not in ("inertia", "damping", "buoyancy"):
+            raise argparse.ArgumentTypeError(
+                f"bad mismatch {part!r}: use inertia=, damping= or buoyancy= with a number"
+            )
+        out[key] = float(value)
+    return out
+
+
 def _add_paper(sub: argparse._SubParsersAction) -> None:
     from agents.paper import DEFAULT_METHODS
 
@@ -46,6 +59,12 @@ def _add_paper(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--disturbance", default="paper", help="paper, none or constant")
     p.add_argument("--disturbance-scale", type=float, default=1.0)
     p.add_argument("--duration", type=float, default=None, help="seconds (default: scenario's)")
+    p.add_argument(
+        "--mismatch",
+        type=_mismatch,
+        default=None,
+        help="plant vs model, e.g. inertia=1.2,damping=0.8 (scale factors)",
+    )
     p.add_argument("--out", default="results/paper", help="output folder")
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
     p.add_argument(
@@ -73,6 +92,7 @@ def _cmd_paper(args: argparse.Namespace) -> int:
         workers=args.workers,
         compile=args.compile,
         progress=not args.no_progress,
+        mismatch=args.mismatch,
     )
     from agents.paper import summary_table
 

@@ -38,6 +38,8 @@ class PaperRun:
     disturbance_scale: float
     duration: float | None
     compile: bool
+    mismatch: tuple[tuple[str, float], ...] = ()
+    """Plant parameter scales against the nominal model, e.g. (("inertia", 1.2),)."""
 
 
 def _make_env(run: PaperRun):
@@ -58,6 +60,7 @@ def _make_env(run: PaperRun):
         disturbance_scale=run.disturbance_scale,
         terminate_on_goal=False,
         max_episode_steps=steps,
+        model_mismatch=dict(run.mismatch) or None,
     )
 
 
@@ -76,6 +79,7 @@ def run_one(run: PaperRun) -> dict[str, Any]:
         "seed": run.seed,
         "scenario": env.unwrapped.scenario.name,
         "disturbance_scale": run.disturbance_scale,
+        "model_mismatch": dict(run.mismatch),
         **rec.summary(),
     }
     arrays = {
@@ -104,8 +108,13 @@ def run_paper(
     workers: int | None = None,
     compile: bool = False,
     progress: bool = True,
+    mismatch: dict[str, float] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run every method on every seed; write results.json, table.md and Fig. 1-4 to ``out``."""
+    """Run every method on every seed; write results.json, table.md and Fig. 1-4 to ``out``.
+
+    ``mismatch`` scales the plant against the model the safety layer uses
+    (:meth:`~auv_gym.params.VehicleParams.scaled`: ``inertia``, ``damping``, ``buoyancy``).
+    """
     from agents.evaluate import run_episodes
     from safety.cbf import CBFSpec
 
@@ -115,7 +124,15 @@ def run_paper(
     out.mkdir(parents=True, exist_ok=True)
     runs = [
         PaperRun(
-            m, int(s), scenario, scenario_seed, disturbance, disturbance_scale, duration, compile
+            m,
+            int(s),
+            scenario,
+            scenario_seed,
+            disturbance,
+            disturbance_scale,
+            duration,
+            compile,
+            tuple(sorted((mismatch or {}).items())),
         )
         for s in seeds
         for m in methods

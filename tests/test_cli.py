@@ -13,12 +13,33 @@ import pytest
 
 from agents.cli import _seeds, build_parser, main
 
-PAPER_FIGURES = ("fig1_paths.png", "fig2_bounds.png", "fig3_perturbation.png",
-                 "fig4_inputs.png")
-PAPER_KEYS = {"method", "seed", "collided", "collisions", "min_clearance", "reached_goal",
-              "time_to_goal", "steps", "solver_failures", "solve_ms_median", "solve_ms_p95"}
-COMPARE_KEYS = {"agent", "seed", "scenario", "collided", "min_clearance", "reached_goal",
-                "return", "cost", "interventions", "solver_failures", "steps"}
+PAPER_FIGURES = ("fig1_paths.png", "fig2_bounds.png", "fig3_perturbation.png", "fig4_inputs.png")
+PAPER_KEYS = {
+    "method",
+    "seed",
+    "collided",
+    "collisions",
+    "min_clearance",
+    "reached_goal",
+    "time_to_goal",
+    "steps",
+    "solver_failures",
+    "solve_ms_median",
+    "solve_ms_p95",
+}
+COMPARE_KEYS = {
+    "agent",
+    "seed",
+    "scenario",
+    "collided",
+    "min_clearance",
+    "reached_goal",
+    "return",
+    "cost",
+    "interventions",
+    "solver_failures",
+    "steps",
+}
 HAS_SCRIPTED = importlib.util.find_spec("agents.scripted") is not None
 
 
@@ -54,8 +75,22 @@ def short_scenario(tmp_path: Path, seconds: float = 3.0) -> Path:
 
 def test_paper_writes_results_table_and_figures(tmp_path, capsys):
     out = tmp_path / "paper"
-    rc = main(["paper", "--methods", "cbf,rcbf", "--seeds", "0", "--duration", "5",
-               "--out", str(out), "--workers", "1", "--no-progress"])
+    rc = main(
+        [
+            "paper",
+            "--methods",
+            "cbf,rcbf",
+            "--seeds",
+            "0",
+            "--duration",
+            "5",
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     stdout = capsys.readouterr().out
     assert "| cbf |" in stdout and "| rcbf |" in stdout
@@ -84,10 +119,16 @@ def test_paper_writes_results_table_and_figures(tmp_path, capsys):
         assert_png(out / name)
 
 
-@pytest.mark.parametrize("text, seeds", [
-    ("0-2", [0, 1, 2]), ("4", [4]), ("0,3,5", [0, 3, 5]), ("0-1, 7", [0, 1, 7]),
-    ("0-9", list(range(10))),
-])
+@pytest.mark.parametrize(
+    "text, seeds",
+    [
+        ("0-2", [0, 1, 2]),
+        ("4", [4]),
+        ("0,3,5", [0, 3, 5]),
+        ("0-1, 7", [0, 1, 7]),
+        ("0-9", list(range(10))),
+    ],
+)
 def test_seed_ranges(text, seeds):
     assert _seeds(text) == seeds
     assert build_parser().parse_args(["paper", "--seeds", text]).seeds == seeds
@@ -113,8 +154,22 @@ def test_paper_defaults():
 
 def test_paper_unknown_method_is_exit_code_2(tmp_path, capsys):
     out = tmp_path / "bad"
-    rc = main(["paper", "--methods", "qp", "--seeds", "0", "--duration", "1", "--out", str(out),
-               "--workers", "1", "--no-progress"])
+    rc = main(
+        [
+            "paper",
+            "--methods",
+            "qp",
+            "--seeds",
+            "0",
+            "--duration",
+            "1",
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert rc == 2
     err = capsys.readouterr().err
     assert err.startswith("auv-safe paper: error:")
@@ -123,16 +178,42 @@ def test_paper_unknown_method_is_exit_code_2(tmp_path, capsys):
 
 
 def test_paper_bad_dcbf_gamma_is_exit_code_2(tmp_path, capsys):
-    rc = main(["paper", "--methods", "cbf,dcbf:2", "--duration", "1", "--out", str(tmp_path),
-               "--workers", "1", "--no-progress"])
+    rc = main(
+        [
+            "paper",
+            "--methods",
+            "cbf,dcbf:2",
+            "--duration",
+            "1",
+            "--out",
+            str(tmp_path),
+            "--workers",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert rc == 2
     assert "gamma" in capsys.readouterr().err
 
 
 def test_paper_missing_scenario_file(tmp_path, capsys):
     missing = tmp_path / "missing.json"
-    rc = main(["paper", "--methods", "cbf", "--scenario", str(missing), "--duration", "1",
-               "--out", str(tmp_path / "out"), "--workers", "1", "--no-progress"])
+    rc = main(
+        [
+            "paper",
+            "--methods",
+            "cbf",
+            "--scenario",
+            str(missing),
+            "--duration",
+            "1",
+            "--out",
+            str(tmp_path / "out"),
+            "--workers",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert rc == 2
     err = capsys.readouterr().err
     assert err.startswith("auv-safe paper: error:")
@@ -166,8 +247,22 @@ needs_scripted = pytest.mark.skipif(not HAS_SCRIPTED, reason="agents/scripted.py
 def test_compare_writes_results_table_and_paths(tmp_path, capsys):
     scenario = short_scenario(tmp_path, seconds=3.0)
     out = tmp_path / "compare"
-    rc = main(["compare", "--agents", "random,scripted", "--seeds", "0", "--scenario",
-               str(scenario), "--out", str(out), "--workers", "1", "--no-progress"])
+    rc = main(
+        [
+            "compare",
+            "--agents",
+            "random,scripted",
+            "--seeds",
+            "0",
+            "--scenario",
+            str(scenario),
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     assert "| scripted |" in capsys.readouterr().out
 
@@ -189,8 +284,22 @@ def test_compare_writes_results_table_and_paths(tmp_path, capsys):
 def test_compare_filtered_agent_reports_the_filter(tmp_path):
     scenario = short_scenario(tmp_path, seconds=1.0)
     out = tmp_path / "compare"
-    rc = main(["compare", "--agents", "scripted+filter", "--seeds", "1", "--scenario",
-               str(scenario), "--out", str(out), "--workers", "1", "--no-progress"])
+    rc = main(
+        [
+            "compare",
+            "--agents",
+            "scripted+filter",
+            "--seeds",
+            "1",
+            "--scenario",
+            str(scenario),
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     (r,) = json.loads((out / "results.json").read_text())["runs"]
     assert r["agent"] == "scripted+filter" and r["seed"] == 1 and r["steps"] == 20
@@ -199,8 +308,22 @@ def test_compare_filtered_agent_reports_the_filter(tmp_path):
 
 def test_compare_ppo_with_missing_model(tmp_path, capsys):
     missing = tmp_path / "missing.zip"
-    rc = main(["compare", "--agents", "ppo", "--model", str(missing), "--seeds", "0",
-               "--out", str(tmp_path / "out"), "--workers", "1", "--no-progress"])
+    rc = main(
+        [
+            "compare",
+            "--agents",
+            "ppo",
+            "--model",
+            str(missing),
+            "--seeds",
+            "0",
+            "--out",
+            str(tmp_path / "out"),
+            "--workers",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert rc == 2
     err = capsys.readouterr().err
     assert err.startswith("auv-safe compare: error:")
@@ -209,12 +332,58 @@ def test_compare_ppo_with_missing_model(tmp_path, capsys):
     from agents.compare import run_compare
 
     with pytest.raises(FileNotFoundError, match="missing.zip"):
-        run_compare(agents=["ppo"], model=str(missing), out=tmp_path / "out", workers=1,
-                    progress=False)
+        run_compare(
+            agents=["ppo"], model=str(missing), out=tmp_path / "out", workers=1, progress=False
+        )
 
 
 def test_compare_unknown_agent_is_exit_code_2(tmp_path, capsys):
-    rc = main(["compare", "--agents", "scripted,teleport", "--out", str(tmp_path),
-               "--workers", "1", "--no-progress"])
+    rc = main(
+        [
+            "compare",
+            "--agents",
+            "scripted,teleport",
+            "--out",
+            str(tmp_path),
+            "--workers",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert rc == 2
     assert "'teleport'" in capsys.readouterr().err
+
+
+def test_paper_with_model_mismatch(tmp_path):
+    from agents.cli import main
+
+    out = tmp_path / "mm"
+    rc = main(
+        [
+            "paper",
+            "--methods",
+            "rcbf",
+            "--seeds",
+            "0",
+            "--duration",
+            "2",
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+            "--no-progress",
+            "--mismatch",
+            "inertia=1.2,damping=0.8",
+        ]
+    )
+    assert rc == 0
+    run = json.loads((out / "results.json").read_text())["runs"][0]
+    assert run["model_mismatch"] == {"damping": 0.8, "inertia": 1.2}
+
+
+def test_paper_rejects_a_bad_mismatch(capsys):
+    from agents.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["paper", "--mismatch", "mass=2"])
+    assert "bad mismatch 'mass=2'" in capsys.readouterr().err
