@@ -38,7 +38,7 @@ measurements cannot identify it, and the penalty L_n drives the bounds to zero. 
 The window's least-squares problem (29a) with the model as an equality constraint is solved
 in single-shooting form (decision: x_{k-N}, w_f) by Gauss-Newton iterations on a
 CasADi-generated residual and Jacobian: the problem has 16 unknowns and no inequality, and
-a warm-started update (two iterations, typically) takes about 0.6 ms, reported by
+a warm-started update (two iterations, typically) takes about 0.35 ms, reported by
 benchmarks/bench_safety.py.
 """
 
