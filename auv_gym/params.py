@@ -82,14 +82,17 @@ class VehicleParams:
     ) -> VehicleParams:
         """The same vehicle with scaled parameters: the model mismatch of eq. (8).
 
-        ``inertia`` scales m, Iz and the added masses; ``damping`` all damping derivatives;
-        ``buoyancy`` the buoyancy B (the weight scales with the mass).
+        ``inertia`` scales m, Iz and the added masses, i.e. M and C (Delta M, Delta C of
+        eq. 8); ``damping`` all damping derivatives (Delta D); ``buoyancy`` the buoyancy B
+        (Delta g). The weight W is left alone: the BlueROV2 is trimmed within 1 N of neutral,
+        and a W scaled with the mass by 1.2 would make it 27 N heavy, more than the 20 N heave
+        thrust; the restoring term has its own knob.
         """
         for label, value in (("inertia", inertia), ("damping", damping), ("buoyancy", buoyancy)):
             if not (np.isfinite(value) and value > 0.0):
                 raise ValueError(f"scale {label!r} must be a positive finite number, got {value!r}")
         f = dataclasses.asdict(self)
-        for key in ("m", "Iz", "X_udot", "Y_vdot", "Z_wdot", "N_rdot", "W"):
+        for key in ("m", "Iz", "X_udot", "Y_vdot", "Z_wdot", "N_rdot"):
             f[key] *= inertia
         for key in ("X_u", "Y_v", "Z_w", "N_r", "X_uu", "Y_vv", "Z_ww", "N_rr"):
             f[key] *= damping

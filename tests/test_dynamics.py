@@ -273,7 +273,7 @@ def test_scaled_params() -> None:
     np.testing.assert_allclose(p.linear_damping, 0.5 * BLUEROV2_HEAVY.linear_damping)
     np.testing.assert_allclose(p.quadratic_damping, 0.5 * BLUEROV2_HEAVY.quadratic_damping)
     assert p.B == pytest.approx(1.1 * BLUEROV2_HEAVY.B)
-    assert p.W == pytest.approx(1.2 * BLUEROV2_HEAVY.W)
+    assert p.W == BLUEROV2_HEAVY.W  # the restoring term is the buoyancy knob's
     assert "inertia=1.2" in p.name
 
 
