@@ -90,6 +90,8 @@ class TrainSettings:
     """Time limit of a training episode (steps of 0.05 s); None: the scenario's duration."""
     terminate_on_collision: bool | None = None
     """End an episode on entering an obstacle; None: on without the filter, off with it."""
+    intervention_penalty: float = 0.0
+    """Reward penalty per unit ||a_applied - a_proposed||^2 (SafetyFilter option)."""
     reward_weights: dict[str, float] = field(default_factory=dict)
     """Overrides of :class:`~auv_gym.env.RewardWeights` (progress, effort, collision, success)."""
     residual: bool = False
@@ -135,6 +137,9 @@ class TrainSettings:
             "ppo",
             "residual" if self.residual else "",
             layer,
+            f"ip{self.intervention_penalty:g}"
+            if self.use_filter and self.intervention_penalty
+            else "",
             self.scenario_label(),
             f"s{self.seed}",
             str(total_timesteps),
@@ -191,7 +196,10 @@ def make_env(
             from safety.mpc import MPCConfig
 
             env = SafetyFilter(
-                env, method=settings.filter_method, mpc_config=MPCConfig(compile=settings.compile)
+                env,
+                method=settings.filter_method,
+                mpc_config=MPCConfig(compile=settings.compile),
+                intervention_penalty=0.0 if evaluation else settings.intervention_penalty,
             )
         if settings.residual:
             env = GoToGoalResidual(env, scale=settings.residual_scale)
@@ -459,6 +467,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-filter", action="store_true", help="train without the safety filter")
     p.add_argument("--method", default=d.filter_method, help="rcbf, cbf or dcbf:GAMMA")
     p.add_argument("--compile", action="store_true", help="compile the filter's solvers")
+    p.add_argument(
+        "--intervention-penalty",
+        type=float,
+        default=0.0,
+        help="reward penalty on ||a_applied - a_proposed||^2 while training",
+    )
     p.add_argument("--scenario", default=d.scenario, help="paper, diagonal, random or a file")
     p.add_argument("--disturbance", default=d.disturbance, help="paper, none or constant")
     p.add_argument("--disturbance-scale", type=float, default=d.disturbance_scale)
@@ -489,6 +503,7 @@ def settings_from_args(args: argparse.Namespace) -> TrainSettings:
         use_filter=not args.no_filter,
         filter_method=args.method,
         compile=args.compile,
+        intervention_penalty=args.intervention_penalty,
         scenario=args.scenario,
         disturbance=args.disturbance,
         disturbance_scale=args.disturbance_scale,

@@ -77,6 +77,7 @@ def main() -> None:
     ap.add_argument("--out", default="runs/bench_ppo")
     ap.add_argument("--skip-mpc", action="store_true")
     ap.add_argument("--compile", action="store_true", help="compile the filter's solvers")
+    ap.add_argument("--intervention-penalty", type=float, default=0.0)
     args = ap.parse_args()
     lo, _, hi = args.seeds.partition("-")
     seeds = list(range(int(lo), int(hi or lo) + 1))
@@ -90,6 +91,7 @@ def main() -> None:
         filter_method=args.method,
         residual=args.residual,
         compile=args.compile,
+        intervention_penalty=args.intervention_penalty,
         out=args.out,
         progress_bar=False,
     )

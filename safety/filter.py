@@ -41,6 +41,9 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
     * ``method``: ``"rcbf"`` (default, the paper's method), ``"cbf"``, ``"dcbf:GAMMA"``.
     * ``mpc_config``, ``mhe_config``: solver and estimator settings.
     * ``oracle``: use the true state instead of the MHE's state estimate.
+    * ``intervention_penalty``: subtract ``penalty * ||a_applied - a_proposed||^2`` from the
+      reward (default 0: the env's reward unchanged), so that a learner is taught to propose
+      safe actions rather than lean on the filter.
 
     ## Info
 
@@ -71,9 +74,15 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
         mpc_config: MPCConfig | None = None,
         mhe_config: MHEConfig | None = None,
         oracle: bool = False,
+        intervention_penalty: float = 0.0,
     ) -> None:
         RecordConstructorArgs.__init__(
-            self, method=method, mpc_config=mpc_config, mhe_config=mhe_config, oracle=oracle
+            self,
+            method=method,
+            mpc_config=mpc_config,
+            mhe_config=mhe_config,
+            oracle=oracle,
+            intervention_penalty=intervention_penalty,
         )
         gym.Wrapper.__init__(self, env)
         base = getattr(env, "unwrapped", None)
@@ -86,6 +95,9 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
         self.mpc_config = mpc_config or MPCConfig()
         self.mhe_config = mhe_config or MHEConfig()
         self.oracle = bool(oracle)
+        if not (np.isfinite(intervention_penalty) and intervention_penalty >= 0):
+            raise ValueError(f"intervention_penalty must be >= 0, got {intervention_penalty}")
+        self.intervention_penalty = float(intervention_penalty)
         self._controllers: dict[int, SafetyController] = {}
         self.controller: SafetyController | None = None
         self._tau_max = base.bounds.tau_max_array
@@ -144,6 +156,13 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
             self.failures += 1
             self.total_failures += 1
         obs, reward, terminated, truncated, info = self.env.step(a_safe.astype(np.float32))
+        if self.intervention_penalty:
+            # teaches a learner to propose safe actions itself (the env's reward is kept in
+            # info["filter"]["env_reward"])
+            info_reward = reward
+            reward = reward - self.intervention_penalty * float(np.sum((a_safe - a_prop) ** 2))
+        else:
+            info_reward = reward
         self._y = np.asarray(info["measurement"], float)
         self._applied = np.asarray(info["tau"], float)
         report = step.as_info()
@@ -154,6 +173,7 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
             failures=self.failures,
             interventions=self.interventions,
             method=self.cbf.label,
+            env_reward=info_reward,
         )
         info["filter"] = report
         return obs, reward, terminated, truncated, info

@@ -185,3 +185,23 @@ def test_oracle_filter_uses_the_true_state():
         before = env.unwrapped.state
         _, _, _, _, info = env.step(np.array([1.0, 0, 0, 0], np.float32))
         np.testing.assert_array_equal(info["filter"]["x_hat"], before)
+
+
+def test_intervention_penalty_lowers_the_reward_by_the_projection():
+    def run(penalty):
+        env = SafetyFilter(
+            gym.make("AUVObstacle-v0", scenario=WALL, disturbance="none"),
+            intervention_penalty=penalty,
+        )
+        env.reset(seed=0)
+        return [env.step(np.array([1.0, 0.0, 0.0, 0.0], np.float32)) for _ in range(40)]
+
+    plain, penalised = run(0.0), run(2.0)
+    for (_, r0, *_), (_, r1, _, _, i1) in zip(plain, penalised, strict=True):
+        f = i1["filter"]
+        gap = float(np.sum((f["applied"] - f["proposed"]) ** 2))
+        assert r1 == pytest.approx(r0 - 2.0 * gap)
+        assert f["env_reward"] == pytest.approx(r0)
+    assert any(i["filter"]["intervened"] for *_, i in penalised)
+    with pytest.raises(ValueError, match="intervention_penalty"):
+        SafetyFilter(gym.make("AUVObstacle-v0"), intervention_penalty=-1.0)

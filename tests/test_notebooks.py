@@ -30,12 +30,15 @@ def _execute(name: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, **param
     for key, value in params.items():
         monkeypatch.setenv(f"AUV_NB_{key.upper()}", str(value))
     # the kernel imports the project from the checkout even when it is not pip-installed
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(
-        p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p))
+    monkeypatch.setenv(
+        "PYTHONPATH", os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+    )
     monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
     nb = nbformat.read(NOTEBOOKS / name, as_version=4)
     client = nbclient.NotebookClient(
-        nb, timeout=CELL_TIMEOUT, kernel_name="python3",
+        nb,
+        timeout=CELL_TIMEOUT,
+        kernel_name="python3",
         resources={"metadata": {"path": str(tmp_path)}},
     )
     client.execute()
@@ -43,8 +46,13 @@ def _execute(name: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, **param
 
 
 def _outputs(nb, output_type: str | None = None) -> list[dict]:
-    return [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
-            if output_type is None or o["output_type"] == output_type]
+    return [
+        o
+        for c in nb.cells
+        if c.cell_type == "code"
+        for o in c.get("outputs", [])
+        if output_type is None or o["output_type"] == output_type
+    ]
 
 
 def _stdout(nb) -> str:
@@ -52,8 +60,12 @@ def _stdout(nb) -> str:
 
 
 def _images(nb) -> list[dict]:
-    return [o for o in _outputs(nb) if o["output_type"] in ("display_data", "execute_result")
-            and "image/png" in o.get("data", {})]
+    return [
+        o
+        for o in _outputs(nb)
+        if o["output_type"] in ("display_data", "execute_result")
+        and "image/png" in o.get("data", {})
+    ]
 
 
 def _assert_png(path: Path, min_bytes: int = 10_000) -> None:
@@ -62,8 +74,9 @@ def _assert_png(path: Path, min_bytes: int = 10_000) -> None:
     assert len(data) > min_bytes, f"{path.name} is suspiciously small ({len(data)} bytes)"
 
 
-@pytest.mark.parametrize("name", ["01_quickstart.ipynb", "02_paper_reproduction.ipynb",
-                                  "03_ppo_with_filter.ipynb"])
+@pytest.mark.parametrize(
+    "name", ["01_quickstart.ipynb", "02_paper_reproduction.ipynb", "03_ppo_with_filter.ipynb"]
+)
 def test_notebook_is_clean(name):
     """Stored without outputs, python3 kernel, a tagged parameters cell reading env vars."""
     nb = nbformat.read(NOTEBOOKS / name, as_version=4)
@@ -73,7 +86,7 @@ def test_notebook_is_clean(name):
     assert all(not c.outputs and c.execution_count is None for c in code), "outputs stored"
     params = [c for c in code if "parameters" in c.metadata.get("tags", [])]
     assert len(params) == 1 and params[0] is code[0], "the first code cell is the parameters"
-    assert "os.environ.get(\"AUV_NB_" in params[0].source
+    assert 'os.environ.get("AUV_NB_' in params[0].source
     assert sum(c.cell_type == "markdown" for c in nb.cells) >= len(code) // 2
 
 
@@ -98,19 +111,36 @@ def test_quickstart(tmp_path, monkeypatch):
 def test_paper_reproduction(tmp_path, monkeypatch):
     out = tmp_path / "paper"
     methods = ["cbf", "dcbf:0.05", "rcbf"]
-    nb = _execute("02_paper_reproduction.ipynb", tmp_path, monkeypatch, duration=2,
-                  methods=",".join(methods), seeds="0", out=out)
+    nb = _execute(
+        "02_paper_reproduction.ipynb",
+        tmp_path,
+        monkeypatch,
+        duration=2,
+        methods=",".join(methods),
+        seeds="0",
+        out=out,
+    )
     runs = json.loads((out / "results.json").read_text())["runs"]
     assert [r["method"] for r in runs] == methods
-    keys = {"method", "seed", "collided", "collisions", "min_clearance", "reached_goal",
-            "time_to_goal", "steps", "solver_failures", "solve_ms_median", "solve_ms_p95"}
+    keys = {
+        "method",
+        "seed",
+        "collided",
+        "collisions",
+        "min_clearance",
+        "reached_goal",
+        "time_to_goal",
+        "steps",
+        "solver_failures",
+        "solve_ms_median",
+        "solve_ms_p95",
+    }
     for r in runs:
         assert keys <= set(r)
         assert r["seed"] == 0 and r["steps"] == 40
     table = (out / "table.md").read_text()
     assert all(f"| {m} |" in table for m in methods)
-    for png in ("fig1_paths.png", "fig2_bounds.png", "fig3_perturbation.png",
-                "fig4_inputs.png"):
+    for png in ("fig1_paths.png", "fig2_bounds.png", "fig3_perturbation.png", "fig4_inputs.png"):
         _assert_png(out / png)
     # the four figures are displayed, and the table rendered as Markdown
     assert len(_images(nb)) == 4
@@ -121,8 +151,17 @@ def test_paper_reproduction(tmp_path, monkeypatch):
 def test_ppo_with_filter(tmp_path, monkeypatch):
     pytest.importorskip("agents.train_ppo")
     out = tmp_path / "runs"
-    nb = _execute("03_ppo_with_filter.ipynb", tmp_path, monkeypatch, timesteps=128,
-                  n_envs=2, n_steps=64, episode_steps=40, eval_episodes=1, out=out)
+    nb = _execute(
+        "03_ppo_with_filter.ipynb",
+        tmp_path,
+        monkeypatch,
+        timesteps=128,
+        n_envs=2,
+        n_steps=64,
+        episode_steps=40,
+        eval_episodes=1,
+        out=out,
+    )
     models = list(out.glob("*/model.zip"))
     assert len(models) == 1, list(out.rglob("*"))
     run_dir = models[0].parent
@@ -137,8 +176,9 @@ def test_ppo_with_filter(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["01_quickstart.ipynb", "02_paper_reproduction.ipynb",
-                                  "03_ppo_with_filter.ipynb"])
+@pytest.mark.parametrize(
+    "name", ["01_quickstart.ipynb", "02_paper_reproduction.ipynb", "03_ppo_with_filter.ipynb"]
+)
 def test_notebook_with_default_parameters(name, tmp_path, monkeypatch):
     """The notebooks as a reader runs them (a minute or so each)."""
     for key in [k for k in os.environ if k.startswith("AUV_NB_")]:
