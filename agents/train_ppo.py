@@ -8,14 +8,16 @@ explicit seeding, a run name that says what ran, TensorBoard (and CSV) logs. Run
 
 The hyperparameters come from ``agents/hyperparams/ppo.yml`` (rl-zoo3's format).
 
-What makes the task learnable within a few hundred thousand steps:
+The choices made for learning (benchmarks/bench_ppo.py measures what they give: behind the
+filter, PPO from scratch did not reach B within 300k steps; the residual option did in 25k):
 
 * **Episode length.** Training episodes are cut at ``max_episode_steps`` (default 1800 =
   90 s, against 120 s for evaluation): the go-to-goal controller needs about 76 s on the
   default scenario because the 28 N current exceeds the 25 N the thrusters can oppose at
   its peaks, so a shorter cut would hide the goal.
 * **Reward.** The env's :class:`~auv_gym.env.RewardWeights` (progress 10 per m, effort
-  0.01, collision 1 per step, success 50) are kept: the dense progress term alone leads to B.
+  0.01, collision 1 per step, success 50) are kept; ``intervention_penalty`` adds a penalty
+  on the filter's correction, which cut the interventions by two thirds in 300k steps.
   ``VecNormalize`` scales observations and rewards; its statistics are saved with the model.
 * **Collisions.** Without the filter, ``terminate_on_collision`` is switched on (an episode
   inside a sphere teaches nothing more); behind the filter it is left off, as in evaluation.
