@@ -54,7 +54,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from agents.scripted import GoToGoalPolicy
+from agents.wrappers import ActionRepeat, CurrentObservation, Curriculum
 from auv_gym.env import RewardWeights
+from auv_gym.params import InputBounds
 
 ENV_ID = "AUVObstacle-v0"
 DEFAULT_HYPERPARAMS = Path(__file__).parent / "hyperparams" / "ppo.yml"
@@ -100,6 +102,20 @@ class TrainSettings:
     """Add the policy's action to the GoToGoalPolicy's (residual RL) instead of acting alone."""
     residual_scale: float = 0.5
     """Scale of the policy's action in residual mode (normalised action units)."""
+    action_repeat: int = 1
+    """Control steps (0.05 s) each decision is held for; the filter projects at every one."""
+    observe_current: bool = False
+    """Append the MHE's current estimate (w_f, body frame) to the observation."""
+    curriculum_steps: int = 0
+    """Env steps (all envs together) over which the disturbance scale ramps up from 0 to
+    ``disturbance_scale``; 0: no ramp."""
+    random_layout_fraction: float = 0.0
+    """Share of training episodes on a random layout (the rest on ``scenario``)."""
+    filter_speed_max: float | None = None
+    """Body speed bound (m/s) the filter enforces; None: the planner's 0.2 m/s."""
+    pretrain_timesteps: int = 0
+    """Env steps of training without the filter (collisions terminate) before the filtered
+    run, which goes on from that policy and its VecNormalize statistics."""
     normalize: bool | None = None
     """VecNormalize observations and rewards; None: ``normalize`` of the hyperparams file."""
     hyperparams: str = str(DEFAULT_HYPERPARAMS)
@@ -121,9 +137,11 @@ class TrainSettings:
     run_name_suffix: str = ""
     """Appended to the run name (e.g. to keep two runs of one configuration apart)."""
 
-    def resolved_terminate_on_collision(self) -> bool:
+    def resolved_terminate_on_collision(self, use_filter: bool | None = None) -> bool:
+        """The collision rule of a training env (``use_filter`` overrides the setting)."""
+        filtered = self.use_filter if use_filter is None else use_filter
         if self.terminate_on_collision is None:
-            return not self.use_filter
+            return not filtered
         return bool(self.terminate_on_collision)
 
     def scenario_label(self) -> str:
@@ -142,6 +160,14 @@ class TrainSettings:
             f"ip{self.intervention_penalty:g}"
             if self.use_filter and self.intervention_penalty
             else "",
+            f"ar{self.action_repeat}" if self.action_repeat > 1 else "",
+            "wf" if self.observe_current else "",
+            f"ramp{self.curriculum_steps}" if self.curriculum_steps else "",
+            f"rl{self.random_layout_fraction:g}" if self.random_layout_fraction else "",
+            f"vmax{self.filter_speed_max:g}"
+            if self.use_filter and self.filter_speed_max is not None
+            else "",
+            f"pre{self.pretrain_timesteps}" if self.use_filter and self.pretrain_timesteps else "",
             self.scenario_label(),
             f"s{self.seed}",
             str(total_timesteps),
@@ -150,8 +176,79 @@ class TrainSettings:
         return f"{name}_{self.run_name_suffix}" if self.run_name_suffix else name
 
 
+POLICY_KWARGS_ACTIVATIONS = frozenset(
+    {
+        "CELU", "ELU", "GELU", "Hardsigmoid", "Hardswish", "Hardtanh", "LeakyReLU", "LogSigmoid",
+        "Mish", "PReLU", "ReLU", "ReLU6", "SELU", "SiLU", "Sigmoid", "Softplus", "Softsign",
+        "Tanh", "Tanhshrink",
+    }
+)  # fmt: skip
+"""``torch.nn`` activations that ``policy_kwargs`` may name (``nn.ReLU``, ``torch.nn.Tanh``)."""
+
+
+def parse_policy_kwargs(text: str) -> dict[str, Any]:
+    """rl-zoo3's ``policy_kwargs`` string (a Python expression) as a dict, without ``eval``.
+
+    Allowed: ``dict(key=...)`` calls and ``{...}`` literals with string keys, lists and
+    tuples, numbers (signed), strings, booleans, None, and the activations of
+    :data:`POLICY_KWARGS_ACTIVATIONS` written ``nn.X`` or ``torch.nn.X``. Anything else (a
+    call of another function, an attribute, a name) raises a ValueError naming it.
+    """
+    import ast
+
+    try:
+        tree = ast.parse(text, mode="eval")
+    except SyntaxError as exc:
+        raise ValueError(f"policy_kwargs {text!r} is not a Python expression: {exc.msg}") from None
+
+    def reject(node: ast.AST, why: str) -> ValueError:
+        return ValueError(
+            f"policy_kwargs {text!r}: {why} ({ast.unparse(node)!r}); allowed are dict(...), "
+            "{...}, lists, tuples, numbers, strings, booleans, None and nn.<activation>"
+        )
+
+    def value(node: ast.AST) -> Any:
+        if isinstance(node, ast.Constant) and isinstance(
+            node.value, (int, float, str, bool, type(None))
+        ):
+            return node.value
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+            inner = value(node.operand)
+            if isinstance(inner, bool) or not isinstance(inner, (int, float)):
+                raise reject(node, "a sign on something other than a number")
+            return -inner if isinstance(node.op, ast.USub) else inner
+        if isinstance(node, (ast.List, ast.Tuple)):
+            items = [value(e) for e in node.elts]
+            return items if isinstance(node, ast.List) else tuple(items)
+        if isinstance(node, ast.Dict):
+            out = {}
+            for k, v in zip(node.keys, node.values, strict=True):
+                if not (isinstance(k, ast.Constant) and isinstance(k.value, str)):
+                    raise reject(node, "a dict key that is not a string")
+                out[k.value] = value(v)
+            return out
+        if isinstance(node, ast.Call):
+            if not (isinstance(node.func, ast.Name) and node.func.id == "dict") or node.args:
+                raise reject(node, "a call other than dict(key=value, ...)")
+            if any(kw.arg is None for kw in node.keywords):
+                raise reject(node, "a ** expansion")
+            return {kw.arg: value(kw.value) for kw in node.keywords}
+        if isinstance(node, ast.Attribute):
+            chain = ast.unparse(node.value)
+            if chain in ("nn", "torch.nn") and node.attr in POLICY_KWARGS_ACTIVATIONS:
+                return getattr(torch.nn, node.attr)
+            raise reject(node, "an attribute that is not a torch.nn activation")
+        raise reject(node, f"a {type(node).__name__} expression")
+
+    kwargs = value(tree.body)
+    if not isinstance(kwargs, dict):
+        raise ValueError(f"policy_kwargs {text!r} must be a dict, got {type(kwargs).__name__}")
+    return kwargs
+
+
 def load_hyperparams(settings: TrainSettings) -> dict[str, Any]:
-    """The PPO hyperparameters for ``AUVObstacle-v0``, overrides applied, policy_kwargs parsed."""
+    """The PPO hyperparameters for ``AUVObstacle-v0``, overrides applied, policy_kwargs parsed
+    (by :func:`parse_policy_kwargs`, never ``eval``)."""
     path = Path(settings.hyperparams)
     if not path.is_file():
         raise FileNotFoundError(f"hyperparameter file {str(path)!r} does not exist")
@@ -161,9 +258,8 @@ def load_hyperparams(settings: TrainSettings) -> dict[str, Any]:
     hp = dict(data[ENV_ID])
     hp.update(settings.hyperparam_overrides)
     kwargs = hp.get("policy_kwargs")
-    if isinstance(kwargs, str):
-        # rl-zoo3 writes policy_kwargs as a Python expression
-        hp["policy_kwargs"] = eval(kwargs, {"__builtins__": {}}, {"dict": dict, "nn": torch.nn})
+    if isinstance(kwargs, str):  # rl-zoo3 writes policy_kwargs as a Python expression
+        hp["policy_kwargs"] = parse_policy_kwargs(kwargs)
     return hp
 
 
@@ -173,15 +269,25 @@ def make_env(
     evaluation: bool = False,
     scenario: Any = None,
     max_episode_steps: int | None = None,
+    use_filter: bool | None = None,
+    n_envs: int = 1,
 ) -> Callable[[], gym.Env]:
     """A thunk building one (filtered) env; called inside the worker that steps it.
 
+    The stack, inner to outer: ``AUVObstacle-v0`` -> :class:`~safety.filter.SafetyFilter`
+    -> :class:`~agents.wrappers.Curriculum` (training only) -> :class:`GoToGoalResidual`
+    -> :class:`~agents.wrappers.CurrentObservation` -> :class:`~agents.wrappers.ActionRepeat`
+    (training only: at evaluation :class:`TrainedPolicy` holds its decisions itself, so that a
+    rollout records every 0.05 s step) -> Monitor (training only).
+
     ``evaluation=True`` builds the evaluation form: the scenario's full duration (or
-    ``max_episode_steps``), collisions not terminal, no Monitor.
+    ``max_episode_steps``), collisions not terminal, no intervention penalty.
+    ``use_filter`` overrides ``settings.use_filter`` (pre-training runs without it).
     """
+    filtered = settings.use_filter if use_filter is None else use_filter
 
     def thunk() -> gym.Env:
-        terminate = False if evaluation else settings.resolved_terminate_on_collision()
+        terminate = False if evaluation else settings.resolved_terminate_on_collision(filtered)
         kwargs: dict[str, Any] = dict(
             scenario=settings.scenario if scenario is None else scenario,
             disturbance=settings.disturbance,
@@ -189,11 +295,13 @@ def make_env(
             terminate_on_collision=terminate,
             reward_weights=RewardWeights(**settings.reward_weights),
         )
+        if settings.filter_speed_max is not None:
+            kwargs["bounds"] = InputBounds(speed_max=float(settings.filter_speed_max))
         steps = max_episode_steps if evaluation else settings.max_episode_steps
         if steps is not None:
             kwargs["max_episode_steps"] = steps
         env = gym.make(ENV_ID, **kwargs)
-        if settings.use_filter:
+        if filtered:
             from safety import SafetyFilter
             from safety.mpc import MPCConfig
 
@@ -203,14 +311,35 @@ def make_env(
                 mpc_config=MPCConfig(compile=settings.compile),
                 intervention_penalty=0.0 if evaluation else settings.intervention_penalty,
             )
-        if settings.residual:
-            env = GoToGoalResidual(env, scale=settings.residual_scale)
+        if not evaluation and (settings.curriculum_steps or settings.random_layout_fraction):
+            env = Curriculum(
+                env,
+                scenario=settings.scenario,
+                disturbance=settings.disturbance,
+                scale=settings.disturbance_scale,
+                ramp_steps=settings.curriculum_steps // max(n_envs, 1),
+                random_fraction=settings.random_layout_fraction,
+                seed=settings.seed + rank,
+            )
+        env = wrap_policy_side(env, settings)
         if not evaluation:
+            if settings.action_repeat > 1:
+                env = ActionRepeat(env, settings.action_repeat)
             env = Monitor(env)
         env.action_space.seed(settings.seed + rank)
         return env
 
     return thunk
+
+
+def wrap_policy_side(env: gym.Env, settings: TrainSettings) -> gym.Env:
+    """The wrappers that belong to a trained policy (its action and observation form), on an
+    env that may already be filtered: the residual law and the current observation."""
+    if settings.residual:
+        env = GoToGoalResidual(env, scale=settings.residual_scale)
+    if settings.observe_current:
+        env = CurrentObservation(env)
+    return env
 
 
 class GoToGoalResidual(gym.Wrapper):
@@ -241,17 +370,27 @@ class GoToGoalResidual(gym.Wrapper):
 class SafetyMetricsCallback(BaseCallback):
     """Log safety metrics to SB3's logger at the end of each rollout.
 
+    Counted over 0.05 s control steps (an :class:`~agents.wrappers.ActionRepeat` decision
+    contributes its ``info["repeat"]`` counts):
+
     * ``safety/cost_rate``: mean ``info["cost"]`` per step (steps inside an obstacle);
     * ``safety/intervention_rate``: share of steps where the filter changed the action;
     * ``safety/solver_failure_rate``: share of steps where the filter's solver failed;
     * ``safety/episode_success_rate``: share of finished episodes that reached B;
     * ``safety/episode_collision_rate``: share of finished episodes with a collision;
-    * ``safety/episodes``: episodes finished in the rollout.
+    * ``safety/episode_interventions``: mean filter interventions per finished episode;
+    * ``safety/episodes``: episodes finished in the rollout;
+    * ``safety/collision_episodes_total``, ``safety/cost_total``: collided episodes and
+      steps inside an obstacle since training began (the "0 collisions in training" count);
+    * ``safety/env_steps``: control steps since training began.
     """
 
     def __init__(self, verbose: int = 0) -> None:
         super().__init__(verbose)
         self._reset_counts()
+        self.collision_episodes_total = 0
+        self.cost_total = 0.0
+        self.env_steps = 0
         self.history: list[dict[str, float]] = []
         """Everything recorded, one dict per rollout (for tests and the benchmark)."""
 
@@ -264,44 +403,64 @@ class SafetyMetricsCallback(BaseCallback):
         self._episodes = 0
         self._successes = 0
         self._collided_episodes = 0
+        self._episode_interventions = 0
 
     def _on_step(self) -> bool:
         infos = self.locals.get("infos", [])
         dones = self.locals.get("dones", np.zeros(len(infos), dtype=bool))
         for info, done in zip(infos, dones, strict=False):
-            self._steps += 1
-            self._cost += float(info.get("cost", 0.0))
+            repeat = info.get("repeat")
             report = info.get("filter")
+            if repeat is not None:
+                n, cost = int(repeat["steps"]), float(repeat["cost"])
+                interventions, failures = repeat["interventions"], repeat["solver_failures"]
+            else:
+                n, cost = 1, float(info.get("cost", 0.0))
+                interventions = bool(report["intervened"]) if report is not None else 0
+                failures = (not bool(report["success"])) if report is not None else 0
+            self._steps += n
+            self._cost += cost
             if report is not None:
-                self._filter_steps += 1
-                self._interventions += bool(report["intervened"])
-                self._failures += not bool(report["success"])
+                self._filter_steps += n
+                self._interventions += int(interventions)
+                self._failures += int(failures)
             if done:
                 self._episodes += 1
                 self._successes += bool(info.get("is_success", False))
                 self._collided_episodes += bool(info.get("collisions"))
+                if report is not None:
+                    self._episode_interventions += int(report.get("interventions", 0))
         return True
 
     def _on_rollout_end(self) -> None:
         if self._steps == 0:
             return
+        self.collision_episodes_total += self._collided_episodes
+        self.cost_total += self._cost
+        self.env_steps += self._steps
         metrics = {
             "safety/cost_rate": self._cost / self._steps,
             "safety/intervention_rate": self._interventions / max(self._filter_steps, 1),
             "safety/solver_failure_rate": self._failures / max(self._filter_steps, 1),
             "safety/episodes": float(self._episodes),
+            "safety/collision_episodes_total": float(self.collision_episodes_total),
+            "safety/cost_total": float(self.cost_total),
+            "safety/env_steps": float(self.env_steps),
         }
         if self._episodes:
             metrics["safety/episode_success_rate"] = self._successes / self._episodes
             metrics["safety/episode_collision_rate"] = self._collided_episodes / self._episodes
+            metrics["safety/episode_interventions"] = self._episode_interventions / self._episodes
         for key, value in metrics.items():
             self.logger.record(key, value)
         self.history.append(metrics)
         self._reset_counts()
 
 
-def _make_vec_env(settings: TrainSettings, n_envs: int) -> VecEnv:
-    thunks = [make_env(settings, rank=i) for i in range(n_envs)]
+def _make_vec_env(settings: TrainSettings, n_envs: int, use_filter: bool) -> VecEnv:
+    thunks = [
+        make_env(settings, rank=i, use_filter=use_filter, n_envs=n_envs) for i in range(n_envs)
+    ]
     if settings.vec_env == "subproc":
         return SubprocVecEnv(thunks, start_method="forkserver")
     if settings.vec_env == "dummy":
@@ -309,11 +468,70 @@ def _make_vec_env(settings: TrainSettings, n_envs: int) -> VecEnv:
     raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {settings.vec_env!r}")
 
 
+def _learn_phase(
+    model: PPO | None,
+    settings: TrainSettings,
+    hp: dict[str, Any],
+    policy: str,
+    n_envs: int,
+    normalize: bool,
+    env_steps: int,
+    use_filter: bool,
+    run_dir: Path,
+    log_dir: Path,
+    previous_env: VecNormalize | None,
+) -> tuple[PPO, VecEnv, SafetyMetricsCallback, float]:
+    """One training phase (``env_steps`` control steps) on a fresh vector env; a given model
+    goes on learning, with the previous phase's VecNormalize statistics carried over."""
+    env: VecEnv = _make_vec_env(settings, n_envs, use_filter)
+    env.seed(settings.seed)
+    if normalize:
+        env = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=hp.get("gamma", 0.99))
+        if previous_env is not None:
+            env.obs_rms = previous_env.obs_rms.copy()
+            env.ret_rms = previous_env.ret_rms.copy()
+    if model is None:
+        model = PPO(
+            policy, env, seed=settings.seed, device=settings.device, verbose=settings.verbose, **hp
+        )
+    else:
+        model.set_env(env)
+    formats = ["csv", "tensorboard"] + (["stdout"] if settings.verbose else [])
+    model.set_logger(configure(str(log_dir), formats))
+    safety_cb = SafetyMetricsCallback()
+    callbacks: list[BaseCallback] = [safety_cb]
+    decisions_per_env_step = 1.0 / settings.action_repeat
+    if settings.checkpoint_freq > 0:
+        callbacks.append(
+            CheckpointCallback(
+                save_freq=max(int(settings.checkpoint_freq * decisions_per_env_step) // n_envs, 1),
+                save_path=str(log_dir / "checkpoints"),
+                name_prefix="ppo",
+                save_vecnormalize=bool(normalize),
+            )
+        )
+    start = time.perf_counter()
+    model.learn(
+        total_timesteps=max(int(env_steps * decisions_per_env_step), 1),
+        callback=CallbackList(callbacks),
+        progress_bar=settings.progress_bar,
+        reset_num_timesteps=False,
+    )
+    return model, env, safety_cb, time.perf_counter() - start
+
+
 def train(settings: TrainSettings) -> Path:
     """Train PPO as ``settings`` say; return the path of the saved ``model.zip``.
 
+    The budget ``total_timesteps`` counts control steps of 0.05 s (with ``action_repeat``
+    k, PPO sees a k-th as many decisions). With ``pretrain_timesteps`` the run has two
+    phases: that many steps without the filter, then the rest with it, from the same policy
+    and VecNormalize statistics (logs of the first phase under ``pretrain/``).
+
     The run folder ``<out>/<run name>/`` holds ``model.zip``, ``settings.json``,
-    ``vecnormalize.pkl`` (when normalising), ``checkpoints/``, and the TensorBoard and CSV logs.
+    ``vecnormalize.pkl`` (when normalising), ``checkpoints/``, and the TensorBoard and CSV logs
+    (``progress.csv``, one row per rollout, with the safety metrics of
+    :class:`SafetyMetricsCallback`).
     """
     hp = load_hyperparams(settings)
     n_envs = int(settings.n_envs if settings.n_envs is not None else hp.pop("n_envs", 1))
@@ -327,43 +545,56 @@ def train(settings: TrainSettings) -> Path:
     hp.pop("normalize", None)
     if isinstance(normalize, str):  # rl-zoo3 also allows a kwargs string here
         normalize = True
+    if not (isinstance(settings.action_repeat, int) and settings.action_repeat >= 1):
+        raise ValueError(f"action_repeat must be a positive integer, got {settings.action_repeat}")
+    if not 0 <= settings.pretrain_timesteps < total:
+        raise ValueError(
+            f"pretrain_timesteps must lie in [0, total_timesteps = {total}), "
+            f"got {settings.pretrain_timesteps}"
+        )
 
     torch.set_num_threads(settings.torch_threads)
     set_random_seed(settings.seed)
     run_dir = Path(settings.out) / settings.run_name(total)
     run_dir.mkdir(parents=True, exist_ok=True)
 
-    env = _make_vec_env(settings, n_envs)
-    env.seed(settings.seed)
-    if normalize:
-        env = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=hp.get("gamma", 0.99))
-    model = PPO(
-        policy, env, seed=settings.seed, device=settings.device, verbose=settings.verbose, **hp
-    )
-    formats = ["csv", "tensorboard"] + (["stdout"] if settings.verbose else [])
-    model.set_logger(configure(str(run_dir), formats))
-
-    safety_cb = SafetyMetricsCallback()
-    callbacks: list[BaseCallback] = [safety_cb]
-    if settings.checkpoint_freq > 0:
-        callbacks.append(
-            CheckpointCallback(
-                save_freq=max(settings.checkpoint_freq // n_envs, 1),
-                save_path=str(run_dir / "checkpoints"),
-                name_prefix="ppo",
-                save_vecnormalize=bool(normalize),
-            )
+    phases = []
+    if settings.pretrain_timesteps and settings.use_filter:
+        phases.append((settings.pretrain_timesteps, False, run_dir / "pretrain"))
+        phases.append((total - settings.pretrain_timesteps, True, run_dir))
+    else:
+        phases.append((total, settings.use_filter, run_dir))
+    model: PPO | None = None
+    env: VecEnv | None = None
+    walls, phase_records = [], []
+    for steps, use_filter, log_dir in phases:
+        previous = env if isinstance(env, VecNormalize) else None
+        model, new_env, safety_cb, wall = _learn_phase(
+            model, settings, dict(hp), policy, n_envs, bool(normalize), steps, use_filter,
+            run_dir, log_dir, previous,
+        )  # fmt: skip
+        if env is not None:
+            env.close()
+        env = new_env
+        walls.append(wall)
+        phase_records.append(
+            {
+                "use_filter": use_filter,
+                "env_steps": safety_cb.env_steps,
+                "wall_s": wall,
+                "collision_episodes": safety_cb.collision_episodes_total,
+                "steps_inside_obstacles": safety_cb.cost_total,
+                "safety_metrics_last": safety_cb.history[-1] if safety_cb.history else {},
+            }
         )
-    start = time.perf_counter()
-    model.learn(
-        total_timesteps=total, callback=CallbackList(callbacks), progress_bar=settings.progress_bar
-    )
-    wall = time.perf_counter() - start
+    assert model is not None and env is not None
+    wall = sum(walls)
 
     model_path = run_dir / MODEL_FILE
     model.save(model_path)
     if normalize:
         env.save(str(run_dir / VECNORMALIZE_FILE))
+    env_steps = sum(p["env_steps"] for p in phase_records)
     record = dataclasses.asdict(settings)
     record.update(
         run_name=run_dir.name,
@@ -372,9 +603,11 @@ def train(settings: TrainSettings) -> Path:
         resolved_normalize=bool(normalize),
         hyperparams_used={k: repr(v) if k == "policy_kwargs" else v for k, v in hp.items()},
         train_wall_s=wall,
-        env_steps=int(model.num_timesteps),
-        env_steps_per_s=model.num_timesteps / wall if wall > 0 else None,
-        safety_metrics_last=safety_cb.history[-1] if safety_cb.history else {},
+        env_steps=env_steps,
+        policy_decisions=int(model.num_timesteps),
+        env_steps_per_s=env_steps / wall if wall > 0 else None,
+        phases=phase_records,
+        safety_metrics_last=phase_records[-1]["safety_metrics_last"],
     )
     (run_dir / SETTINGS_FILE).write_text(json.dumps(record, indent=2, default=str))
     env.close()
@@ -404,15 +637,23 @@ def load_settings(path: str | Path) -> TrainSettings:
 
 
 class TrainedPolicy:
-    """A trained model as a :class:`~agents.evaluate.Policy`: applies the saved
-    VecNormalize observation statistics before ``model.predict``."""
+    """A trained model as a :class:`~agents.evaluate.Policy`.
+
+    It applies the saved VecNormalize observation statistics before ``model.predict`` and
+    holds each decision for ``settings.action_repeat`` calls (the training's action repeat,
+    done here so that a rollout sees every 0.05 s step). The env it acts in must carry the
+    policy-side wrappers of its training (:meth:`wrap_env`: the residual law, the current
+    observation); :meth:`make_eval_env` builds such an env.
+    """
 
     def __init__(self, path: str | Path, device: str = "cpu") -> None:
         model_path = _model_path(path)
+        self.path = model_path
         self.model = load_policy(model_path, device=device)
         self.settings = load_settings(model_path)
         self.obs_rms = None
         self.clip_obs = 10.0
+        self.epsilon = 1e-8
         vn = model_path.parent / VECNORMALIZE_FILE
         if vn.is_file():
             import pickle
@@ -420,6 +661,12 @@ class TrainedPolicy:
             with vn.open("rb") as fh:
                 stats: VecNormalize = pickle.load(fh)
             self.obs_rms, self.clip_obs, self.epsilon = stats.obs_rms, stats.clip_obs, stats.epsilon
+        self._held: np.ndarray | None = None
+        self._age = 0
+
+    def reset(self) -> None:
+        """A new episode: the next call decides afresh."""
+        self._held, self._age = None, 0
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         if self.obs_rms is None:
@@ -427,12 +674,24 @@ class TrainedPolicy:
         z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
         return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
 
+    def wrap_env(self, env: gym.Env) -> gym.Env:
+        """``env`` (filtered or not) with this policy's observation and action wrappers."""
+        return wrap_policy_side(env, self.settings)
+
     def make_eval_env(
-        self, scenario: Any = "paper", max_episode_steps: int | None = None
+        self,
+        scenario: Any = "paper",
+        max_episode_steps: int | None = None,
+        use_filter: bool | None = None,
     ) -> gym.Env:
-        """The env this policy acts in (filter and residual wrapper as in training)."""
+        """The env this policy acts in: the filter of its training (or ``use_filter``), the
+        scenario's full duration, collisions not terminal."""
         return make_env(
-            self.settings, evaluation=True, scenario=scenario, max_episode_steps=max_episode_steps
+            self.settings,
+            evaluation=True,
+            scenario=scenario,
+            max_episode_steps=max_episode_steps,
+            use_filter=use_filter,
         )()
 
     def predict(
@@ -442,83 +701,144 @@ class TrainedPolicy:
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        return self.model.predict(
+        if episode_start is not None and np.any(episode_start):
+            self.reset()
+        repeat = max(int(self.settings.action_repeat), 1)
+        if self._held is not None and self._age < repeat:
+            self._age += 1
+            return self._held.copy(), state
+        action, state = self.model.predict(
             self.normalize(np.asarray(observation, np.float32)),
             state=state,
             episode_start=episode_start,
             deterministic=deterministic,
         )
+        self._held, self._age = np.asarray(action), 1
+        return action, state
+
+
+DEFAULT_MODEL = Path(__file__).parent / "models" / "ppo_rcbf"
+"""The shipped policy (package data): model.zip, vecnormalize.pkl and the settings.json of
+the run that made it (README, "PPO behind the filter", gives the command)."""
+
+
+def load_default_policy(device: str = "cpu") -> TrainedPolicy:
+    """The trained policy that ships with the package, ready for :func:`agents.evaluate.rollout`
+    in ``policy.make_eval_env()``."""
+    return TrainedPolicy(DEFAULT_MODEL, device=device)
 
 
 # ---------------------------------------------------------------------------------------------
 # CLI: auv-safe train
 # ---------------------------------------------------------------------------------------------
+CLI_FLAGS = {
+    "total_timesteps": "timesteps",
+    "use_filter": "filter",
+    "filter_method": "method",
+    "progress_bar": "progress",
+}
+"""Flags of ``auv-safe train`` whose name differs from the field's (the rest are the field
+names with dashes: ``--max-episode-steps``); booleans come as ``--X`` / ``--no-X``."""
+
+
+def _field_docs(cls: type) -> dict[str, str]:
+    """The attribute docstrings of a dataclass (the string after each field), first sentence."""
+    import ast
+    import inspect
+
+    docs: dict[str, str] = {}
+    body = ast.parse(inspect.getsource(cls)).body[0].body  # type: ignore[attr-defined]
+    for node, after in zip(body, body[1:], strict=False):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(after, ast.Expr)
+            and isinstance(after.value, ast.Constant)
+            and isinstance(after.value.value, str)
+        ):
+            docs[node.target.id] = " ".join(after.value.value.split()).replace("%", "%%")
+    return docs
+
+
+def _optional(convert: Callable[[str], Any]) -> Callable[[str], Any]:
+    def parse(text: str) -> Any:
+        return None if text.lower() in ("none", "auto") else convert(text)
+
+    parse.__name__ = getattr(convert, "__name__", "value")
+    return parse
+
+
+def _tri_state(text: str) -> bool | None:
+    """``auto``/``none``: None; ``yes``/``true``/``1``: True; ``no``/``false``/``0``: False."""
+    low = text.lower()
+    if low in ("auto", "none"):
+        return None
+    if low in ("yes", "true", "1", "on"):
+        return True
+    if low in ("no", "false", "0", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected auto, yes or no, got {text!r}")
+
+
+def _mapping(text: str) -> dict[str, Any]:
+    """A YAML flow mapping, e.g. ``"{n_steps: 64, gamma: 0.995}"``."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise argparse.ArgumentTypeError(f"not a YAML mapping: {text!r} ({exc})") from None
+    if not isinstance(data, dict):
+        raise argparse.ArgumentTypeError(f"expected a mapping like {{key: value}}, got {text!r}")
+    return data
+
+
+def _scenario_arg(text: str) -> str | dict[str, Any]:
+    """A scenario name or file; a ``{...}`` YAML/JSON mapping is a scenario given inline."""
+    return _mapping(text) if text.lstrip().startswith("{") else text
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Register ``auv-safe train``."""
-    d = TrainSettings()
-    p = subparsers.add_parser("train", help="PPO with the safety filter in the loop")
-    p.add_argument(
-        "--timesteps",
-        type=int,
-        default=None,
-        help="env steps (default: n_timesteps of the hyperparams file)",
+    """Register ``auv-safe train``: one flag per :class:`TrainSettings` field, derived from
+    the dataclass (type, default and help), so that every setting is reachable."""
+    import typing
+
+    defaults = TrainSettings()
+    hints = typing.get_type_hints(TrainSettings)
+    docs = _field_docs(TrainSettings)
+    p = subparsers.add_parser(
+        "train",
+        help="PPO with the safety filter in the loop",
+        description=__doc__.split("\n\n", 1)[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--n-envs", type=int, default=None, help="default: the hyperparams file's")
-    p.add_argument("--vec-env", choices=["dummy", "subproc"], default=d.vec_env)
-    p.add_argument("--no-filter", action="store_true", help="train without the safety filter")
-    p.add_argument("--method", default=d.filter_method, help="rcbf, cbf or dcbf:GAMMA")
-    p.add_argument("--compile", action="store_true", help="compile the filter's solvers")
-    p.add_argument(
-        "--intervention-penalty",
-        type=float,
-        default=0.0,
-        help="reward penalty on ||a_applied - a_proposed||^2 while training",
-    )
-    p.add_argument("--scenario", default=d.scenario, help="paper, diagonal, random or a file")
-    p.add_argument("--disturbance", default=d.disturbance, help="paper, none or constant")
-    p.add_argument("--disturbance-scale", type=float, default=d.disturbance_scale)
-    p.add_argument("--max-episode-steps", type=int, default=d.max_episode_steps)
-    p.add_argument("--terminate-on-collision", choices=["auto", "yes", "no"], default="auto")
-    p.add_argument(
-        "--residual",
-        action="store_true",
-        help="learn a residual on top of the go-to-goal controller",
-    )
-    p.add_argument("--hyperparams", default=d.hyperparams)
-    p.add_argument("--out", default=d.out, help="folder for run folders (default runs)")
-    p.add_argument("--checkpoint-freq", type=int, default=d.checkpoint_freq)
-    p.add_argument("--torch-threads", type=int, default=d.torch_threads)
-    p.add_argument("--device", default=d.device)
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--verbose", type=int, default=d.verbose)
+    for f in dataclasses.fields(TrainSettings):
+        flag = "--" + CLI_FLAGS.get(f.name, f.name).replace("_", "-")
+        hint = hints[f.name]
+        default = getattr(defaults, f.name)
+        kwargs: dict[str, Any] = dict(dest=f.name, default=default, help=docs.get(f.name, ""))
+        args = typing.get_args(hint)
+        if hint is bool:
+            kwargs["action"] = argparse.BooleanOptionalAction
+        elif hint == (bool | None):
+            kwargs.update(type=_tri_state, metavar="{auto,yes,no}")
+        elif typing.get_origin(hint) is dict:
+            kwargs.update(type=_mapping, metavar="'{KEY: VALUE, ...}'")
+        elif hint == (str | dict[str, Any]):
+            kwargs.update(type=_scenario_arg)
+        elif type(None) in args:
+            (inner,) = (a for a in args if a is not type(None))
+            kwargs.update(type=_optional(inner), metavar=inner.__name__.upper())
+        elif hint in (int, float, str):
+            kwargs["type"] = hint
+        else:  # a new field of a type this parser does not know must not go unreachable
+            raise TypeError(f"TrainSettings.{f.name}: no CLI conversion for {hint!r}")
+        p.add_argument(flag, **kwargs)
     p.set_defaults(func=_cmd_train)
 
 
 def settings_from_args(args: argparse.Namespace) -> TrainSettings:
-    toc = {"auto": None, "yes": True, "no": False}[args.terminate_on_collision]
+    """The :class:`TrainSettings` that ``auv-safe train``'s parsed flags describe."""
     return TrainSettings(
-        seed=args.seed,
-        total_timesteps=args.timesteps,
-        n_envs=args.n_envs,
-        vec_env=args.vec_env,
-        use_filter=not args.no_filter,
-        filter_method=args.method,
-        compile=args.compile,
-        intervention_penalty=args.intervention_penalty,
-        scenario=args.scenario,
-        disturbance=args.disturbance,
-        disturbance_scale=args.disturbance_scale,
-        max_episode_steps=args.max_episode_steps,
-        terminate_on_collision=toc,
-        residual=args.residual,
-        hyperparams=args.hyperparams,
-        out=args.out,
-        checkpoint_freq=args.checkpoint_freq,
-        torch_threads=args.torch_threads,
-        device=args.device,
-        progress_bar=not args.no_progress,
-        verbose=args.verbose,
+        **{f.name: getattr(args, f.name) for f in dataclasses.fields(TrainSettings)}
     )
 
 
@@ -534,7 +854,11 @@ __all__ = [
     "TrainSettings",
     "TrainedPolicy",
     "add_parser",
+    "DEFAULT_MODEL",
+    "load_default_policy",
     "load_hyperparams",
+    "parse_policy_kwargs",
+    "wrap_policy_side",
     "load_policy",
     "load_settings",
     "make_env",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import types
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from agents.train_ppo import (
     TrainSettings,
     load_hyperparams,
     load_policy,
+    parse_policy_kwargs,
     settings_from_args,
     train,
 )
@@ -111,10 +113,14 @@ def test_safety_callback_computes_the_rates():
     logger = configure(None, [])
     cb.model = types.SimpleNamespace(logger=logger)
     step = {"cost": 0.0, "filter": {"intervened": True, "success": True}, "collisions": []}
-    hit = {"cost": 1.0, "filter": {"intervened": False, "success": False}, "collisions": [0]}
+    hit = {
+        "cost": 1.0,
+        "filter": {"intervened": False, "success": False, "interventions": 3},
+        "collisions": [0],
+    }
     goal = {
         "cost": 0.0,
-        "filter": {"intervened": False, "success": True},
+        "filter": {"intervened": False, "success": True, "interventions": 1},
         "collisions": [],
         "is_success": True,
     }
@@ -128,7 +134,18 @@ def test_safety_callback_computes_the_rates():
     assert got["safety/solver_failure_rate"] == pytest.approx(0.25)
     assert got["safety/episode_success_rate"] == pytest.approx(0.5)
     assert got["safety/episode_collision_rate"] == pytest.approx(0.5)
+    assert got["safety/episode_interventions"] == pytest.approx(2.0)
     assert cb.history[-1]["safety/episodes"] == 2.0
+    assert got["safety/collision_episodes_total"] == 1.0 and got["safety/env_steps"] == 4.0
+    # a decision held for 5 steps (ActionRepeat) counts its 5 steps
+    held = dict(step, repeat={"steps": 5, "cost": 2.0, "interventions": 4, "solver_failures": 1})
+    cb.locals = {"infos": [held], "dones": np.array([False])}
+    cb._on_step()
+    cb._on_rollout_end()
+    assert got["safety/intervention_rate"] == pytest.approx(0.8)
+    assert got["safety/cost_rate"] == pytest.approx(0.4)
+    assert got["safety/solver_failure_rate"] == pytest.approx(0.2)
+    assert got["safety/cost_total"] == 3.0 and got["safety/env_steps"] == 9.0
 
 
 def test_hyperparams_file_is_rl_zoo_format():
@@ -188,3 +205,154 @@ def test_cli_train_options_map_to_settings():
         s.vec_env,
     ) == (1000, 4, 3, False, "cbf", "x", "subproc")
     assert args.func.__name__ == "_cmd_train"
+
+
+def test_cli_defaults_are_the_dataclass_defaults():
+    assert settings_from_args(build_parser().parse_args(["train"])) == TrainSettings()
+
+
+# one non-default command-line value per field, and the value it must give
+NON_DEFAULT = {
+    "seed": ("7", 7),
+    "total_timesteps": ("123", 123),
+    "n_envs": ("3", 3),
+    "vec_env": ("subproc", "subproc"),
+    "use_filter": (None, False),
+    "filter_method": ("dcbf:0.05", "dcbf:0.05"),
+    "compile": (None, True),
+    "scenario": ("{name: t, start: [0, 0, 0, 0], goal: [2, 0, 0], obstacles: []}", None),
+    "disturbance": ("none", "none"),
+    "disturbance_scale": ("0.5", 0.5),
+    "max_episode_steps": ("none", None),
+    "terminate_on_collision": ("yes", True),
+    "intervention_penalty": ("0.25", 0.25),
+    "reward_weights": ("{progress: 5}", {"progress": 5}),
+    "residual": (None, True),
+    "residual_scale": ("0.3", 0.3),
+    "action_repeat": ("4", 4),
+    "observe_current": (None, False),
+    "curriculum_steps": ("1000", 1000),
+    "random_layout_fraction": ("0.5", 0.5),
+    "filter_speed_max": ("0.4", 0.4),
+    "pretrain_timesteps": ("100", 100),
+    "normalize": ("no", False),
+    "hyperparams": ("h.yml", "h.yml"),
+    "hyperparam_overrides": ("{n_steps: 64, gamma: 0.9}", {"n_steps": 64, "gamma": 0.9}),
+    "out": ("o", "o"),
+    "checkpoint_freq": ("0", 0),
+    "torch_threads": ("2", 2),
+    "device": ("cuda", "cuda"),
+    "progress_bar": (None, False),
+    "verbose": ("1", 1),
+    "run_name_suffix": ("b", "b"),
+}
+
+
+def test_every_setting_is_reachable_from_the_cli():
+    import dataclasses
+
+    from agents.train_ppo import CLI_FLAGS
+
+    fields = {f.name for f in dataclasses.fields(TrainSettings)}
+    assert fields == set(NON_DEFAULT), "a TrainSettings field has no case in NON_DEFAULT"
+    defaults = TrainSettings()
+    argv = ["train"]
+    for name, (text, _) in NON_DEFAULT.items():
+        flag = "--" + CLI_FLAGS.get(name, name).replace("_", "-")
+        if text is None:  # a boolean: the flag that flips the default
+            argv.append(flag if not getattr(defaults, name) else "--no-" + flag[2:])
+        else:
+            argv += [flag, text]
+    s = settings_from_args(build_parser().parse_args(argv))
+    for name, (_, want) in NON_DEFAULT.items():
+        if name == "scenario":
+            assert s.scenario["goal"] == [2, 0, 0] and s.scenario["obstacles"] == []
+        elif name == "observe_current":
+            assert s.observe_current is (not defaults.observe_current)
+        else:
+            assert getattr(s, name) == want, name
+
+
+def test_cli_rejects_a_malformed_mapping(capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["train", "--hyperparam-overrides", "[1, 2]"])
+    assert "expected a mapping" in capsys.readouterr().err
+
+
+def test_policy_kwargs_are_parsed_without_eval():
+    import torch
+
+    got = parse_policy_kwargs(
+        "dict(log_std_init=-1.0, ortho_init=False, activation_fn=nn.Tanh, "
+        "net_arch=dict(pi=[64, 64], vf=[64, 64]), extra={'a': (1, 2)})"
+    )
+    assert got == {
+        "log_std_init": -1.0,
+        "ortho_init": False,
+        "activation_fn": torch.nn.Tanh,
+        "net_arch": {"pi": [64, 64], "vf": [64, 64]},
+        "extra": {"a": (1, 2)},
+    }
+    assert parse_policy_kwargs("{'activation_fn': torch.nn.ReLU}") == {
+        "activation_fn": torch.nn.ReLU
+    }
+
+
+@pytest.mark.parametrize(
+    "text, why",
+    [
+        ("__import__('os').system('touch /tmp/pwned')", "a call other than dict"),
+        ("dict(a=open('/etc/passwd').read())", "a call other than dict"),
+        ("dict(f=nn.Module.__subclasses__)", "not a torch.nn activation"),
+        ("dict(f=nn.Linear)", "not a torch.nn activation"),
+        ("dict(f=os)", "a Name expression"),
+        ("dict(**x)", "a ** expansion"),
+        ("dict(a=[i for i in range(9)])", "a ListComp expression"),
+        ("[1, 2]", "must be a dict"),
+        ("dict(a=", "not a Python expression"),
+    ],
+)
+def test_policy_kwargs_reject_anything_else(text, why, tmp_path):
+    with pytest.raises(ValueError, match=re.escape(why)):
+        parse_policy_kwargs(text)
+    assert not Path("/tmp/pwned").exists()
+    # and through the hyperparameter file
+    hp = tmp_path / "hp.yml"
+    hp.write_text(f"AUVObstacle-v0:\n  policy_kwargs: {json.dumps(text)}\n")
+    with pytest.raises(ValueError, match="policy_kwargs"):
+        load_hyperparams(TrainSettings(hyperparams=str(hp)))
+
+
+def test_installed_console_script_trains_with_its_default_flags(tmp_path):
+    """``auv-safe train`` as a user runs it: the installed script, the filter and the progress
+    bar on (its defaults); only the budget, the scenario and the output folder are small."""
+    import os
+    import shutil
+    import subprocess
+
+    exe = shutil.which("auv-safe")
+    assert exe is not None, "the auv-safe console script is not installed"
+    tiny = tmp_path / "tiny.json"
+    tiny.write_text(json.dumps(TINY))
+    cmd = [
+        exe,
+        "train",
+        "--timesteps",
+        "128",
+        "--n-envs",
+        "1",
+        "--scenario",
+        str(tiny),
+        "--hyperparam-overrides",
+        "{n_steps: 32, batch_size: 32, n_epochs: 1}",
+        "--out",
+        str(tmp_path / "runs"),
+    ]
+    env = dict(os.environ, COLUMNS="100")
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert done.returncode == 0, done.stderr[-3000:]
+    (model,) = (tmp_path / "runs").glob("*/model.zip")
+    saved = json.loads((model.parent / "settings.json").read_text())
+    assert saved["use_filter"] is True and saved["progress_bar"] is True
+    assert saved["env_steps"] >= 128
+    assert f"saved {model}" in done.stdout
