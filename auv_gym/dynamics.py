@@ -10,15 +10,22 @@ Three evaluations of the same equations are offered, and tests hold them togethe
 * :func:`casadi_dynamics`: the body-frame form (1) in CasADi symbols, used by the MPC, the
   MHE and the safety filter (through :func:`casadi_discrete_model`, one RK4 step, eq. 29b/30b).
 * :func:`casadi_control_affine`: the earth-frame control-affine form (9)-(10) built from
-  eqs. (5)-(6); it gives ``f(x)`` and ``g(x)`` for the CBF conditions (15), (22), (27).
-* :func:`xdot` and :func:`plant_step`: plain-Python floats, numerically identical to the
-  CasADi body form, for a fast plant (a CasADi call costs tens of microseconds).
+  eqs. (5)-(6); it gives ``f(x)`` and ``g(x)`` for the CBF conditions (15), (22), (27), and
+  the map ``M(eta)^-1`` of the perturbation (eq. 10c, :func:`disturbance_acceleration`).
+* :func:`plant_step`: the plant, RK4 over the body form on plain-Python floats (a CasADi
+  call costs tens of microseconds); a test holds it to :func:`rk4_step` over
+  :func:`casadi_dynamics`.
+
+The rotation J(psi) of eq. (2) is :func:`rotation_J` (matrices) and :func:`earth_to_body`
+(J^T on a vector's horizontal part); RK4 is :func:`rk4_step`. Both take floats, NumPy arrays
+or CasADi symbols, so the symbolic model and the numeric helpers share them.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -36,33 +43,49 @@ def ssa(angle: float | np.ndarray) -> float | np.ndarray:
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def rotation_J(psi: float) -> np.ndarray:
-    """J(psi) of eq. (2): body velocities nu to earth-frame rates eta_dot."""
-    c, s = math.cos(psi), math.sin(psi)
+def _cos_sin(psi: Any) -> tuple[Any, Any]:
+    if isinstance(psi, (ca.SX, ca.MX, ca.DM)):
+        return ca.cos(psi), ca.sin(psi)
+    if isinstance(psi, (np.ndarray, np.generic)):
+        return np.cos(psi), np.sin(psi)
+    return math.cos(psi), math.sin(psi)
+
+
+def rotation_J(psi: Any) -> Any:
+    """J(psi) of eq. (2): body velocities nu to earth-frame rates eta_dot.
+
+    A 4 x 4 NumPy array for a float, a CasADi matrix for a symbol.
+    """
+    c, s = _cos_sin(psi)
+    if isinstance(psi, (ca.SX, ca.MX, ca.DM)):
+        J = type(psi).zeros(4, 4)
+        J[0, 0], J[0, 1], J[1, 0], J[1, 1] = c, -s, s, c
+        J[2, 2] = 1
+        J[3, 3] = 1
+        return J
     return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float)
 
 
-def body_velocity(x: np.ndarray) -> np.ndarray:
+def earth_to_body(psi: Any, x: Any, y: Any) -> tuple[Any, Any]:
+    """The horizontal part of J(psi)^T v (eq. 2): an earth-frame vector's (x, y) components
+    in the body frame. J is orthogonal, so this is also J^-1. Floats, arrays or symbols."""
+    c, s = _cos_sin(psi)
+    return c * x + s * y, -s * x + c * y
+
+
+def body_velocity(x: Any) -> Any:
     """nu = J(psi)^-1 eta_dot for a state (or a batch of states, last axis of size 8)."""
+    if isinstance(x, (ca.SX, ca.MX, ca.DM)):
+        u, v = earth_to_body(x[3], x[4], x[5])
+        return ca.vertcat(u, v, x[6], x[7])
     x = np.asarray(x, dtype=float)
-    psi = x[..., 3]
-    c, s = np.cos(psi), np.sin(psi)
-    xd, yd = x[..., 4], x[..., 5]
-    return np.stack([c * xd + s * yd, -s * xd + c * yd, x[..., 6], x[..., 7]], axis=-1)
+    u, v = earth_to_body(x[..., 3], x[..., 4], x[..., 5])
+    return np.stack([u, v, x[..., 6], x[..., 7]], axis=-1)
 
 
 # --------------------------------------------------------------------------------------------
 # CasADi: the one symbolic model
 # --------------------------------------------------------------------------------------------
-
-
-def _casadi_J(psi: ca.SX) -> ca.SX:
-    c, s = ca.cos(psi), ca.sin(psi)
-    J = ca.SX.zeros(4, 4)
-    J[0, 0], J[0, 1], J[1, 0], J[1, 1] = c, -s, s, c
-    J[2, 2] = 1
-    J[3, 3] = 1
-    return J
 
 
 def _casadi_C(nu: ca.SX, params: VehicleParams) -> ca.SX:
@@ -99,7 +122,7 @@ def casadi_dynamics(params: VehicleParams) -> ca.Function:
     tau = ca.SX.sym("tau", N_INPUTS)
     p = ca.SX.sym("p", N_INPUTS)
     psi, eta_dot = x[3], x[4:8]
-    J = _casadi_J(psi)
+    J = rotation_J(psi)
     nu = J.T @ eta_dot  # J is orthogonal: J^-1 = J^T
     M_inv = ca.diag(1.0 / ca.DM(params.inertia_diag))
     rhs = tau + J.T @ p - _casadi_C(nu, params) @ nu - _casadi_D(nu, params) @ nu
@@ -112,39 +135,65 @@ def casadi_dynamics(params: VehicleParams) -> ca.Function:
 
 
 def casadi_control_affine(params: VehicleParams) -> ca.Function:
-    """``(f, g) = FG(x)``: the control-affine form (9)-(10) built from eqs. (5)-(6).
+    """``(f, g, d_map) = FG(x)``: the control-affine form (9)-(10) built from eqs. (5)-(6).
 
     ``M(eta) = J^-T M J^-1`` (6a), ``C(eta_dot, eta) = J^-T [C(nu) - M J^-1 J_dot] J^-1`` (6b),
     ``D(eta_dot, eta) = J^-T D(nu) J^-1`` (6c); ``f = [x2, M(eta)^-1 (-C x2 - D x2 - g)]``,
-    ``g = [0, M(eta)^-1 J^-T]`` (10a-b). ``x_dot = f + g tau + [0, M(eta)^-1 p]`` (9, 10c).
+    ``g = [0, M(eta)^-1 J^-T]`` (10a-b). ``x_dot = f + g tau + d_map p`` with
+    ``d_map = [0, M(eta)^-1]``, the perturbation's map of eq. (10c).
     """
     x = ca.SX.sym("x", N_STATES)
     psi, x2 = x[3], x[4:8]
-    J = _casadi_J(psi)
+    J = rotation_J(psi)
     J_inv = J.T
     nu = J_inv @ x2
     M = ca.diag(ca.DM(params.inertia_diag))
     J_dot = ca.jacobian(J, psi).reshape((4, 4)) * nu[3]
-    M_eta = J_inv.T @ M @ J_inv
     C_eta = J_inv.T @ (_casadi_C(nu, params) - M @ J_inv @ J_dot) @ J_inv
     D_eta = J_inv.T @ _casadi_D(nu, params) @ J_inv
+    # M(eta) of (6a) is needed only through its inverse, J M^-1 J^T (J is orthogonal)
     M_eta_inv = J @ ca.diag(1.0 / ca.DM(params.inertia_diag)) @ J.T
     f_bar = M_eta_inv @ (-C_eta @ x2 - D_eta @ x2 - J_inv.T @ _casadi_g(params))
     g_bar = M_eta_inv @ J_inv.T
     f = ca.vertcat(x2, f_bar)
     g = ca.vertcat(ca.SX.zeros(4, 4), g_bar)
     d_map = ca.vertcat(ca.SX.zeros(4, 4), M_eta_inv)  # d(x1) = M(x1)^-1 p, eq. (10c)
-    _ = M_eta  # M(eta) itself is only needed through its inverse
     return ca.Function("auv_control_affine", [x], [f, g, d_map], ["x"], ["f", "g", "d_map"])
 
 
-def rk4(fun: Callable[[object, object], object], x: object, u: object, dt: float) -> object:
-    """One classical Runge-Kutta step of ``x_dot = fun(x, u)`` (CasADi or NumPy values)."""
-    k1 = fun(x, u)
-    k2 = fun(x + 0.5 * dt * k1, u)
-    k3 = fun(x + 0.5 * dt * k2, u)
-    k4 = fun(x + dt * k3, u)
-    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+def disturbance_acceleration(
+    states: np.ndarray, p: np.ndarray, params: VehicleParams
+) -> np.ndarray:
+    """d(x_1) = M(x_1)^-1 p of eq. (10c): a perturbation force as an earth-frame acceleration.
+
+    ``states`` (T, 8) and ``p`` (T, 4) pair row by row; returns (T, 4). Evaluated through
+    the ``d_map`` of :func:`casadi_control_affine`, the one implementation of (10c).
+    """
+    states = np.asarray(states, dtype=float).reshape(-1, N_STATES)
+    p = np.asarray(p, dtype=float).reshape(-1, N_INPUTS)
+    if states.shape[0] != p.shape[0]:
+        raise ValueError(f"{states.shape[0]} states but {p.shape[0]} perturbations")
+    if states.shape[0] == 0:
+        return np.zeros((0, N_INPUTS))
+    d_map = casadi_control_affine(params).map(states.shape[0])(states.T)[2]
+    blocks = np.asarray(d_map)[N_INPUTS:].reshape(N_INPUTS, -1, N_INPUTS)  # 4 x T x 4
+    return np.einsum("itj,tj->ti", blocks, p)
+
+
+def rk4_step(fun: Callable[[Any, Any], Any], t: Any, x: Any, dt: Any) -> tuple[Any, tuple]:
+    """One classical Runge-Kutta step of ``x_dot = fun(t, x)`` (CasADi or NumPy values).
+
+    Returns ``x(t + dt)`` and the three intermediate stage states at which ``fun`` was
+    evaluated after x (at t + dt/2, t + dt/2 and t + dt).
+    """
+    k1 = fun(t, x)
+    x2 = x + 0.5 * dt * k1
+    k2 = fun(t + 0.5 * dt, x2)
+    x3 = x + 0.5 * dt * k2
+    k3 = fun(t + 0.5 * dt, x3)
+    x4 = x + dt * k3
+    k4 = fun(t + dt, x4)
+    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4), (x2, x3, x4)
 
 
 def casadi_discrete_model(params: VehicleParams, dt: float) -> ca.Function:
@@ -152,30 +201,19 @@ def casadi_discrete_model(params: VehicleParams, dt: float) -> ca.Function:
 
     This is the discrete model f_d + g_d u of eqs. (29b) and (30b). ``w`` (8 values) is an
     additive term on x_dot held over the step: the MHE's estimate w_f (zero for a nominal
-    model). Also returns the four RK4 stage states, where the MHE measures how h varies
-    between samples (the truncation error of eq. 19).
+    model). Also returns the three RK4 stage states after x, where the MHE measures how h
+    varies between samples (the truncation error of eq. 19).
     """
     F = casadi_dynamics(params)
     x = ca.SX.sym("x", N_STATES)
     tau = ca.SX.sym("tau", N_INPUTS)
     w = ca.SX.sym("w", N_STATES)
     zero_p = ca.SX.zeros(N_INPUTS)
-
-    def fun(xx: ca.SX, uu: ca.SX) -> ca.SX:
-        return F(xx, uu, zero_p) + w
-
-    k1 = fun(x, tau)
-    x2 = x + 0.5 * dt * k1
-    k2 = fun(x2, tau)
-    x3 = x + 0.5 * dt * k2
-    k3 = fun(x3, tau)
-    x4 = x + dt * k3
-    k4 = fun(x4, tau)
-    x_next = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    x_next, stages = rk4_step(lambda _t, xx: F(xx, tau, zero_p) + w, 0.0, x, dt)
     return ca.Function(
         "auv_rk4",
         [x, tau, w],
-        [x_next, ca.horzcat(x2, x3, x4)],
+        [x_next, ca.horzcat(*stages)],
         ["x", "tau", "w"],
         ["x_next", "stages"],
     )
@@ -187,69 +225,50 @@ def casadi_discrete_model(params: VehicleParams, dt: float) -> ca.Function:
 
 
 class PlantConstants:
-    """Constants of the body-frame equations, unpacked once for the scalar plant."""
+    """Constants of the scalar plant, unpacked once: the body-frame equations' coefficients
+    for a vehicle, the control period ``dt`` (s) and the RK4 sub-steps per period."""
 
-    __slots__ = ("inv_m", "m11", "m22", "lin", "quad", "g3")
+    __slots__ = ("inv_m", "m11", "m22", "lin", "quad", "g3", "dt", "n_substeps")
 
-    def __init__(self, params: VehicleParams) -> None:
+    def __init__(self, params: VehicleParams, dt: float, n_substeps: int = 1) -> None:
+        if not (isinstance(n_substeps, int) and n_substeps >= 1):
+            raise ValueError(f"n_substeps must be a positive integer, got {n_substeps!r}")
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         md = params.inertia_diag
         self.inv_m = tuple(float(1.0 / v) for v in md)
         self.m11, self.m22 = float(md[0]), float(md[1])
         self.lin = tuple(float(v) for v in params.linear_damping)
         self.quad = tuple(float(v) for v in params.quadratic_damping)
         self.g3 = float(-(params.W - params.B))
+        self.dt = float(dt)
+        self.n_substeps = n_substeps
 
 
-def xdot(
-    x: Sequence[float], tau: Sequence[float], p: Sequence[float], k: PlantConstants
-) -> list[float]:
-    """The body-frame equations (1) on floats; equal to :func:`casadi_dynamics`."""
-    _, _, _, psi, xd, yd, w, r = x
-    c, s = math.cos(psi), math.sin(psi)
-    u = c * xd + s * yd
-    v = -s * xd + c * yd
-    # tau + J^T p - C(nu) nu - D(nu) nu - g, component by component
-    px, py = p[0], p[1]
-    lin, quad, inv_m = k.lin, k.quad, k.inv_m
-    f1 = tau[0] + c * px + s * py + k.m22 * v * r + (lin[0] + quad[0] * abs(u)) * u
-    f2 = tau[1] - s * px + c * py - k.m11 * u * r + (lin[1] + quad[1] * abs(v)) * v
-    f3 = tau[2] + p[2] + (lin[2] + quad[2] * abs(w)) * w - k.g3
-    f4 = tau[3] + p[3] - (k.m22 - k.m11) * u * v + (lin[3] + quad[3] * abs(r)) * r
-    ud, vd = f1 * inv_m[0], f2 * inv_m[1]
-    # eta_ddot = J nu_dot + J_dot nu, J_dot nu = r [-s u - c v, c u - s v, 0, 0]
-    return [
-        xd,
-        yd,
-        w,
-        r,
-        c * ud - s * vd + r * (-s * u - c * v),
-        s * ud + c * vd + r * (c * u - s * v),
-        f3 * inv_m[2],
-        f4 * inv_m[3],
-    ]
-
-
-def plant_step(
+def plant_step(  # noqa: PLR0915 - the RK4 stages written out: see the docstring
     x: Sequence[float],
     tau: Sequence[float],
     force: Callable[[float], Sequence[float]],
     t: float,
-    dt: float,
-    n_substeps: int,
     k: PlantConstants,
 ) -> list[float]:
-    """Integrate the plant over one control period with ``n_substeps`` RK4 sub-steps.
+    """Integrate the plant from time t over one control period ``k.dt`` with
+    ``k.n_substeps`` RK4 sub-steps of the body-frame equations (1), as :func:`casadi_dynamics`.
 
     ``force(t)`` gives the earth-frame perturbation p at time t (eq. 31); it is evaluated
     at every sub-step's RK4 stage times, so the plant sees the disturbance vary inside a
     control period, which the one-step discrete models of the MPC and MHE do not.
 
-    Each RK4 stage is :func:`xdot` written out in place, operation for operation (so the
-    result is bit-identical to RK4 over :func:`xdot`, which the tests check): a Python call
-    per stage costs as much as the arithmetic. Stage ``s`` has velocities ``s0..s3`` (the
-    derivative of the position part) and accelerations ``s4..s7``; xdot's position inputs
-    are unused and not formed.
+    This is the model's one fast copy: the four RK4 stages are written out in place on
+    floats, because a Python call per stage costs as much as the arithmetic (and a CasADi
+    call tens of microseconds). ``tests/test_dynamics.py`` holds it to :func:`rk4_step` over
+    :func:`casadi_dynamics` on random states, inputs and time-varying forces. Stage ``s``
+    has velocities ``s0..s3`` (the derivative of the position part) and accelerations
+    ``s4..s7``; per stage, ``u, v`` are the body velocities J^T eta_dot, ``f1..f4`` the
+    right-hand side ``tau + J^T p - C(nu) nu - D(nu) nu - g`` and the accelerations
+    ``J nu_dot + J_dot nu``, with ``J_dot nu = r [-s u - c v, c u - s v, 0, 0]``.
     """
+    dt, n_substeps = k.dt, k.n_substeps
     h = dt / n_substeps
     h2, h6 = 0.5 * h, h / 6.0
     x0, x1, x2, x3, x4, x5, x6, x7 = x

@@ -12,7 +12,8 @@ import numpy as np
 from gymnasium import spaces
 
 from auv_gym.disturbances import Disturbance, make_disturbance
-from auv_gym.dynamics import PlantConstants, plant_step, ssa
+from auv_gym.dynamics import PlantConstants, earth_to_body, plant_step, ssa
+from auv_gym.geometry import sphere_safety
 from auv_gym.params import InputBounds, VehicleParams, get_vehicle
 from auv_gym.scenario import Scenario, Sphere, make_scenario
 
@@ -117,10 +118,13 @@ class AUVObstacleEnv(gym.Env):
 
     ## Rewards
 
-    ``r_k = w_p (d_{k-1} - d_k) - w_e ||a_k||^2 - w_c cost_k + w_s [first arrival at B]``,
-    with d the distance to B, cost_k = 1 inside any true obstacle (the safety-gymnasium
-    convention, also given as ``info["cost"]``) and the weights of :class:`RewardWeights`
-    (defaults w_p = 10 per m, w_e = 0.01, w_c = 1, w_s = 50).
+    ``r_k = w_p (d_{k-1} - d_k) - w_e ||a_k||^2 - w_c c_k + w_s [first arrival at B]``,
+    with d the distance to B, a_k the clipped normalised action, c_k = 1 while inside any true
+    obstacle after the step (else 0) and the weights of :class:`RewardWeights` (defaults
+    w_p = 10 per m, w_e = 0.01, w_c = 1, w_s = 50). ``c_k`` is also given as ``info["cost"]``:
+    safety-gymnasium's name for the constraint signal a safe-RL method bounds, not an
+    objective value (the safety layer's objective is its "cost function"; see
+    docs/design.md, "Names").
 
     ## Starting State
 
@@ -138,9 +142,12 @@ class AUVObstacleEnv(gym.Env):
     ## Info
 
     Every step: ``t`` (s), ``state`` (true x = [eta, eta_dot]), ``measurement`` (y = eta, with
-    measurement noise if set), ``tau`` (applied, N), ``disturbance`` (p at the step's start),
-    ``h`` (h_n = ||p - c_n||^2 - r_n^2 for each true obstacle), ``clearance`` (m, per obstacle),
-    ``min_clearance``, ``cost``, ``collision`` (bool), ``collisions`` (indices entered so far),
+    measurement noise if set), ``tau`` (applied, N), ``disturbance`` (the earth-frame force
+    p of eq. 31 at the start of the step just integrated, with that step's yaw noise, which
+    the plant holds over the step; the sinusoid it evaluates at every RK4 stage), ``h``
+    (h_n = ||p - c_n||^2 - r_n^2 for each true obstacle), ``clearance`` (m, per obstacle),
+    ``min_clearance``, ``cost`` (c_k above), ``collision`` (bool), ``collisions`` (indices
+    entered so far),
     ``is_success`` (reached B during this episode), ``distance_to_goal``. ``reset`` also gives
     ``map`` (the obstacle centres and radii given to a safety layer, possibly with errors) and
     ``scenario``.
@@ -175,8 +182,9 @@ class AUVObstacleEnv(gym.Env):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
 
-    def __init__(
+    def __init__(  # noqa: PLR0913 - gym.make's keyword-only options, documented above
         self,
+        *,
         scenario: str | Scenario | dict[str, Any] | Path = "paper",
         disturbance: str | Disturbance | None = "paper",
         disturbance_scale: float = 1.0,
@@ -219,7 +227,7 @@ class AUVObstacleEnv(gym.Env):
         self.terminate_on_goal = terminate_on_goal
         self.terminate_on_collision = terminate_on_collision
         self.reward_weights = reward_weights
-        self._k = PlantConstants(self.plant_vehicle)
+        self._k = PlantConstants(self.plant_vehicle, self.dt, n_substeps)
         self._tau_scale = tuple(float(v) for v in bounds.tau_max)
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
@@ -251,15 +259,11 @@ class AUVObstacleEnv(gym.Env):
         self.scenario = scenario
         self._centers = scenario.centers
         self._radii = scenario.radii
-        self._centers_t = [tuple(c) for c in self._centers]
-        self._r2 = [float(r * r) for r in self._radii]
-        self._geom = [
-            (cx, cy, cz, r2, float(r))
-            for (cx, cy, cz), r2, r in zip(self._centers_t, self._r2, self._radii, strict=True)
-        ]
+        self._centers_t = [tuple(float(v) for v in c) for c in self._centers]
+        self._radii_t = [float(r) for r in self._radii]
         self._goal = tuple(scenario.goal)
         self._goal_tol = scenario.goal_tolerance
-        self._n_empty = max(0, N_NEAREST - len(self._geom))
+        self._n_empty = max(0, N_NEAREST - len(self._radii_t))
 
     @property
     def step_count(self) -> int:
@@ -321,16 +325,8 @@ class AUVObstacleEnv(gym.Env):
         return self._obs(clearance), info
 
     def _safety(self) -> tuple[list[float], list[float]]:
-        """h_n = ||p - c_n||^2 - r_n^2 and the clearance ||p - c_n|| - r_n, true obstacles."""
-        x = self._state
-        px, py, pz = x[0], x[1], x[2]
-        sqrt = math.sqrt
-        h, clearance = [], []
-        for cx, cy, cz, r2, r in self._geom:
-            d2 = (px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2
-            h.append(d2 - r2)
-            clearance.append(sqrt(d2) - r)
-        return h, clearance
+        """h_n and the clearance of every true obstacle at the current position."""
+        return sphere_safety(self._state, self._centers_t, self._radii_t)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = _validated_action(action)
@@ -339,9 +335,7 @@ class AUVObstacleEnv(gym.Env):
 
         self.disturbance.begin_step(self._t, self.np_random)
         self._last_p = self.disturbance.force(self._t)
-        self._state = plant_step(
-            self._state, tau, self.disturbance.force, self._t, self.dt, self.n_substeps, self._k
-        )
+        self._state = plant_step(self._state, tau, self.disturbance.force, self._t, self._k)
         self._steps += 1
         self._t = self._steps * self.dt
         position = (self._state[0], self._state[1], self._state[2])
@@ -395,26 +389,17 @@ class AUVObstacleEnv(gym.Env):
     def _obs(self, clearance: list[float]) -> np.ndarray:
         x = self._state
         psi = x[3]
-        c, s = math.cos(psi), math.sin(psi)
-        gx, gy, gz = self._goal[0] - x[0], self._goal[1] - x[1], self._goal[2] - x[2]
+        px, py, pz = x[0], x[1], x[2]
+        gx, gy = earth_to_body(psi, self._goal[0] - px, self._goal[1] - py)
+        u, v = earth_to_body(psi, x[4], x[5])
         err = self.scenario.goal_heading - psi
-        obs = [
-            c * gx + s * gy,
-            -s * gx + c * gy,
-            gz,
-            math.sin(err),
-            math.cos(err),
-            c * x[4] + s * x[5],
-            -s * x[4] + c * x[5],
-            x[6],
-            x[7],
-        ]
+        obs = [gx, gy, self._goal[2] - pz, math.sin(err), math.cos(err), u, v, x[6], x[7]]
         order = sorted(range(len(clearance)), key=clearance.__getitem__)[:N_NEAREST]
-        geom, px, py, pz = self._geom, x[0], x[1], x[2]
+        centers = self._centers_t
         for i in order:
-            cx, cy, cz = geom[i][:3]
-            dx, dy = cx - px, cy - py
-            obs += (c * dx + s * dy, -s * dx + c * dy, cz - pz, clearance[i])
+            cx, cy, cz = centers[i]
+            dx, dy = earth_to_body(psi, cx - px, cy - py)
+            obs += (dx, dy, cz - pz, clearance[i])
         if self._n_empty:
             obs += _EMPTY_SLOT * self._n_empty
         out = np.array(obs, dtype=np.float32)

@@ -4,9 +4,11 @@ The safety function of obstacle n (centre c_n, radius r_n) is
 
     h_n(x) = ||p - c_n||^2 - r_n^2,       grad h_n(x) = [2 (p - c_n), 0, 0_4],
 
-with p = x[0:3] the position. Its gradient has no velocity part, so ``grad h^T g(x) = 0``:
-the input never appears in a CBF row directly; it acts through the model on the predicted
-states, which is why the rows are imposed at every stage of the horizon (DESIGN.md).
+with p = x[0:3] the position, written once in :mod:`auv_gym.geometry` (re-exported here as
+``safety_function`` and ``safety_gradient``). Its gradient has no velocity part, so
+``grad h^T g(x) = 0``: the input never appears in a CBF row directly; it acts through the
+model on the predicted states, which is why the rows are imposed at every stage of the
+horizon (docs/design.md).
 
 Three variants, the rows of the paper's Fig. 1, each written as ``row >= 0``:
 
@@ -31,6 +33,8 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+
+from auv_gym.geometry import safety_function, safety_gradient
 
 METHODS = ("cbf", "dcbf", "rcbf")
 
@@ -76,22 +80,6 @@ class CBFSpec:
         if arg:
             raise ValueError(f"method {name!r} takes no argument, got {text!r}")
         return cls(name)
-
-
-def safety_function(p: Any, center: Any, radius: Any) -> Any:
-    """h = ||p - c||^2 - r^2 for a sphere (positive outside)."""
-    d = p - center
-    return _dot(d, d) - radius**2
-
-
-def safety_gradient(x: Any, center: Any) -> Any:
-    """grad h with respect to the full state x = [eta, eta_dot] (8 entries)."""
-    if isinstance(x, (ca.SX, ca.MX, ca.DM)):
-        return ca.vertcat(2.0 * (x[0:3] - center), ca.DM.zeros(5))
-    x = np.asarray(x, dtype=float)
-    grad = np.zeros(8)
-    grad[0:3] = 2.0 * (x[0:3] - np.asarray(center, dtype=float))
-    return grad
 
 
 def kappa(s: Any, alpha: tuple[float, ...]) -> Any:
@@ -141,3 +129,15 @@ def _dot(a: Any, b: Any) -> Any:
 
 def _sqrt(v: Any) -> Any:
     return ca.sqrt(v) if isinstance(v, (ca.SX, ca.MX, ca.DM)) else float(np.sqrt(v))
+
+
+__all__ = [
+    "CBFSpec",
+    "METHODS",
+    "cbf_row",
+    "dcbf_row",
+    "kappa",
+    "rcbf_row",
+    "safety_function",
+    "safety_gradient",
+]

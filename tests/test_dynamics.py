@@ -18,14 +18,17 @@ from auv_gym.disturbances import (
 )
 from auv_gym.dynamics import (
     PlantConstants,
+    body_velocity,
     casadi_control_affine,
     casadi_discrete_model,
     casadi_dynamics,
+    disturbance_acceleration,
+    earth_to_body,
     kinetic_energy,
     plant_step,
-    rk4,
+    rk4_step,
+    rotation_J,
     ssa,
-    xdot,
 )
 from auv_gym.params import BLUEROV2_HEAVY, NPS_AUV_RESCALED, VehicleParams, get_vehicle
 
@@ -59,14 +62,46 @@ def test_body_form_equals_control_affine_form(params: VehicleParams) -> None:
     assert worst < 1e-9
 
 
+def test_rotation_helpers_are_eq_2() -> None:
+    # rotation_J (numbers and symbols), earth_to_body and body_velocity are one J(psi)
+    import casadi as ca
+
+    rng = np.random.default_rng(7)
+    psi_sym = ca.SX.sym("psi")
+    J_sym = ca.Function("J", [psi_sym], [rotation_J(psi_sym)])
+    X = rng.normal(size=(50, 8))
+    for x in X:
+        psi = float(x[3])
+        J = rotation_J(psi)
+        np.testing.assert_allclose(J @ J.T, np.eye(4), atol=1e-15)
+        np.testing.assert_allclose(np.asarray(J_sym(psi)), J, atol=1e-15)
+        c, s = math.cos(psi), math.sin(psi)
+        np.testing.assert_allclose(J[:2, :2], [[c, -s], [s, c]], atol=0)
+        np.testing.assert_allclose(earth_to_body(psi, x[4], x[5]), (J.T @ x[4:8])[:2], atol=1e-15)
+        np.testing.assert_allclose(body_velocity(x), J.T @ x[4:8], atol=1e-15)
+    # a batch, and the symbolic form
+    np.testing.assert_allclose(body_velocity(X), [body_velocity(x) for x in X], atol=0)
+    x_sym = ca.SX.sym("x", 8)
+    nu = ca.Function("nu", [x_sym], [body_velocity(x_sym)])
+    np.testing.assert_allclose(np.asarray(nu(X[0])).ravel(), body_velocity(X[0]), atol=1e-15)
+
+
 @pytest.mark.parametrize("params", PRESETS, ids=lambda p: p.name)
-def test_scalar_xdot_equals_casadi(params: VehicleParams) -> None:
-    F = casadi_dynamics(params)
-    k = PlantConstants(params)
-    for x, tau, p in _random_cases(np.random.default_rng(1)):
-        expected = np.asarray(F(x, tau, p)).ravel()
-        got = np.array(xdot(x.tolist(), tau.tolist(), p.tolist(), k))
-        np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-12)
+def test_disturbance_acceleration_is_eq_10c(params: VehicleParams) -> None:
+    rng = np.random.default_rng(8)
+    states = rng.normal(size=(30, 8)) * 3.0
+    p = rng.normal(0.0, 10.0, size=(30, 4))
+    got = disturbance_acceleration(states, p, params)
+    m = params.inertia_diag
+    for x, pk, dk in zip(states, p, got, strict=True):
+        J = rotation_J(float(x[3]))
+        np.testing.assert_allclose(dk, J @ np.diag(1.0 / m) @ J.T @ pk, rtol=1e-12, atol=1e-14)
+    # yaw and heave do not rotate: p_4 / m_44 and p_3 / m_33 exactly
+    np.testing.assert_allclose(got[:, 3], p[:, 3] / m[3], rtol=1e-14)
+    np.testing.assert_allclose(got[:, 2], p[:, 2] / m[2], rtol=1e-14)
+    assert disturbance_acceleration(np.zeros((0, 8)), np.zeros((0, 4)), params).shape == (0, 4)
+    with pytest.raises(ValueError, match="2 states but 3"):
+        disturbance_acceleration(states[:2], p[:3], params)
 
 
 def test_control_affine_g_is_input_matrix() -> None:
@@ -77,42 +112,57 @@ def test_control_affine_g_is_input_matrix() -> None:
     assert np.linalg.matrix_rank(g[4:]) == 4
 
 
+def _casadi_plant(params: VehicleParams, x, tau, force, t: float, dt: float, n_substeps: int):
+    """The reference plant: rk4_step over casadi_dynamics, p = force(stage time)."""
+    F = casadi_dynamics(params)
+    h = dt / n_substeps
+    x = np.asarray(x, dtype=float)
+    for j in range(n_substeps):
+        x, _ = rk4_step(lambda s, xx: np.asarray(F(xx, tau, force(s))).ravel(), t + j * h, x, h)
+    return x
+
+
+@pytest.mark.parametrize("params", PRESETS, ids=lambda p: p.name)
 @pytest.mark.parametrize("n_substeps", [1, 2, 3])
-def test_plant_step_is_rk4_of_xdot(n_substeps: int) -> None:
-    # the inlined stages of plant_step are bit for bit RK4 over xdot
-    k = PlantConstants(BLUEROV2_HEAVY)
-    dist = SinusoidalDisturbance()
-    dist.begin_step(0.0, np.random.default_rng(0))
+def test_plant_step_equals_rk4_over_the_casadi_model(params: VehicleParams, n_substeps) -> None:
+    # the fast copy (plant_step) against the one symbolic model, with a force that varies
+    # inside the step (omega 5 rad/s: p moves by ~1% of its amplitude per stage)
+    k = PlantConstants(params, 0.05, n_substeps)
+    dist = SinusoidalDisturbance(omega=5.0, phase=0.3)
     rng = np.random.default_rng(2)
-    for x, tau, _ in _random_cases(rng, 50):
-        t, dt = float(rng.uniform(0.0, 100.0)), 0.05
-        got = plant_step(x.tolist(), tau.tolist(), dist.force, t, dt, n_substeps, k)
-        h = dt / n_substeps
-        ref = x.tolist()
-        for j in range(n_substeps):
-            t0 = t + j * h
-            p0, ph, p1 = dist.force(t0), dist.force(t0 + 0.5 * h), dist.force(t0 + h)
-            a = xdot(ref, tau, p0, k)
-            b = xdot([ref[i] + 0.5 * h * a[i] for i in range(8)], tau, ph, k)
-            c = xdot([ref[i] + 0.5 * h * b[i] for i in range(8)], tau, ph, k)
-            e = xdot([ref[i] + h * c[i] for i in range(8)], tau, p1, k)
-            ref = [ref[i] + h / 6.0 * (a[i] + 2.0 * (b[i] + c[i]) + e[i]) for i in range(8)]
-        np.testing.assert_allclose(got, ref, rtol=0.0, atol=1e-13)
+    for x, tau, _ in _random_cases(rng, 40):
+        dist.begin_step(0.0, rng)
+        t = float(rng.uniform(0.0, 100.0))
+        got = plant_step(x.tolist(), tau.tolist(), dist.force, t, k)
+        ref = _casadi_plant(params, x, tau, dist.force, t, 0.05, n_substeps)
+        np.testing.assert_allclose(got, ref, rtol=0.0, atol=1e-12)
+        # and the force is read at the stage times: holding it at p(t) is visibly different
+        held_force = ConstantCurrent(dist.force(t)).force
+        held = _casadi_plant(params, x, tau, held_force, t, 0.05, n_substeps)
+        assert np.max(np.abs(held - ref)) > 1e-9
 
 
 def test_plant_rk4_error_is_fourth_order() -> None:
-    k = PlantConstants(BLUEROV2_HEAVY)
     dist = SinusoidalDisturbance(yaw_noise_std=0.0, omega=0.5)
     # velocities keep their signs over the interval, so |.| in the damping stays smooth
     x0 = [0.0, 0.0, 0.0, 0.3, 0.25, -0.1, 0.15, 0.4]
     tau = [15.0, -10.0, 12.0, 0.8]
     dt = 1.0
-    reference = np.array(plant_step(x0, tau, dist.force, 0.0, dt, 8192, k))
+    reference = np.array(
+        plant_step(x0, tau, dist.force, 0.0, PlantConstants(BLUEROV2_HEAVY, dt, 8192))
+    )
     subs = np.array([8, 16, 32, 64])
     errors = np.array(
         [
             np.max(
-                np.abs(np.array(plant_step(x0, tau, dist.force, 0.0, dt, int(n), k)) - reference)
+                np.abs(
+                    np.array(
+                        plant_step(
+                            x0, tau, dist.force, 0.0, PlantConstants(BLUEROV2_HEAVY, dt, int(n))
+                        )
+                    )
+                    - reference
+                )
             )
             for n in subs
         ]
@@ -124,14 +174,14 @@ def test_plant_rk4_error_is_fourth_order() -> None:
 
 def test_kinetic_energy_never_increases_without_input() -> None:
     params = dataclasses.replace(BLUEROV2_HEAVY, B=BLUEROV2_HEAVY.W)
-    k = PlantConstants(params)
+    k = PlantConstants(params, 0.05, 2)
     rng = np.random.default_rng(3)
     for _ in range(5):
         x = [0.0, 0.0, 0.0, float(rng.uniform(-math.pi, math.pi))]
         x += rng.uniform(-0.5, 0.5, 4).tolist()
         energy = [kinetic_energy(np.array(x), params)]
         for i in range(400):  # 20 s
-            x = plant_step(x, ZERO_P, _zero_force, i * 0.05, 0.05, 2, k)
+            x = plant_step(x, ZERO_P, _zero_force, i * 0.05, k)
             energy.append(kinetic_energy(np.array(x), params))
         energy = np.array(energy)
         assert energy[0] > 1e-3
@@ -143,11 +193,11 @@ def test_kinetic_energy_never_increases_without_input() -> None:
 def test_casadi_discrete_model_equals_plant_step(params: VehicleParams) -> None:
     dt = 0.05
     Fd = casadi_discrete_model(params, dt)
-    k = PlantConstants(params)
+    k = PlantConstants(params, dt, 1)
     rng = np.random.default_rng(4)
     for x, tau, _ in _random_cases(rng, 30):
         x_next, stages = Fd(x, tau, np.zeros(8))
-        plant = plant_step(x.tolist(), tau.tolist(), _zero_force, 0.0, dt, 1, k)
+        plant = plant_step(x.tolist(), tau.tolist(), _zero_force, 0.0, k)
         np.testing.assert_allclose(np.asarray(x_next).ravel(), plant, rtol=0.0, atol=1e-12)
         assert np.asarray(stages).shape == (8, 3)
         # a rate w on the positions only is exactly a drift w dt: the dynamics do not
@@ -173,11 +223,16 @@ def test_casadi_discrete_model_w_adds_w_dt_to_first_order() -> None:
     assert np.all((ratios > 1.7) & (ratios < 2.3)), (residual, ratios)
 
 
-def test_rk4_helper_on_a_linear_system() -> None:
+def test_rk4_step_on_linear_and_time_varying_systems() -> None:
     # x' = -x: one RK4 step multiplies by the degree-4 Taylor polynomial of exp(-dt)
     dt = 0.1
-    got = rk4(lambda x, u: -x, np.array([1.0]), None, dt)[0]
-    assert got == pytest.approx(1 - dt + dt**2 / 2 - dt**3 / 6 + dt**4 / 24, abs=1e-15)
+    got, stages = rk4_step(lambda t, x: -x, 0.0, np.array([1.0]), dt)
+    assert got[0] == pytest.approx(1 - dt + dt**2 / 2 - dt**3 / 6 + dt**4 / 24, abs=1e-15)
+    expected_stages = [1 - dt / 2, 1 - dt / 2 + dt**2 / 4, 1 - dt + dt**2 / 2 - dt**3 / 4]
+    assert [s[0] for s in stages] == pytest.approx(expected_stages, abs=1e-15)
+    # x' = 3 t^2 from t = 1: RK4 integrates a cubic exactly (Simpson's rule)
+    got, _ = rk4_step(lambda t, x: 3.0 * t**2, 1.0, np.array([0.0]), 0.5)
+    assert got[0] == pytest.approx(1.5**3 - 1.0, abs=1e-15)
 
 
 def test_ssa_wraps_to_half_open_interval() -> None:

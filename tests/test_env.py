@@ -13,7 +13,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
-from auv_gym.env import AUVObstacleEnv
+from auv_gym.env import AUVObstacleEnv, RewardWeights
 from auv_gym.params import BLUEROV2_HEAVY
 
 ENV_ID = "AUVObstacle-v0"
@@ -125,17 +125,140 @@ def test_info_keys_and_types() -> None:
 
 
 def test_h_and_clearance_consistent() -> None:
+    import casadi as ca
+
+    from auv_gym.geometry import safety_function, sphere_safety
+
     env = AUVObstacleEnv()
     env.reset(seed=0)
     env.action_space.seed(0)
+    centers, radii = env.scenario.centers, env.scenario.radii
+    p_sym = ca.SX.sym("p", 3)
+    h_sym = ca.Function("h", [p_sym], [safety_function(p_sym, centers[0], radii[0])])
     for _ in range(100):
         _, _, _, _, info = env.step(env.action_space.sample())
         p = info["state"][:3]
-        d = np.linalg.norm(p - env.scenario.centers, axis=1)
-        r = env.scenario.radii
-        np.testing.assert_allclose(info["h"], d**2 - r**2, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(info["clearance"], d - r, rtol=0, atol=1e-12)
+        d = np.linalg.norm(p - centers, axis=1)
+        np.testing.assert_allclose(info["h"], d**2 - radii**2, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(info["clearance"], d - radii, rtol=0, atol=1e-12)
         assert np.all(np.sign(info["h"]) == np.sign(info["clearance"]))
+        # the env's fast copy is the reference h_n (NumPy and CasADi)
+        reference = [safety_function(p, c, r) for c, r in zip(centers, radii, strict=True)]
+        np.testing.assert_allclose(info["h"], reference, rtol=1e-14, atol=1e-12)
+        assert float(h_sym(p)) == pytest.approx(reference[0], rel=1e-14, abs=1e-12)
+    h, clearance = sphere_safety([0.0, 0.0, 0.0], [(3.0, 4.0, 0.0)], [2.0])
+    assert h == [21.0] and clearance == [3.0]
+
+
+def test_observation_is_in_the_body_frame() -> None:
+    from auv_gym.dynamics import body_velocity, rotation_J
+
+    env = AUVObstacleEnv()
+    obs, _ = env.reset(seed=0)
+    env.action_space.seed(3)
+    goal, psi_goal = np.array(env.scenario.goal), env.scenario.goal_heading
+    for _ in range(60):
+        obs, _, _, _, info = env.step(env.action_space.sample())
+        x = info["state"]
+        J = rotation_J(float(x[3]))
+        rel_goal = np.r_[goal - x[:3], 0.0]
+        np.testing.assert_allclose(obs[0:3], (J.T @ rel_goal)[:3], atol=1e-5)
+        np.testing.assert_allclose(
+            obs[3:5], [np.sin(psi_goal - x[3]), np.cos(psi_goal - x[3])], atol=1e-6
+        )
+        np.testing.assert_allclose(obs[5:9], body_velocity(x), atol=1e-6)
+        nearest = np.argsort(info["clearance"])[:3]
+        for j, n in enumerate(nearest):
+            rel = np.r_[env.scenario.centers[n] - x[:3], 0.0]
+            np.testing.assert_allclose(obs[9 + 4 * j : 12 + 4 * j], (J.T @ rel)[:3], atol=1e-5)
+            assert obs[12 + 4 * j] == pytest.approx(info["clearance"][n], abs=1e-5)
+
+
+def _one_term(**weights: float) -> RewardWeights:
+    zero = {"progress": 0.0, "effort": 0.0, "collision": 0.0, "success": 0.0}
+    return RewardWeights(**{**zero, **weights})
+
+
+def test_reward_progress_term_is_the_distance_gained() -> None:
+    env = AUVObstacleEnv(reward_weights=_one_term(progress=2.5))
+    _, info = env.reset(seed=0)
+    env.action_space.seed(0)
+    goal = np.array(env.scenario.goal)
+    d_prev = np.linalg.norm(info["state"][:3] - goal)
+    rewards = []
+    for _ in range(80):
+        _, reward, _, _, info = env.step(env.action_space.sample())
+        d = np.linalg.norm(info["state"][:3] - goal)
+        assert reward == pytest.approx(2.5 * (d_prev - d), rel=1e-9, abs=1e-12)
+        rewards.append(reward)
+        d_prev = d
+    assert any(r > 0 for r in rewards) and any(r < 0 for r in rewards)  # it moved both ways
+
+
+def test_reward_effort_term_is_the_squared_clipped_action() -> None:
+    env = AUVObstacleEnv(reward_weights=_one_term(effort=0.3))
+    env.reset(seed=0)
+    for action in ([0.5, -0.25, 0.0, 1.0], [3.0, -2.0, 0.1, 0.0], [0.0, 0.0, 0.0, 0.0]):
+        a = np.array(action, dtype=np.float32)
+        _, reward, _, _, _ = env.step(a)
+        clipped = np.clip(a.astype(np.float64), -1.0, 1.0)
+        assert reward == pytest.approx(-0.3 * float(clipped @ clipped), rel=1e-12, abs=0)
+
+
+def test_reward_collision_term_counts_steps_inside() -> None:
+    env = AUVObstacleEnv(
+        scenario=CORRIDOR, disturbance="none", reward_weights=_one_term(collision=4.0)
+    )
+    env.reset(seed=0)
+    rewards, inside = [], []
+    for _ in range(300):
+        _, reward, _, _, info = env.step(FULL_AHEAD)
+        rewards.append(reward)
+        inside.append(info["clearance"][0] < 0.0)
+    np.testing.assert_array_equal(rewards, np.where(inside, -4.0, 0.0))
+    assert 0 < sum(inside) < 300
+
+
+def test_reward_is_the_documented_sum() -> None:
+    # the default weights, all four terms at once, on a run that enters a sphere on its way
+    # (a P law on the position, first to a point inside the sphere, then to B) and arrives
+    from auv_gym.dynamics import rotation_J
+
+    near = {
+        "start": (0.0, 0.0, 0.0, 0.0),
+        "goal": (1.0, 0.0, 0.0),
+        "obstacles": [{"center": (0.5, 0.5, 0.0), "radius": 0.35}],
+    }
+    env = AUVObstacleEnv(scenario=near, disturbance="none", terminate_on_goal=False)
+    w = env.reward_weights
+    _, info = env.reset(seed=0)
+    goal = np.array(near["goal"])
+    d_prev, arrived_before = np.linalg.norm(info["state"][:3] - goal), False
+    steps_inside, arrivals = 0, 0
+    for k in range(300):
+        x = info["state"]
+        target = np.array([0.5, 0.3, 0.0]) if k < 100 else goal
+        J = rotation_J(float(x[3]))
+        e_body, v_body = (J.T @ np.r_[target - x[:3], 0.0])[:3], (J.T @ x[4:8])[:3]
+        a = np.r_[np.clip(3.0 * e_body - 8.0 * v_body, -1, 1), 0.0].astype(np.float32)
+        _, reward, _, _, info = env.step(a)
+        d = np.linalg.norm(info["state"][:3] - goal)
+        cost = 1.0 if info["min_clearance"] < 0.0 else 0.0
+        first = bool(d < env.scenario.goal_tolerance and not arrived_before)
+        arrived_before |= first
+        a64 = a.astype(np.float64)
+        expected = (
+            w.progress * (d_prev - d)
+            - w.effort * float(a64 @ a64)
+            - w.collision * cost
+            + w.success * first
+        )
+        assert reward == pytest.approx(expected, rel=1e-9, abs=1e-12)
+        assert info["cost"] == cost
+        steps_inside += int(cost)
+        arrivals += first
+        d_prev = d
+    assert steps_inside > 10 and arrivals == 1  # every term was exercised, success once
 
 
 def test_collision_recorded_not_terminal_by_default() -> None:
