@@ -122,7 +122,10 @@ def rollout(
         raise TypeError(f"policy must have a predict(obs, ...) method, got {type(policy).__name__}")
     base = env.unwrapped
     obs, info = env.reset(seed=seed)
-    if hasattr(policy, "reset"):
+    uses_info = getattr(policy, "uses_info", False)
+    if uses_info:
+        policy.reset(info)
+    elif hasattr(policy, "reset"):
         policy.reset()
     M_inv = 1.0 / base.plant_vehicle.inertia_diag
     states, clear = [info["state"]], [info["clearance"]]
@@ -135,8 +138,9 @@ def rollout(
     state = None
     limit = max_steps if max_steps is not None else math.inf
     while steps < limit:
+        extra = {"info": info} if uses_info else {}
         action, state = policy.predict(
-            obs, state=state, episode_start=episode_start, deterministic=deterministic
+            obs, state=state, episode_start=episode_start, deterministic=deterministic, **extra
         )
         episode_start = np.zeros(1, dtype=bool)
         p = np.asarray(base.disturbance.force(base.t + 0.5 * base.dt))  # mid-step

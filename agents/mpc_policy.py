@@ -1,10 +1,9 @@
 """The paper's planner as an agent: MHE + safe MPC (eq. 29-30) with a tracking cost.
 
 The pure MPC baseline of the comparisons. It follows stable-baselines3's ``predict`` API so
-that one evaluation loop serves scripted, learned and MPC agents, but it does not plan from
-the observation vector: like the paper's planner it reads the env's measurement y = eta
-(``info["measurement"]``, kept by the env as ``last_measurement``) and the input applied,
-and estimates the rest with the MHE. It never reads the true state.
+that one evaluation loop serves scripted, learned and MPC agents, and takes the env's
+``info`` besides: like the paper's planner it plans from the measurement y = eta and the
+input applied, and estimates the rest with the MHE. It never reads the true state.
 """
 
 from __future__ import annotations
@@ -34,16 +33,26 @@ def unwrap_auv(env: gym.Env) -> AUVObstacleEnv:
 class MPCPolicy:
     """MHE + MPC with one CBF variant, driving an ``AUVObstacle-v0`` env.
 
+    Like the paper's planner it does not plan from the observation vector: it reads the
+    measurement y = eta and the input applied from the env's ``info``, and estimates the
+    rest with the MHE. It never reads the true state. Give it each reset's info with
+    :meth:`reset` and each step's info with ``predict(obs, info=info)``:
+
     Example::
 
         env = gym.make("AUVObstacle-v0")
         policy = MPCPolicy(env, method="rcbf")
         obs, info = env.reset(seed=0)
-        action, _ = policy.predict(obs)
+        policy.reset(info)
+        action, _ = policy.predict(obs, info=info)
+        obs, reward, terminated, truncated, info = env.step(action)
 
-    The controller resets itself when the env's step counter is back at zero (a new episode)
-    and rebuilds its solvers if the number of obstacles changes.
+    One controller serves every map (the MPC's obstacle slots): a reset to another layout
+    never rebuilds a solver.
     """
+
+    uses_info = True
+    """:func:`agents.evaluate.rollout` passes ``info`` to :meth:`reset` and :meth:`predict`."""
 
     def __init__(
         self,
@@ -52,38 +61,24 @@ class MPCPolicy:
         mpc_config: MPCConfig = MPCConfig(),
         mhe_config: MHEConfig = MHEConfig(),
     ) -> None:
-        self.env = unwrap_auv(env)
-        self.spec = CBFSpec.parse(method)
-        self.mpc_config = mpc_config
-        self.mhe_config = mhe_config
-        self._controllers: dict[int, SafetyController] = {}
-        self.controller: SafetyController | None = None
+        base = unwrap_auv(env)
+        self.method = CBFSpec.parse(method)
+        self.controller = SafetyController.for_env(
+            base, self.method, "track", mpc_config=mpc_config, mhe_config=mhe_config
+        )
+        self._tau_max = base.bounds.tau_max_array
         self.last_step: ControlStep | None = None
-        self._episode_id: tuple[int, int] | None = None
+        self._ready = False
 
     @property
     def name(self) -> str:
-        return f"mpc-{self.spec.label}"
+        return f"mpc-{self.method.label}"
 
-    def _controller_for(self, n_obstacles: int) -> SafetyController:
-        # built lazily, inside the process that steps the env (e.g. a SubprocVecEnv worker)
-        if n_obstacles not in self._controllers:
-            self._controllers[n_obstacles] = SafetyController.for_env(
-                self.env, self.spec, "track", self.mpc_config, self.mhe_config
-            )
-        return self._controllers[n_obstacles]
-
-    def _sync_episode(self) -> None:
-        env = self.env
-        episode = (id(env.scenario), env.episode_count)
-        if env.step_count == 0 or self._episode_id != episode or self.controller is None:
-            centers, radii = env.safety_map()
-            self.controller = self._controller_for(len(radii))
-            self.controller.reset(
-                env.last_measurement, env.scenario.goal, env.scenario.goal_heading, centers, radii
-            )
-            self._episode_id = episode
-            self._first = True
+    def reset(self, info: dict[str, Any]) -> None:
+        """Start an episode from the info of ``env.reset``."""
+        self.controller.reset(info["measurement"], **SafetyController.reset_arguments(info))
+        self.last_step = None
+        self._ready = True
 
     def predict(
         self,
@@ -91,16 +86,18 @@ class MPCPolicy:
         state: Any = None,
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
+        *,
+        info: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, Any]:
-        """The normalised action in [-1, 1]^4 for the env's current measurement."""
-        self._sync_episode()
-        env = self.env
-        assert self.controller is not None
-        if self._first:
-            step = self.controller.step(env.last_measurement, u_applied=np.zeros(4))
-            self._first = False
-        else:
-            step = self.controller.step(env.last_measurement, u_applied=env.last_tau)
+        """The normalised action in [-1, 1]^4 for the measurement in ``info`` (the latest
+        reset's or step's)."""
+        if info is None or not self._ready:
+            raise ValueError(
+                "MPCPolicy plans from info['measurement']: call reset(info) after env.reset() "
+                "and predict(obs, info=info) with the latest info"
+            )
+        u_applied = np.asarray(info["tau"], float) if self.last_step is not None else np.zeros(4)
+        step = self.controller.step(info["measurement"], u_applied=u_applied)
         self.last_step = step
-        action = (step.tau / env.bounds.tau_max_array).astype(np.float32)
+        action = (step.tau / self._tau_max).astype(np.float32)
         return np.clip(action, -1.0, 1.0), state

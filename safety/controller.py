@@ -24,7 +24,8 @@ from auv_gym.dynamics import body_velocity
 from auv_gym.params import InputBounds, VehicleParams
 from safety.cbf import CBFSpec
 from safety.mhe import MHE, MHEConfig, MHEEstimate
-from safety.mpc import MPCConfig, MPCSolution, SafeMPC
+from safety.mpc import MPCConfig, MPCProblem, MPCSolution, SafeMPC
+from safety.slots import ReachBound, SlotSelection, select_slots
 
 SLACK_TOLERANCE = 1e-6
 """A CBF slack above this (h units) means the solver could not keep the row."""
@@ -44,76 +45,84 @@ class ControlStep:
     """``None``, ``"shifted_plan"`` or ``"brake"``."""
     estimate: MHEEstimate
     solution: MPCSolution
+    slots: SlotSelection
+    """The obstacles the MPC held this step, and the reach bound."""
     solve_time: float
     """MHE + MPC seconds."""
     cbf_slack: float
     """Largest CBF slack of the plan (0 when every row holds)."""
 
     def as_info(self) -> dict[str, Any]:
-        est = self.estimate
+        est, sol = self.estimate, self.solution
         return {
             "status": self.status,
             "success": self.success,
             "fallback": self.fallback,
             "solve_time": self.solve_time,
             "mhe_time": est.solve_time,
-            "mpc_time": self.solution.solve_time,
-            "mpc_iterations": self.solution.iterations,
+            "mpc_time": sol.solve_time,
+            "mpc_iterations": sol.iterations,
+            "qp_iterations": sol.qp_iterations,
+            "soft": sol.soft,
             "cbf_slack": self.cbf_slack,
             "x_hat": est.x_hat.copy(),
             "w_f": est.w_f.copy(),
             "e_h": est.e_h.copy(),
             "e_grad": est.e_grad.copy(),
+            "slots": self.slots.index.copy(),
+            "reach": self.slots.reach,
+            "slot_overflow": self.slots.overflow,
+            "predicted_path": sol.X[0:3].T.copy(),
         }
 
 
 class SafetyController:
-    """MHE + safe MPC for one vehicle, map size and CBF variant, built once.
+    """MHE + safe MPC for one vehicle and CBF variant, built once for every map.
 
     Args:
         vehicle: the nominal model (the plant may differ: model mismatch).
         dt: control period (s).
-        n_obstacles: number of spheres in the map.
         method: ``"cbf"``, ``"dcbf:GAMMA"``, ``"rcbf"`` or a :class:`CBFSpec`.
         cost: ``"track"`` (the planner) or ``"filter"`` (project a proposed input).
         bounds: input and speed bounds.
         mpc_config, mhe_config: see :class:`MPCConfig`, :class:`MHEConfig`;
             ``mpc_config.compile`` compiles the MHE's functions too.
-        heading_weight: weight of the heading error in the tracking cost.
+
+    The MPC holds ``mpc_config.obstacle_slots`` obstacles; every step the nearest fill them
+    (:mod:`safety.slots`), so :meth:`reset` takes a map with any number of spheres and never
+    rebuilds a solver.
     """
 
     def __init__(
         self,
         vehicle: VehicleParams,
         dt: float,
-        n_obstacles: int,
         method: CBFSpec | str = "rcbf",
         cost: str = "track",
         bounds: InputBounds = InputBounds(),
         mpc_config: MPCConfig = MPCConfig(),
         mhe_config: MHEConfig = MHEConfig(),
-        heading_weight: float = 1.0,
     ) -> None:
-        self.spec = CBFSpec.parse(method)
+        self.method = CBFSpec.parse(method)
         self.vehicle = vehicle
         self.bounds = bounds
-        self.n_obstacles = n_obstacles
         if mpc_config.compile and not mhe_config.compile:  # one switch compiles both
             mhe_config = dataclasses.replace(mhe_config, compile=True)
-        self.mhe = MHE(vehicle, dt, n_obstacles, mhe_config)
-        self.mpc = SafeMPC(
-            vehicle, dt, n_obstacles, self.spec, cost, bounds, mpc_config, heading_weight
-        )
+        self.mhe = MHE(vehicle, dt, mhe_config)
+        self.mpc = SafeMPC(vehicle, dt, self.method, cost, bounds, mpc_config)
+        self.reach = ReachBound(vehicle, bounds, mpc_config.horizon * dt)
         self._tau_max = bounds.tau_max_array
         self.failures = 0
+        self.slot_overflows = 0
         self.steps = 0
         self._plan: np.ndarray | None = None
         self._plan_age = 0
         self._u_prev = np.zeros(4)
         self._goal = np.zeros(3)
         self._goal_heading = 0.0
-        self._centers = np.zeros((n_obstacles, 3))
-        self._radii = np.ones(n_obstacles)
+        self._heading_weight = 1.0
+        self._centers = np.zeros((0, 3))
+        self._radii = np.zeros(0)
 
     @classmethod
     def for_env(
@@ -121,47 +130,54 @@ class SafetyController:
         env: Any,
         method: CBFSpec | str,
         cost: str,
+        *,
         mpc_config: MPCConfig = MPCConfig(),
         mhe_config: MHEConfig = MHEConfig(),
     ) -> SafetyController:
-        """A controller for an ``AUVObstacleEnv``'s nominal vehicle, bounds and current map."""
-        return cls(
-            env.vehicle,
-            env.dt,
-            len(env.map_radii),
-            method,
-            cost,
-            env.bounds,
-            mpc_config,
-            mhe_config,
-            env.scenario.heading_weight,
-        )
+        """A controller for an ``AUVObstacleEnv``'s nominal vehicle, period and bounds."""
+        return cls(env.vehicle, env.dt, method, cost, env.bounds, mpc_config, mhe_config)
 
     def reset(
         self,
         y0: np.ndarray,
+        *,
         goal: np.ndarray,
         goal_heading: float,
         centers: np.ndarray,
         radii: np.ndarray,
+        heading_weight: float = 1.0,
     ) -> None:
         """Start a run at measurement y0 (at rest) with this goal and obstacle map."""
         centers = np.asarray(centers, float).reshape(-1, 3)
         radii = np.asarray(radii, float).reshape(-1)
-        if centers.shape[0] != self.n_obstacles or radii.shape[0] != self.n_obstacles:
+        if centers.shape[0] != radii.shape[0]:
             raise ValueError(
-                f"this controller was built for {self.n_obstacles} obstacles, got a map of "
-                f"{centers.shape[0]} centres and {radii.shape[0]} radii"
+                f"a map needs one radius per centre, got {centers.shape[0]} centres and "
+                f"{radii.shape[0]} radii"
             )
         self._centers, self._radii = centers, radii
         self._goal = np.asarray(goal, float).reshape(3)
         self._goal_heading = float(goal_heading)
+        self._heading_weight = float(heading_weight)
         self.mhe.reset(y0)
         self.mpc.reset()
         self._plan, self._plan_age = None, 0
         self._u_prev = np.zeros(4)
         self.failures = 0
+        self.slot_overflows = 0
         self.steps = 0
+
+    @staticmethod
+    def reset_arguments(info: dict[str, Any]) -> dict[str, Any]:
+        """The keyword arguments of :meth:`reset` from an ``AUVObstacle-v0`` reset's info."""
+        scenario = info["scenario"]
+        return {
+            "goal": scenario.goal,
+            "goal_heading": scenario.goal_heading,
+            "centers": info["map"]["centers"],
+            "radii": info["map"]["radii"],
+            "heading_weight": scenario.heading_weight,
+        }
 
     def step(
         self,
@@ -182,16 +198,30 @@ class SafetyController:
         est = self.mhe.update(y, self._u_prev, self._centers, self._radii)
         if x_oracle is not None:
             est.x_hat = np.asarray(x_oracle, float).reshape(8).copy()
-        sol = self.mpc.solve(
-            est.x_hat,
-            self._goal,
-            self._goal_heading,
+        slots = select_slots(
+            est.x_hat[0:3],
             self._centers,
             self._radii,
-            est.w_f,
             est.e_h,
             est.e_grad,
-            u_prop,
+            self.mpc.slots,
+            self.reach(est.x_hat, est.w_f),
+        )
+        self.slot_overflows += slots.overflow
+        sol = self.mpc.solve(
+            MPCProblem(
+                x0=est.x_hat,
+                goal=self._goal,
+                goal_heading=self._goal_heading,
+                centers=slots.centers,
+                radii=slots.radii,
+                active=slots.active,
+                w_f=est.w_f,
+                e_h=slots.e_h,
+                e_grad=slots.e_grad,
+                u_prop=np.zeros(4) if u_prop is None else np.asarray(u_prop, float),
+                heading_weight=self._heading_weight,
+            )
         )
         fallback = None
         if sol.success:
@@ -209,7 +239,8 @@ class SafetyController:
             tau = np.clip(tau, -self._tau_max, self._tau_max)
         self._u_prev = np.asarray(tau, float).copy()
         self.steps += 1
-        slack = float(sol.cbf_slack.max()) if sol.cbf_slack.size else 0.0
+        active = slots.index.shape[0]
+        slack = float(sol.cbf_slack[:, :active].max()) if active else 0.0
         return ControlStep(
             tau=self._u_prev.copy(),
             success=sol.success,
@@ -217,6 +248,7 @@ class SafetyController:
             fallback=fallback,
             estimate=est,
             solution=sol,
+            slots=slots,
             solve_time=time.perf_counter() - t0,
             cbf_slack=slack,
         )

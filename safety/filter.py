@@ -91,49 +91,45 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
                 "SafetyFilter needs an AUVObstacle-v0 env (it reads the vehicle model, the "
                 f"obstacle map and the measurements), got {type(base).__name__}"
             )
-        self.cbf = CBFSpec.parse(method)
+        self.method = CBFSpec.parse(method)
         self.mpc_config = mpc_config or MPCConfig()
         self.mhe_config = mhe_config or MHEConfig()
         self.oracle = bool(oracle)
         if not (np.isfinite(intervention_penalty) and intervention_penalty >= 0):
             raise ValueError(f"intervention_penalty must be >= 0, got {intervention_penalty}")
         self.intervention_penalty = float(intervention_penalty)
-        self._controllers: dict[int, SafetyController] = {}
         self.controller: SafetyController | None = None
+        """Built at the first reset, inside the process that steps the env (e.g. a
+        SubprocVecEnv worker); one controller serves every map (obstacle slots)."""
         self._tau_max = base.bounds.tau_max_array
         self._y = np.zeros(4)
+        self._x_true = np.zeros(8)
         self._applied = np.zeros(4)
         self.failures = 0
         self.interventions = 0
+        self.slot_overflows = 0
         self.total_failures = 0
         """Solver failures over the wrapper's lifetime (all episodes)."""
-
-    @property
-    def auv(self) -> AUVObstacleEnv:
-        return self.env.unwrapped  # type: ignore[return-value]
-
-    def _controller_for(self, n_obstacles: int) -> SafetyController:
-        # built lazily, inside the process that steps the env (e.g. a SubprocVecEnv worker)
-        if n_obstacles not in self._controllers:
-            self._controllers[n_obstacles] = SafetyController.for_env(
-                self.auv, self.cbf, "filter", self.mpc_config, self.mhe_config
-            )
-        return self._controllers[n_obstacles]
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
-        base = self.auv
-        centers, radii = base.safety_map()
-        self.controller = self._controller_for(len(radii))
-        self.controller.reset(
-            info["measurement"], base.scenario.goal, base.scenario.goal_heading, centers, radii
-        )
+        if self.controller is None:
+            self.controller = SafetyController.for_env(
+                self.env.unwrapped,
+                self.method,
+                "filter",
+                mpc_config=self.mpc_config,
+                mhe_config=self.mhe_config,
+            )
+        self.controller.reset(info["measurement"], **SafetyController.reset_arguments(info))
         self._y = np.asarray(info["measurement"], float)
+        self._x_true = np.asarray(info["state"], float)
         self._applied = np.zeros(4)
         self.failures = 0
         self.interventions = 0
+        self.slot_overflows = 0
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -145,7 +141,7 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite, got {a.tolist()}")
         a_prop = np.clip(a, -1.0, 1.0)
-        x_oracle = self.auv.state if self.oracle else None
+        x_oracle = self._x_true if self.oracle else None
         step = self.controller.step(
             self._y, u_prop=a_prop * self._tau_max, u_applied=self._applied, x_oracle=x_oracle
         )
@@ -163,7 +159,9 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
             reward = reward - self.intervention_penalty * float(np.sum((a_safe - a_prop) ** 2))
         else:
             info_reward = reward
+        self.slot_overflows += step.slots.overflow
         self._y = np.asarray(info["measurement"], float)
+        self._x_true = np.asarray(info["state"], float)
         self._applied = np.asarray(info["tau"], float)
         report = step.as_info()
         report.update(
@@ -172,7 +170,8 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
             intervened=intervened,
             failures=self.failures,
             interventions=self.interventions,
-            method=self.cbf.label,
+            slot_overflows=self.slot_overflows,
+            method=self.method.label,
             env_reward=info_reward,
         )
         info["filter"] = report

@@ -51,6 +51,7 @@ import casadi as ca
 import numpy as np
 
 from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model, ssa
+from auv_gym.geometry import safety_function
 from auv_gym.params import VehicleParams
 from safety.fastcall import BufferedFunction
 
@@ -107,11 +108,14 @@ class MHEEstimate:
 
 
 class MHE:
-    """The moving horizon estimator of eq. (29), built once for a vehicle and a map size.
+    """The moving horizon estimator of eq. (29), built once for a vehicle.
+
+    The fit does not depend on the obstacles; the bounds (29d) are computed for every
+    obstacle of the map it is given, so one estimator serves every map.
 
     Example::
 
-        mhe = MHE(BLUEROV2_HEAVY, dt=0.05, n_obstacles=4)
+        mhe = MHE(BLUEROV2_HEAVY, dt=0.05)
         mhe.reset(y0)
         est = mhe.update(y, tau_applied, centers, radii)
     """
@@ -120,14 +124,12 @@ class MHE:
         self,
         vehicle: VehicleParams,
         dt: float,
-        n_obstacles: int,
         config: MHEConfig = MHEConfig(),
     ) -> None:
         if config.horizon < 1:
             raise ValueError(f"MHE horizon must be >= 1, got {config.horizon}")
         self.config = config
         self.dt = dt
-        self.n_obstacles = n_obstacles
         N = config.horizon
         F = casadi_discrete_model(vehicle, dt)
 
@@ -156,34 +158,17 @@ class MHE:
                 x = x_next
                 states.append(x)
         r = ca.vertcat(*res)
+        J = ca.jacobian(r, z)
+        # the Gauss-Newton normal equations: every direction of z carries an arrival or
+        # prior weight, so J^T J is positive definite
         self._residual = ca.Function(
-            "mhe_residual", [z, Y, U, x_tilde, w_tilde], [r, ca.jacobian(r, z)]
+            "mhe_normal_equations",
+            [z, Y, U, x_tilde, w_tilde],
+            [ca.sumsqr(r), ca.mtimes(J.T, r), ca.densify(ca.mtimes(J.T, J))],
         )
-        X = ca.horzcat(*states)
-        S = ca.horzcat(*stages)  # 8 x 3N: the RK4 stage states of every interval
-        # Bounds (29d): the largest deviation of h and grad h over the window.
-        C = ca.SX.sym("C", 3, max(n_obstacles, 1))
-        R = ca.SX.sym("R", max(n_obstacles, 1))
-        e_h, e_g = [], []
-        for n in range(max(n_obstacles, 1)):
-            c, rad = C[:, n], R[n]
-
-            def h_of(p: ca.SX, c: ca.SX = c, rad: ca.SX = rad) -> ca.SX:
-                return ca.sumsqr(p - c) - rad**2
-
-            devs, gdevs = [], []
-            for i in range(N):
-                h_i = h_of(X[0:3, i])
-                for j in range(3):
-                    p_s = S[0:3, 3 * i + j]
-                    devs.append(ca.fabs(h_of(p_s) - h_i))
-                    gdevs.append(2.0 * ca.norm_2(p_s - X[0:3, i]))
-            for i in range(N + 1):
-                devs.append(ca.fabs(h_of(Y[0:3, i]) - h_of(X[0:3, i])))
-            e_h.append(ca.mmax(ca.vertcat(*devs)))
-            e_g.append(ca.mmax(ca.vertcat(*gdevs)))
+        # the window's states and the RK4 stage states of every interval (8 x 3N)
         self._trajectory = ca.Function(
-            "mhe_bounds", [z, Y, U, C, R], [X, ca.vertcat(*e_h), ca.vertcat(*e_g)]
+            "mhe_trajectory", [z, U], [ca.horzcat(*states), ca.horzcat(*stages)]
         )
         if config.compile:
             from safety.codegen import compiled_function
@@ -194,6 +179,22 @@ class MHE:
         self._trajectory = BufferedFunction(self._trajectory)
         self._N = N
         self.reset(np.zeros(4))
+
+    def _window_bounds(
+        self, X: np.ndarray, S: np.ndarray, centers: np.ndarray, radii: np.ndarray
+    ) -> tuple[np.ndarray, float]:
+        """(29d) over this window: per obstacle, the largest |h(a) - h(b)| over the pairs
+        (RK4 stage position, the interval's start) and (measured, estimated position);
+        and the largest change of grad h between stage and start (the same for every
+        sphere, since grad h = 2 (p - c))."""
+        N = self._N
+        starts = np.repeat(X[0:3, :N].T, 3, axis=0)  # (3N, 3), matching S's columns
+        a = np.vstack([S[0:3].T, self._Y[0:3].T])[:, None, :]
+        b = np.vstack([starts, X[0:3].T])[:, None, :]
+        dev = np.abs(safety_function(a, centers, radii) - safety_function(b, centers, radii))
+        e_h = dev.max(axis=0) if centers.shape[0] else np.zeros(0)
+        e_grad = 2.0 * float(np.linalg.norm(S[0:3].T - starts, axis=1).max())
+        return e_h, e_grad
 
     def reset(self, y0: np.ndarray, x0: np.ndarray | None = None) -> None:
         """Start a new run at rest at measurement y0 (or at state x0 when given).
@@ -210,7 +211,9 @@ class MHE:
         self._w_tilde = np.zeros(N_STATES)
         self._X = np.tile(x_start[:, None], (1, self._N + 1))
         self.last: MHEEstimate | None = None
-        self._e_hist: list[tuple[np.ndarray, np.ndarray]] = []
+        self._e_hist = np.zeros((0, 0))
+        """The per-window bounds of the last ``bound_memory`` updates, per obstacle."""
+        self._g_hist = np.zeros(0)
 
     def update(
         self, y: np.ndarray, u_applied: np.ndarray, centers: np.ndarray, radii: np.ndarray
@@ -229,34 +232,37 @@ class MHE:
         z = np.concatenate([self._x_tilde, self._w_tilde])
         cost, iterations, ok = np.inf, 0, True
         for iterations in range(1, self.config.max_iterations + 1):  # noqa: B007
-            r, J = self._residual(z, self._Y, self._U, self._x_tilde, self._w_tilde)
-            r = r.ravel()
-            step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+            cost_k, g, H = self._residual(z, self._Y, self._U, self._x_tilde, self._w_tilde)
+            cost = float(cost_k[0, 0])
+            try:
+                step = np.linalg.solve(H, -g[:, 0])
+            except np.linalg.LinAlgError:  # not expected (see above); never raise
+                step = np.linalg.lstsq(H, -g[:, 0], rcond=None)[0]
             z = z + step
-            cost = float(r @ r)
             if float(step @ step) < self.config.tolerance:
                 break
         if not np.all(np.isfinite(z)):
             ok = False
             z = np.concatenate([self._x_tilde, self._w_tilde])
         self._z = z
-        C = np.asarray(centers, float).reshape(-1, 3).T
-        R = np.asarray(radii, float).reshape(-1)
-        if self.n_obstacles == 0:
-            C, R = np.zeros((3, 1)), np.ones(1)
-        X, e_h, e_g = self._trajectory(z, self._Y, self._U, C, R)
+        centers = np.asarray(centers, float).reshape(-1, 3)
+        radii = np.asarray(radii, float).reshape(-1)
+        X, S = self._trajectory(z, self._U)
         self._X = X.copy()  # the buffers are reused by the next call
-        self._e_hist.append((e_h.ravel().copy(), e_g.ravel().copy()))
-        if len(self._e_hist) > self.config.bound_memory:
-            self._e_hist.pop(0)
-        e_h = np.maximum(np.max([e[0] for e in self._e_hist], axis=0), self.config.e_h_floor)
-        e_g = np.maximum(np.max([e[1] for e in self._e_hist], axis=0), self.config.e_grad_floor)
+        e_h, e_g = self._window_bounds(self._X, S, centers, radii)
+        if self._e_hist.shape[1] != radii.shape[0]:  # a new map: its history starts now
+            self._e_hist = np.zeros((0, radii.shape[0]))
+            self._g_hist = np.zeros(0)
+        self._e_hist = np.vstack([self._e_hist, e_h])[-self.config.bound_memory :]
+        self._g_hist = np.r_[self._g_hist, e_g][-self.config.bound_memory :]
+        e_h = np.maximum(self._e_hist.max(axis=0), self.config.e_h_floor)
+        e_g = np.full(radii.shape[0], max(self._g_hist.max(), self.config.e_grad_floor))
         x_hat = self._X[:, -1].copy()
         est = MHEEstimate(
             x_hat=x_hat,
             w_f=z[N_STATES:].copy(),
-            e_h=np.asarray(e_h).ravel()[: self.n_obstacles],
-            e_grad=np.asarray(e_g).ravel()[: self.n_obstacles],
+            e_h=e_h,
+            e_grad=e_g,
             cost=cost,
             iterations=iterations,
             solve_time=time.perf_counter() - t0,

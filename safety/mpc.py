@@ -1,53 +1,23 @@
 """The safe MPC of eq. (30), as a goal-tracking planner or as a safety filter.
 
-One nonlinear program, built once per (vehicle, map size, CBF variant, cost) and solved each
-control step with new parameter values and a warm start:
+:class:`SafeMPC` is built once per (vehicle, CBF variant, cost, configuration) and solved
+every control step with new parameter values: the state estimate, the goal, the robust
+bounds and the obstacles in its K slots (:mod:`safety.slots`), so one built problem serves
+every map. The problem itself, its rows and its costs are written once in
+:mod:`safety.ocp`; two solvers take it:
 
-    min   V_f(x_N) + sum_{i<N} l(x_i, u_i) + sum_i w^T sigma_i                    (30a)
-    s.t.  x_{i+1} = F_d(x_i, u_i, w_f)          one RK4 step of 0.05 s            (30b)
-          x_0 = x_hat_k,  d = d_hat_k           from the MHE                      (30c)
-          |tau_j| <= tau_max_j                  hard input bounds                 (30d)
-          |u_i|, |v_i|, |w_i| <= 0.2 + sigma    soft speed bounds                 (30e-f)
-          CBF_n(x_i, u_{i-1}) >= -sigma         soft CBF rows, i = 1..N           (30g)
+* ``"rti"`` (the default): one Gauss-Newton SQP step per control step on a condensed QP,
+  solved by DAQP, rows kept soft by an exact L1 penalty (:mod:`safety.rti`).
+* ``"ipopt"``: the exact reference, the multiple-shooting NLP solved to convergence with an
+  exact Hessian, warm-started with the previous primal and dual solution.
 
-* ``w_f`` enters the prediction model only for the robust variant (``rcbf``): that is how the
-  MHE's estimate of the disturbance reaches the predicted states (DESIGN.md: "the robust
-  one carries the estimated disturbance in its model"). The nominal ``cbf`` and ``dcbf``
-  variants predict with the nominal model, as in the paper's comparison.
-* The CBF rows are those of :mod:`safety.cbf`. Because grad h has no velocity part, the rows
-  constrain predicted states; they are imposed at stages 1..N (the row at stage 0 depends on
-  x_hat_k only and cannot be influenced). The DCBF rows link stages i and i + 1, i = 0..N-1.
-  For ipopt every row on x_{i+1} is written on that variable; for fatrop, through
-  x_{i+1} = F_d(x_i, u_i), which keeps the problem stage-wise (the same solution, a larger
-  Hessian). In the rcbf row the input is u_i, held over the step into x_{i+1} (it enters
-  only through ||xi||, since grad h^T g = 0).
-* All rows are soft with L1 penalties (an exact penalty: a feasible solution has zero
-  slack), so the problem is always feasible and a violation is visible in the slacks.
-* Cost ``"track"`` (the planner): ``l = ||p - p_B||^2 + w_psi (psi - psi_B)^2 +
-  q_v ||eta_dot||^2 + u^T R u``, ``V_f = terminal_scale * l_x(x_N)``.
-  Cost ``"filter"``: ``||(u_0 - u_prop) / tau_max||^2 + epsilon sum_{i>=1} ||u_i / tau_max||^2``:
-  the closest input to the proposal that keeps a safe continuation.
-
-The solver is ipopt with an exact Hessian (the default) or fatrop; see
-``benchmarks/bench_safety.py`` for the measurements behind that choice. With
-``MPCConfig(compile=True)`` the NLP's functions are generated as C, compiled once per
-distinct problem (gcc -O1, about 25 s for N = 8 and 4 obstacles) into a cache and loaded on
-later builds (:mod:`safety.codegen`). Measured on closed-loop rollouts of the default
-scenario (300-400 steps, rcbf and dcbf:0.1, no failures in any configuration): compiled
-ipopt 3.8 ms median per solve against 6.3 ms uncompiled, with the same iterations (median
-4; bench_safety.py); fatrop compiled 6.2 ms (15 iterations: it takes no dual warm start);
-sqpmethod + qrqp failed 47 of 300 solves ("search direction becomes too small") with a p95
-of 3.6 s; a Gauss-Newton Hessian (the cost's only) made ipopt run to its iteration limit on
-the cubic rcbf rows. -O0 code was slower
-than CasADi's SX virtual machine (11.7 ms), -O2 takes twice as long to compile. ipopt
-options (mu_init 1e-3..1e-5, monotone mu, no NLP scaling, smaller warm-start pushes,
-bound_relax_factor 0, MUMPS scaling/ordering, spral) left the iteration count unchanged or
-raised it and gave no difference above the noise of this machine, so the defaults stay.
+Both compile their functions to C when ``MPCConfig.compile`` is set (the default; cached,
+with a warned fallback to CasADi's virtual machine; :mod:`safety.codegen`).
+``benchmarks/bench_safety.py`` compares them with each other and with plainer formulations.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -57,10 +27,23 @@ import numpy as np
 from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model, casadi_dynamics
 from auv_gym.params import InputBounds, VehicleParams
 from safety import codegen
-from safety.cbf import CBFSpec, cbf_row, dcbf_row, rcbf_row
+from safety.cbf import CBFSpec
 from safety.codegen import compiled_nlpsol
+from safety.ocp import (
+    COSTS,
+    N_SPEED_ROWS,
+    CostWeights,
+    Parameters,
+    stage_residual,
+    stage_rows,
+    terminal_residual,
+)
+from safety.rti import QP_SOLVED, RTISolver
 
-N_SPEED = 3  # soft bounds on |u|, |v|, |w|
+SOLVERS = ("rti", "ipopt")
+
+DEFAULT_SLOTS = 8
+"""Obstacle slots: twice the obstacles of every built-in scenario."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +52,8 @@ class MPCConfig:
 
     horizon: int = 8
     """N_MPC (the paper's 8)."""
+    obstacle_slots: int = DEFAULT_SLOTS
+    """K: the nearest obstacles the problem holds (:mod:`safety.slots`)."""
     position_weight: float = 1.0
     """Weight of ||p - p_B||^2 in l."""
     velocity_weight: float = 0.5
@@ -78,30 +63,75 @@ class MPCConfig:
     terminal_scale: float = 10.0
     """V_f = terminal_scale * (state part of l)."""
     cbf_slack_weight: float = 1e4
-    """L1 penalty on CBF slacks (30e)."""
+    """L1 penalty on CBF slacks (30g)."""
     speed_slack_weight: float = 1e3
-    """L1 penalty on speed slacks."""
+    """L1 penalty on speed slacks (30e-f)."""
     filter_regularisation: float = 1e-3
     """epsilon: weight of the later inputs in the filter cost."""
-    solver: str = "ipopt"
-    """``"ipopt"``, ``"fatrop"`` or ``"sqpmethod"``."""
-    qpsol: str = "qrqp"
-    """QP solver inside ``sqpmethod``."""
-    hessian: str = "exact"
-    """``"exact"`` or ``"gauss-newton"`` (the cost's Hessian only)."""
+    solver: str = "rti"
+    """``"rti"`` (real-time iteration, DAQP) or ``"ipopt"`` (the exact reference)."""
     max_iterations: int = 100
+    """ipopt's iteration limit."""
     tolerance: float = 1e-6
+    """ipopt's tolerance; for RTI, the step size (relative to tau_max) that ends the
+    Gauss-Newton iterations of a cold start."""
+    cold_iterations: int = 10
+    """RTI: Gauss-Newton iterations at most on a cold start (after a reset or a failure)."""
     solver_options: dict = field(default_factory=dict)
-    """Extra options passed to ``casadi.nlpsol`` (merged over the defaults)."""
-    compile: bool = False
-    """Generate C for the NLP's functions, compile it once per distinct problem into the
+    """Extra options passed to ``casadi.nlpsol`` (ipopt; merged over the defaults)."""
+    compile: bool = True
+    """Generate C for the problem's functions, compile it once per distinct problem into the
     cache (``$AUV_SAFE_GYM_CACHE``, default ``~/.cache/auv-safe-gym``) and load the library
-    on later builds (:mod:`safety.codegen`). Falls back to the uncompiled solver, with a
+    on later builds (:mod:`safety.codegen`). Falls back to the uncompiled functions, with a
     warning, if the compiler is missing or fails."""
     compiler: str = "gcc"
     """C compiler used when ``compile`` is set."""
     compile_flags: tuple[str, ...] = ("-O1",)
     """Flags for the compiler (part of the cache key)."""
+
+    def __post_init__(self) -> None:
+        if self.solver not in SOLVERS:
+            raise ValueError(f"unknown solver {self.solver!r}; choose one of {SOLVERS}")
+        if self.horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
+        if self.obstacle_slots < 1:
+            raise ValueError(f"obstacle_slots must be >= 1, got {self.obstacle_slots}")
+
+    @property
+    def weights(self) -> CostWeights:
+        return CostWeights(
+            position=self.position_weight,
+            velocity=self.velocity_weight,
+            inputs=self.input_weights,
+            terminal_scale=self.terminal_scale,
+            filter_regularisation=self.filter_regularisation,
+        )
+
+
+@dataclass(frozen=True)
+class MPCProblem:
+    """The values of one solve: everything that changes from step to step."""
+
+    x0: np.ndarray
+    """State estimate x_hat (8)."""
+    goal: np.ndarray
+    """p_B (3)."""
+    goal_heading: float
+    centers: np.ndarray
+    """(K, 3): the obstacles in the slots (any values where ``active`` is 0)."""
+    radii: np.ndarray
+    """(K,)."""
+    active: np.ndarray
+    """(K,): 1 for a slot that holds an obstacle, 0 for an empty one."""
+    w_f: np.ndarray
+    """Estimated perturbation on x_dot (8)."""
+    e_h: np.ndarray
+    """(K,) robust bound on h per slot (eq. 25)."""
+    e_grad: np.ndarray
+    """(K,) robust bound on grad h per slot."""
+    u_prop: np.ndarray
+    """The proposal a filter projects (4; zeros for the planner)."""
+    heading_weight: float = 1.0
 
 
 @dataclass
@@ -113,333 +143,252 @@ class MPCSolution:
     U: np.ndarray
     """Planned inputs, 4 x N."""
     cbf_slack: np.ndarray
-    """CBF slacks, N x n_obstacles."""
+    """CBF row violations, N x K (0 where a row holds)."""
     speed_slack: np.ndarray
     success: bool
     status: str
     solve_time: float
     iterations: int
-    cost: float
+    """ipopt's iterations, or RTI's Gauss-Newton steps."""
+    qp_iterations: int = 0
+    """RTI: the active-set iterations of the last QP."""
+    soft: bool = False
+    """RTI: the hard rows were infeasible and the slack form was solved."""
 
 
 class SafeMPC:
     """The MPC of eq. (30) with one of the CBF variants, built once.
 
-    ``solve(x0, goal, goal_heading, centers, radii, w_f, e_h, e_grad, u_prop)`` sets the
-    parameters, warm-starts from the shifted previous solution and solves.
+    Example::
+
+        mpc = SafeMPC(BLUEROV2_HEAVY, dt=0.05, method="rcbf", cost="filter")
+        solution = mpc.solve(problem)   # an MPCProblem
     """
 
     def __init__(
         self,
         vehicle: VehicleParams,
         dt: float,
-        n_obstacles: int,
-        cbf: CBFSpec | str = "rcbf",
+        method: CBFSpec | str = "rcbf",
         cost: str = "track",
         bounds: InputBounds = InputBounds(),
         config: MPCConfig = MPCConfig(),
-        heading_weight: float = 1.0,
     ) -> None:
-        if cost not in ("track", "filter"):
-            raise ValueError(f"cost must be 'track' or 'filter', got {cost!r}")
-        self.cbf = CBFSpec.parse(cbf)
-        self.cost_kind = cost
+        if cost not in COSTS:
+            raise ValueError(f"cost must be one of {COSTS}, got {cost!r}")
+        self.method = CBFSpec.parse(method)
+        self.cost = cost
         self.config = config
         self.bounds = bounds
-        self.n_obs = n_obstacles
-        self.dt = dt
-        N, nx, nu, no = config.horizon, N_STATES, N_INPUTS, n_obstacles
-        self.N = N
-        F_d = casadi_discrete_model(vehicle, dt)
-        F_c = casadi_dynamics(vehicle)
-        tau_max = bounds.tau_max_array
-
-        # Parameters
-        p_x0 = ca.SX.sym("x0", nx)
-        p_goal = ca.SX.sym("goal", 4)  # p_B and psi_B
-        p_C = ca.SX.sym("C", 3, max(no, 1))
-        p_R = ca.SX.sym("R", max(no, 1))
-        p_w = ca.SX.sym("w_f", nx)
-        p_eh = ca.SX.sym("e_h", max(no, 1))
-        p_eg = ca.SX.sym("e_grad", max(no, 1))
-        p_uprop = ca.SX.sym("u_prop", nu)
-        p_hw = ca.SX.sym("heading_weight")
-        params = [p_x0, p_goal, ca.vec(p_C), p_R, p_w, p_eh, p_eg, p_uprop, p_hw]
-        self._param_sizes = [int(p.numel()) for p in params]
-        P = ca.vertcat(*params)
-
-        w_model = p_w if self.cbf.robust else ca.SX.zeros(nx)
-        zero_p = ca.SX.zeros(nu)
-
-        # Decision variables, stage-wise for fatrop's structure detection:
-        # [x_k, u_k, sc_k, sv_k] for k < N, then x_N. Every row that concerns x_{k+1} is
-        # written at stage k through x_{k+1} = F_d(x_k, u_k), so that all constraints are
-        # stage-local (the dynamics gap makes this equivalent to imposing them on x_{k+1}).
-        X = [ca.SX.sym(f"x{i}", nx) for i in range(N + 1)]
-        U = [ca.SX.sym(f"u{i}", nu) for i in range(N)]
-        S_c = [ca.SX.sym(f"sc{i}", no) for i in range(N)]
-        S_v = [ca.SX.sym(f"sv{i}", N_SPEED) for i in range(N)]
-        w_list, lbw, ubw = [], [], []
-        g_list, lbg, ubg = [], [], []
-        inf = np.inf
-
-        def add_var(v: ca.SX, lo: np.ndarray, hi: np.ndarray) -> None:
-            w_list.append(v)
-            lbw.extend(np.broadcast_to(lo, v.shape[0]).tolist())
-            ubw.extend(np.broadcast_to(hi, v.shape[0]).tolist())
-
-        def add_con(c: ca.SX, lo: float, hi: float) -> None:
-            g_list.append(c)
-            lbg.extend([lo] * c.shape[0])
-            ubg.extend([hi] * c.shape[0])
-
-        Q_in = ca.DM(config.input_weights)
-        J = 0
-        speed_max = bounds.speed_max
-        for k in range(N + 1):
-            add_var(X[k], -inf, inf)
-            e_p = X[k][0:3] - p_goal[0:3]
-            e_psi = X[k][3] - p_goal[3]
-            l_x = (
-                config.position_weight * ca.sumsqr(e_p)
-                + p_hw * e_psi**2
-                + config.velocity_weight * ca.sumsqr(X[k][4:8])
-            )
-            if k == N:
-                if cost == "track":
-                    J += config.terminal_scale * l_x
-                break
-            add_var(U[k], -tau_max, tau_max)
-            add_var(S_c[k], 0.0, inf)
-            add_var(S_v[k], 0.0, inf)
-            x_next = F_d(X[k], U[k], w_model)[0]
-            # constraint order for fatrop: [gap_k, path constraints of stage k]
-            add_con(X[k + 1] - x_next, 0.0, 0.0)
-            if k == 0:
-                add_con(X[0] - p_x0, 0.0, 0.0)
-            # soft speed bounds on the body velocities of x_{k+1} (30e-f)
-            # fatrop needs stage-local rows, written on F_d(x_k, u_k); ipopt takes them on the
-            # variable x_{k+1}, which gives the same solution with a far smaller Hessian.
-            x_row = x_next if config.solver == "fatrop" else X[k + 1]
-            psi = x_row[3]
-            c, s = ca.cos(psi), ca.sin(psi)
-            nu_b = ca.vertcat(c * x_row[4] + s * x_row[5], -s * x_row[4] + c * x_row[5], x_row[6])
-            add_con(nu_b - speed_max - S_v[k], -inf, 0.0)
-            add_con(-nu_b - speed_max - S_v[k], -inf, 0.0)
-            # CBF rows on x_{k+1} (30g); u_k is the input held over the step into x_{k+1}
-            rows = []
-            for n in range(no):
-                c_n, r_n = p_C[:, n], p_R[n]
-                if self.cbf.method == "cbf":
-                    rows.append(cbf_row(x_row, F_c(x_row, U[k], zero_p), c_n, r_n))
-                elif self.cbf.method == "dcbf":
-                    rows.append(dcbf_row(X[k], x_row, c_n, r_n, self.cbf.gamma))
-                else:
-                    xi = F_c(x_row, U[k], zero_p) + p_w
-                    rows.append(rcbf_row(x_row, xi, c_n, r_n, p_eh[n], p_eg[n], self.cbf.alpha))
-            if no:
-                add_con(ca.vertcat(*rows) + S_c[k], 0.0, inf)
-                J += config.cbf_slack_weight * ca.sum1(S_c[k])
-            J += config.speed_slack_weight * ca.sum1(S_v[k])
-            if cost == "track":
-                J += l_x + ca.sum1(Q_in * U[k] ** 2)
-            else:
-                du = (U[k] - (p_uprop if k == 0 else 0)) / tau_max
-                J += (1.0 if k == 0 else config.filter_regularisation) * ca.sumsqr(du)
-
-        nlp = {"x": ca.vertcat(*w_list), "p": P, "f": J, "g": ca.vertcat(*g_list)}
-        self._lbw, self._ubw = np.array(lbw), np.array(ubw)
-        self._lbg, self._ubg = np.array(lbg), np.array(ubg)
-        opts = self._options(config)
-        if config.hessian == "gauss-newton":
-            # The cost is quadratic in (x, u) with linear slack terms, so its Hessian is
-            # constant; dropping the constraints' curvature gives the Gauss-Newton Hessian.
-            xs, lam_f, lam_g = nlp["x"], ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp["g"].numel())
-            H = ca.triu(ca.hessian(J, xs)[0]) * lam_f
-            opts["hess_lag"] = ca.Function(
-                "gn_hess",
-                [xs, P, lam_f, lam_g],
-                [H],
-                ["x", "p", "lam_f", "lam_g"],
-                ["triu_hess_gamma_x_x"],
-            )
-        if config.solver == "fatrop":
-            opts["equality"] = [bool(lo == hi) for lo, hi in zip(lbg, ubg, strict=True)]
-        t_build = time.perf_counter()
-        if config.compile:
-            extra = [opts["hess_lag"]] if "hess_lag" in opts else None
-            self.solver = compiled_nlpsol(
-                "safe_mpc",
-                config.solver,
-                nlp,
-                opts,
-                config.compiler,
-                tuple(config.compile_flags),
-                extra_key=extra,
-            )
-            self.compiled = not codegen.LAST.get("fallback")
+        self.N = config.horizon
+        self.slots = config.obstacle_slots
+        t0 = time.perf_counter()
+        if config.solver == "rti":
+            self._solver: _Solver = _RTI(vehicle, dt, self.method, cost, bounds, config)
         else:
-            self.solver = ca.nlpsol("safe_mpc", config.solver, nlp, opts)
-            self.compiled = False
-        self.build_time = time.perf_counter() - t_build
+            self._solver = _Ipopt(vehicle, dt, self.method, cost, bounds, config)
+        self.compiled = self._solver.compiled
+        self.size: dict[str, int] = self._solver.size
+        """Variables and rows of the built problem (no map can change them)."""
+        self.build_time = time.perf_counter() - t0
         """Seconds to create the solver (including any compilation)."""
-        self._nw = int(nlp["x"].numel())
-        self._ng = int(nlp["g"].numel())
-        # index maps to read the solution back
-        sizes = []
-        for i in range(N + 1):
-            sizes.append(("x", i, nx))
-            if i < N:
-                sizes += [("u", i, nu), ("sc", i, no), ("sv", i, N_SPEED)]
-        self._index: dict[tuple[str, int], slice] = {}
-        k = 0
-        for kind, i, size in sizes:
-            self._index[(kind, i)] = slice(k, k + size)
-            k += size
-        idx = self._index
-
-        def stack(kind: str, n: int) -> np.ndarray:
-            return np.array(
-                [np.arange(idx[(kind, i)].start, idx[(kind, i)].stop) for i in range(n)], dtype=int
-            ).reshape(n, -1)
-
-        self._ix, self._iu = stack("x", N + 1), stack("u", N)
-        self._isc, self._isv = stack("sc", N), stack("sv", N)
-        shift = np.arange(self._nw)
-        for i in range(N + 1):
-            shift[self._ix[i]] = self._ix[min(i + 1, N)]
-            if i < N:
-                shift[self._iu[i]] = self._iu[min(i + 1, N - 1)]
-        self._shift = shift
-        self._heading_weight = heading_weight
-        self.reset()
-
-    @staticmethod
-    def _options(config: MPCConfig) -> dict:
-        if config.solver == "ipopt":
-            opts = {
-                "print_time": False,
-                "ipopt.print_level": 0,
-                "ipopt.sb": "yes",
-                "ipopt.max_iter": config.max_iterations,
-                "ipopt.tol": config.tolerance,
-                "ipopt.acceptable_tol": 1e-4,
-                "ipopt.acceptable_iter": 5,
-                "ipopt.warm_start_init_point": "yes",
-                "ipopt.warm_start_bound_push": 1e-6,
-                "ipopt.warm_start_mult_bound_push": 1e-6,
-                "ipopt.mu_init": 1e-2,
-                "ipopt.mu_strategy": "adaptive",
-            }
-        elif config.solver == "fatrop":
-            opts = {
-                "print_time": False,
-                "structure_detection": "auto",
-                "fatrop.print_level": 0,
-                "fatrop.max_iter": config.max_iterations,
-                "fatrop.tol": config.tolerance,
-            }
-        elif config.solver == "sqpmethod":
-            opts = {
-                "print_time": False,
-                "print_header": False,
-                "print_iteration": False,
-                "print_status": False,
-                "qpsol": config.qpsol,
-                "max_iter": config.max_iterations,
-                "tol_pr": config.tolerance,
-                "tol_du": config.tolerance,
-                "error_on_fail": False,
-            }
-            if config.qpsol == "qrqp":
-                opts["qpsol_options"] = {
-                    "print_iter": False,
-                    "print_header": False,
-                    "error_on_fail": False,
-                }
-            elif config.qpsol == "hpipm":
-                opts["qpsol_options"] = {"error_on_fail": False, "hpipm.iter_max": 100}
-            elif config.qpsol == "osqp":
-                opts["qpsol_options"] = {"error_on_fail": False, "osqp.verbose": False}
-        else:
-            raise ValueError(
-                f"unknown solver {config.solver!r}; choose 'ipopt', 'fatrop' or 'sqpmethod'"
-            )
-        opts.update(config.solver_options)
-        return opts
+        self.last: MPCSolution | None = None
 
     def reset(self) -> None:
         """Forget the warm start (a new run)."""
+        self._solver.reset()
+        self.last = None
+
+    def solve(self, problem: MPCProblem) -> MPCSolution:
+        if np.shape(problem.centers) != (self.slots, 3):
+            raise ValueError(
+                f"this MPC holds {self.slots} obstacle slots, got centers of shape "
+                f"{np.shape(problem.centers)}"
+            )
+        t0 = time.perf_counter()
+        solution = self._solver.solve(problem)
+        solution.solve_time = time.perf_counter() - t0
+        self.last = solution
+        return solution
+
+
+class _Solver:
+    compiled: bool
+    size: dict[str, int]
+
+    def reset(self) -> None: ...
+
+    def solve(self, problem: MPCProblem) -> MPCSolution: ...
+
+
+def _pack(par: Parameters, problem: MPCProblem) -> np.ndarray:
+    return par.pack(
+        x0=np.asarray(problem.x0, float),
+        goal=problem.goal,
+        goal_heading=problem.goal_heading,
+        centers=problem.centers,
+        radii=problem.radii,
+        active=problem.active,
+        w_f=problem.w_f,
+        e_h=problem.e_h,
+        e_grad=problem.e_grad,
+        u_prop=problem.u_prop,
+        heading_weight=problem.heading_weight,
+    )
+
+
+class _RTI(_Solver):
+    def __init__(self, vehicle, dt, method, cost, bounds, config: MPCConfig) -> None:
+        self.cost = cost
+        self.rti = RTISolver(
+            vehicle,
+            dt,
+            method,
+            cost,
+            bounds,
+            config.weights,
+            config.horizon,
+            config.obstacle_slots,
+            cbf_slack_weight=config.cbf_slack_weight,
+            speed_slack_weight=config.speed_slack_weight,
+            cold_iterations=config.cold_iterations,
+            tolerance=config.tolerance,
+            compile=config.compile,
+            compiler=config.compiler,
+            compile_flags=tuple(config.compile_flags),
+        )
+        self.compiled = self.rti.compiled
+        self.size = self.rti.size
+        self._tau_max = bounds.tau_max_array
+
+    def reset(self) -> None:
+        self.rti.reset()
+
+    def solve(self, problem: MPCProblem) -> MPCSolution:
+        p = _pack(self.rti.par, problem)
+        seed = problem.u_prop if self.cost == "filter" else None
+        U, X, qp, iterations = self.rti.solve(p, u_guess=seed)
+        success = qp.exitflag == QP_SOLVED and bool(np.all(np.isfinite(U)))
+        return MPCSolution(
+            u0=np.clip(U[:, 0], -self._tau_max, self._tau_max),
+            X=X,
+            U=U,
+            cbf_slack=qp.cbf_violation,
+            speed_slack=qp.speed_violation,
+            success=success,
+            status="solved" + (" (soft)" if qp.soft else "") if success else f"qp {qp.exitflag}",
+            solve_time=0.0,
+            iterations=iterations,
+            qp_iterations=qp.iterations,
+            soft=qp.soft,
+        )
+
+
+class _Ipopt(_Solver):
+    """The multiple-shooting NLP of eq. (30), solved to convergence by ipopt.
+
+    Variables stage by stage, ``[x_k, u_k, sigma_c,k (K), sigma_v,k (3)]`` for k < N, then
+    x_N; every row that concerns x_{k+1} is written on that variable (the same solution as
+    through F_d(x_k, u_k), with a smaller Hessian). One speed slack per axis serves both
+    signs of the bound.
+    """
+
+    OPTIONS = {
+        "print_time": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.acceptable_tol": 1e-4,
+        "ipopt.acceptable_iter": 5,
+        "ipopt.warm_start_init_point": "yes",
+        "ipopt.warm_start_bound_push": 1e-6,
+        "ipopt.warm_start_mult_bound_push": 1e-6,
+        "ipopt.mu_init": 1e-2,
+        "ipopt.mu_strategy": "adaptive",
+    }
+
+    def __init__(self, vehicle, dt, method, cost, bounds, config: MPCConfig) -> None:
+        N, K = config.horizon, config.obstacle_slots
+        self.cost, self.N, self.K = cost, N, K
+        self.par = par = Parameters(K)
+        self._tau_max = tau_max = bounds.tau_max_array
+        nlp, self._lbw, self._ubw, self._lbg, self._ubg = self._nlp(
+            vehicle, dt, method, cost, bounds, config, par
+        )
+        opts = dict(self.OPTIONS)
+        opts["ipopt.max_iter"] = config.max_iterations
+        opts["ipopt.tol"] = config.tolerance
+        opts.update(config.solver_options)
+        if config.compile:
+            self.solver = compiled_nlpsol(
+                "safe_mpc", "ipopt", nlp, opts, config.compiler, tuple(config.compile_flags)
+            )
+            self.compiled = not codegen.LAST.get("fallback")
+        else:
+            self.solver = ca.nlpsol("safe_mpc", "ipopt", nlp, opts)
+            self.compiled = False
+        self._nw, self._ng = int(nlp["x"].numel()), int(nlp["g"].numel())
+        self.size = {"variables": self._nw, "rows": self._ng}
+        stage = N_STATES + N_INPUTS + K + 3
+        base = np.arange(N)[:, None] * stage
+        self._ix = np.vstack([base + np.arange(N_STATES), [N * stage + np.arange(N_STATES)]])
+        self._iu = base + N_STATES + np.arange(N_INPUTS)
+        self._isc = base + N_STATES + N_INPUTS + np.arange(K)
+        self._isv = base + N_STATES + N_INPUTS + K + np.arange(3)
+        shift = np.arange(self._nw)  # the previous solution moved one stage forward
+        shift[self._ix[:-1].ravel()] = self._ix[1:].ravel()
+        shift[self._iu[:-1].ravel()] = self._iu[1:].ravel()
+        self._shift = shift
+        self.reset()
+
+    @staticmethod
+    def _nlp(vehicle, dt, method, cost, bounds, config, par):
+        N, K = config.horizon, par.slots
+        F_d = casadi_discrete_model(vehicle, dt)
+        F_c = casadi_dynamics(vehicle)
+        tau_max, weights = bounds.tau_max_array, config.weights
+        w_model = par["w_f"] if method.robust else ca.SX.zeros(N_STATES)
+        X = [ca.SX.sym(f"x{k}", N_STATES) for k in range(N + 1)]
+        w, lbw, ubw, g, lbg, ubg = [], [], [], [], [], []
+        J = ca.sumsqr(terminal_residual(cost, par, X[N], weights))
+        for k in range(N):
+            u = ca.SX.sym(f"u{k}", N_INPUTS)
+            s_c, s_v = ca.SX.sym(f"sc{k}", K), ca.SX.sym(f"sv{k}", 3)
+            w += [X[k], u, s_c, s_v]
+            lbw += [-np.inf] * N_STATES + list(-tau_max) + [0.0] * (K + 3)
+            ubw += [np.inf] * N_STATES + list(tau_max) + [np.inf] * (K + 3)
+            speed, cbf = stage_rows(method, F_c, par, X[k], X[k + 1], u, bounds.speed_max)
+            rows = [X[k + 1] - F_d(X[k], u, w_model)[0]]
+            if k == 0:
+                rows.append(X[0] - par["x0"])
+            rows += [speed + ca.vertcat(s_v, s_v), cbf + s_c]
+            g += rows
+            n_eq = N_STATES * (2 if k == 0 else 1)
+            lbg += [0.0] * (n_eq + N_SPEED_ROWS + K)
+            ubg += [0.0] * n_eq + [np.inf] * (N_SPEED_ROWS + K)
+            J += ca.sumsqr(stage_residual(cost, k, par, X[k], u, weights, tau_max))
+            J += config.cbf_slack_weight * ca.sum1(s_c) + config.speed_slack_weight * ca.sum1(s_v)
+        w.append(X[N])
+        lbw += [-np.inf] * N_STATES
+        ubw += [np.inf] * N_STATES
+        nlp = {"x": ca.vertcat(*w), "p": par.vector, "f": J, "g": ca.vertcat(*g)}
+        return nlp, np.array(lbw), np.array(ubw), np.array(lbg), np.array(ubg)
+
+    def reset(self) -> None:
         self._w0: np.ndarray | None = None
         self._lam_x0 = np.zeros(self._nw)
         self._lam_g0 = np.zeros(self._ng)
-        self.last: MPCSolution | None = None
 
-    def _params(
-        self, x0, goal, goal_heading, centers, radii, w_f, e_h, e_grad, u_prop
-    ) -> np.ndarray:
-        no = max(self.n_obs, 1)
-        C = np.zeros((3, no))
-        R = np.full(no, 1e-3)
-        if self.n_obs:
-            C[:, : self.n_obs] = np.asarray(centers, float).reshape(-1, 3).T
-            R[: self.n_obs] = np.asarray(radii, float)
-        else:
-            C[:, 0] = 1e6
-        # bring psi_B within pi of the current heading, so the quadratic cost turns the short way
-        psi_goal = x0[3] + math.remainder(goal_heading - x0[3], 2 * math.pi)
-        eh = np.zeros(no)
-        eg = np.zeros(no)
-        if self.n_obs:
-            eh[: self.n_obs] = e_h
-            eg[: self.n_obs] = e_grad
-        parts = [
-            x0,
-            np.r_[np.asarray(goal, float), psi_goal],
-            C.T.ravel(),
-            R,
-            w_f,
-            eh,
-            eg,
-            u_prop,
-            [self._heading_weight],
-        ]
-        return np.concatenate([np.asarray(p, float).ravel() for p in parts])
-
-    def _initial_guess(self, x0: np.ndarray) -> np.ndarray:
+    def solve(self, problem: MPCProblem) -> MPCSolution:
+        x0 = np.asarray(problem.x0, float)
+        p = _pack(self.par, problem)
         if self._w0 is None:
-            w = np.zeros(self._nw)
-            w[self._ix] = x0
-            return w
-        w = self._w0[self._shift]  # the previous solution shifted by one stage
-        w[self._ix[0]] = x0
-        return w
-
-    def solve(
-        self,
-        x0: np.ndarray,
-        goal: np.ndarray,
-        goal_heading: float,
-        centers: np.ndarray,
-        radii: np.ndarray,
-        w_f: np.ndarray | None = None,
-        e_h: np.ndarray | None = None,
-        e_grad: np.ndarray | None = None,
-        u_prop: np.ndarray | None = None,
-    ) -> MPCSolution:
-        no = self.n_obs
-        x0 = np.asarray(x0, float)
-        w_f = np.zeros(N_STATES) if w_f is None else w_f
-        e_h = np.zeros(no) if e_h is None else e_h
-        e_grad = np.zeros(no) if e_grad is None else e_grad
-        u_prop = np.zeros(N_INPUTS) if u_prop is None else u_prop
-        p = self._params(x0, goal, goal_heading, centers, radii, w_f, e_h, e_grad, u_prop)
-        w0 = self._initial_guess(x0)
-        if self.cost_kind == "filter" and self._w0 is None:
-            w0[self._index[("u", 0)]] = np.clip(
-                u_prop, -self.bounds.tau_max_array, self.bounds.tau_max_array
-            )
-        t0 = time.perf_counter()
+            w0 = np.zeros(self._nw)
+            w0[self._ix] = x0
+            if self.cost == "filter":
+                w0[self._iu[0]] = np.clip(problem.u_prop, -self._tau_max, self._tau_max)
+        else:
+            w0 = self._w0[self._shift]
+            w0[self._ix[0]] = x0
         try:
             sol = self.solver(
                 x0=w0,
@@ -453,38 +402,27 @@ class SafeMPC:
             )
             stats = self.solver.stats()
             status = str(stats.get("return_status", "unknown"))
-            success = bool(stats.get("success", False)) or status in (
-                "Solve_Succeeded",
-                "Solved_To_Acceptable_Level",
-            )
+            success = bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"
             w = np.asarray(sol["x"]).ravel()
             if not np.all(np.isfinite(w)):
                 success, w = False, w0
             iterations = int(stats.get("iter_count", -1))
-            cost = float(sol["f"])
         except RuntimeError as exc:  # a CasADi evaluation error: reported, never raised
-            status, success, w, iterations, cost = f"error: {exc}", False, w0, -1, math.nan
-            sol = None
-        elapsed = time.perf_counter() - t0
+            status, success, w, iterations, sol = f"error: {exc}", False, w0, -1, None
         if success:
             self._w0 = w
             self._lam_x0 = np.asarray(sol["lam_x"]).ravel()
             self._lam_g0 = np.asarray(sol["lam_g"]).ravel()
-        X, U = w[self._ix].T, w[self._iu].T
-        sc, sv = w[self._isc], w[self._isv]
-        tau_max = self.bounds.tau_max_array
-        u0 = np.clip(U[:, 0], -tau_max, tau_max)
-        solution = MPCSolution(
-            u0=u0,
-            X=X,
+        U = w[self._iu].T
+        return MPCSolution(
+            u0=np.clip(U[:, 0], -self._tau_max, self._tau_max),
+            X=w[self._ix].T,
             U=U,
-            cbf_slack=sc,
-            speed_slack=sv,
+            cbf_slack=w[self._isc],
+            speed_slack=w[self._isv],
             success=success,
             status=status,
-            solve_time=elapsed,
+            solve_time=0.0,
             iterations=iterations,
-            cost=cost,
         )
-        self.last = solution
-        return solution
+

@@ -1,0 +1,289 @@
+"""Real-time iteration (RTI) for the safe MPC of eq. (30): one Gauss-Newton SQP step a step.
+
+At each control step the problem of :mod:`safety.ocp` is linearised around the previous
+plan shifted by one stage, condensed onto the inputs, and one quadratic program is solved;
+its full step is taken (the RTI scheme of Diehl et al., what acados calls SQP-RTI):
+
+    min_dU  1/2 dU^T H dU + f^T dU (+ w^T s)
+    s.t.    g(U) + J_g(U) dU (+ s) >= 0,   -tau_max <= U + dU <= tau_max   (s >= 0)
+
+with ``U`` the 4 x N inputs, ``g`` the speed and CBF rows of every stage, ``H = 2 J_r^T
+J_r`` and ``f = 2 J_r^T r`` the Gauss-Newton model of the sum-of-squares cost. States are
+eliminated by single shooting (x_0 is fixed, so the QP has 4 N = 32 variables): one
+CasADi function returns ``H, f, g, J_g`` and the predicted states, generated as C and
+compiled once per problem (:mod:`safety.codegen`).
+
+Soft rows, exactly: the QP is first solved with every row hard. When it is infeasible, it
+is solved again with one non-negative slack per stage for the CBF rows and one for the
+speed rows, under the L1 weights of :class:`~safety.mpc.MPCConfig`: an exact penalty, so a
+feasible problem gets zero slack and an infeasible one is still solved, with its violation
+visible in the slacks. The QP solver is DAQP (a dual active-set method for dense QPs),
+warm-started with the previous active set shifted by one stage.
+``benchmarks/bench_safety.py`` measures the step against ipopt and the alternatives that
+were tried.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import daqp
+import numpy as np
+
+from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model, casadi_dynamics
+from auv_gym.params import InputBounds, VehicleParams
+from safety.cbf import CBFSpec
+from safety.codegen import compiled_function
+from safety.fastcall import BufferedFunction
+from safety.ocp import (
+    N_SPEED_ROWS,
+    CostWeights,
+    Parameters,
+    stage_residual,
+    stage_rows,
+    terminal_residual,
+)
+
+INF = 1e30
+"""What DAQP reads as an absent bound."""
+
+TINY = 1e-200
+"""Magnitudes below this are set to zero (subnormal numbers are slow to compute with)."""
+
+QP_SOLVED = 1
+QP_INFEASIBLE = -1
+
+
+@dataclass
+class QPResult:
+    """One QP of an RTI step."""
+
+    dU: np.ndarray
+    exitflag: int
+    iterations: int
+    soft: bool
+    """Whether the slack form was needed (the hard rows were infeasible)."""
+    cbf_violation: np.ndarray
+    """Per stage, the largest violation of a linearised CBF row after the step (>= 0)."""
+    speed_violation: np.ndarray
+
+
+def condensed_functions(
+    vehicle: VehicleParams,
+    dt: float,
+    spec: CBFSpec,
+    cost: str,
+    bounds: InputBounds,
+    weights: CostWeights,
+    horizon: int,
+    par: Parameters,
+) -> tuple[ca.Function, ca.Function]:
+    """``(U, p) -> (H, f, g, J_g)``, the condensed Gauss-Newton QP data at inputs U, and
+    ``(U, p) -> X``, the predicted states (8 x N + 1)."""
+    N = horizon
+    F_d = casadi_discrete_model(vehicle, dt)
+    F_c = casadi_dynamics(vehicle)
+    tau_max = bounds.tau_max_array
+    U = ca.SX.sym("U", N_INPUTS, N)
+    w_model = par["w_f"] if spec.robust else ca.SX.zeros(N_STATES)
+    x = par["x0"]
+    states, residuals, speed_rows, cbf_rows = [x], [], [], []
+    for k in range(N):
+        u = U[:, k]
+        x_next = F_d(x, u, w_model)[0]
+        speed, cbf = stage_rows(spec, F_c, par, x, x_next, u, bounds.speed_max)
+        speed_rows.append(speed)
+        cbf_rows.append(cbf)
+        residuals.append(stage_residual(cost, k, par, x, u, weights, tau_max))
+        x = x_next
+        states.append(x)
+    residuals.append(terminal_residual(cost, par, x, weights))
+    r = ca.vertcat(*residuals)
+    # rows stage by stage: [6 speed rows, K CBF rows] for k = 0..N-1
+    g = ca.vertcat(*[ca.vertcat(s, c) for s, c in zip(speed_rows, cbf_rows, strict=True)])
+    u_vec = ca.vec(U)
+    J_r = ca.jacobian(r, u_vec)
+    H = 2.0 * ca.mtimes(J_r.T, J_r)
+    f = 2.0 * ca.mtimes(J_r.T, r)
+    qp = ca.Function(
+        "rti_qp",
+        [U, par.vector],
+        [ca.densify(H), ca.densify(f), g, ca.densify(ca.jacobian(g, u_vec))],
+        ["U", "p"],
+        ["H", "f", "g", "J_g"],
+    )
+    rollout = ca.Function("rti_rollout", [U, par.vector], [ca.horzcat(*states)], ["U", "p"], ["X"])
+    return qp, rollout
+
+
+class RTISolver:
+    """Condensed Gauss-Newton RTI with DAQP, built once for a problem.
+
+    ``solve(p)`` returns the planned inputs (4 x N), the predicted states and the QP's
+    report; ``reset()`` forgets the linearisation point (a new run).
+    """
+
+    def __init__(
+        self,
+        vehicle: VehicleParams,
+        dt: float,
+        spec: CBFSpec,
+        cost: str,
+        bounds: InputBounds,
+        weights: CostWeights,
+        horizon: int,
+        slots: int,
+        *,
+        cbf_slack_weight: float,
+        speed_slack_weight: float,
+        cold_iterations: int,
+        tolerance: float,
+        compile: bool,
+        compiler: str,
+        compile_flags: tuple[str, ...],
+    ) -> None:
+        self.N, self.K = horizon, slots
+        self.par = Parameters(slots)
+        qp, rollout = condensed_functions(
+            vehicle, dt, spec, cost, bounds, weights, horizon, self.par
+        )
+        t0 = time.perf_counter()
+        self.compiled = False
+        if compile:
+            compiled = compiled_function(qp, compiler, compile_flags)
+            self.compiled = compiled is not qp
+            qp = compiled
+            rollout = compiled_function(rollout, compiler, compile_flags)
+        self.build_time = time.perf_counter() - t0
+        self._qp = BufferedFunction(qp)
+        self._rollout = BufferedFunction(rollout)
+        self._tau_max = bounds.tau_max_array
+        self._cold_iterations = cold_iterations
+        self._tolerance = tolerance
+        self._rows_per_stage = N_SPEED_ROWS + slots
+        n, m = N_INPUTS * horizon, self._rows_per_stage * horizon
+        self._n, self._m = n, m
+        self.size = {"variables": n, "rows": m}
+        """Of the hard QP; the slack form adds 2 N variables."""
+        self._lb_u = -np.tile(self._tau_max, horizon)
+        self._ub_u = np.tile(self._tau_max, horizon)
+        # soft form: variables [dU, s_cbf (N), s_speed (N)], rows [J_g dU + E s >= -g; -s <= 0]
+        E = np.zeros((m, 2 * horizon))
+        for k in range(horizon):
+            rows = slice(k * self._rows_per_stage, (k + 1) * self._rows_per_stage)
+            E[rows.start : rows.start + N_SPEED_ROWS, horizon + k] = 1.0
+            E[rows.start + N_SPEED_ROWS : rows.stop, k] = 1.0
+        self._E = E
+        self._slack_cost = np.r_[
+            np.full(horizon, cbf_slack_weight), np.full(horizon, speed_slack_weight)
+        ]
+        n_s = 2 * horizon
+        self._sense = np.zeros(n + m, dtype=np.int32)
+        self._sense_soft = np.zeros(n + n_s + m, dtype=np.int32)
+        self._lower, self._upper = np.empty(n + m), np.full(n + m, INF)
+        self._lower_soft = np.zeros(n + n_s + m)
+        self._upper_soft = np.full(n + n_s + m, INF)
+        self._H_soft = np.zeros((n + n_s, n + n_s))
+        # a small curvature on the slacks keeps the QP strictly convex for DAQP
+        self._H_soft[n:, n:] = 1e-6 * np.max(self._slack_cost) * np.eye(n_s)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the linearisation point and the active set."""
+        self._U: np.ndarray | None = None
+        self._lam: np.ndarray | None = None
+
+    def _shift_duals(self, lam: np.ndarray) -> np.ndarray:
+        # DAQP orders its multipliers as the input bounds (4 per stage), then the rows (per
+        # stage): move every stage's block one stage forward, repeating the last
+        out = np.empty_like(lam)
+        for block, size in ((slice(0, self._n), N_INPUTS), (slice(self._n, None), self._rows_per_stage)):
+            src, dst = lam[block], out[block]
+            dst[:-size] = src[size:]
+            dst[-size:] = src[-size:]
+        return out
+
+    def _qp_step(self, U: np.ndarray, p: np.ndarray, lam0: np.ndarray | None) -> QPResult:
+        n, m = self._n, self._m
+        H, f, g, J_g = self._qp(U, p)
+        g = g[:, 0]
+        u_vec = U.ravel(order="F")
+        lower, upper = self._lower, self._upper
+        np.subtract(self._lb_u, u_vec, out=lower[:n])
+        np.subtract(self._ub_u, u_vec, out=upper[:n])
+        np.negative(g, out=lower[n:])
+        A = np.ascontiguousarray(J_g)
+        dU, _, flag, info = daqp.solve(
+            np.ascontiguousarray(H), f[:, 0].copy(), A, upper, lower, self._sense, dual_start=lam0
+        )
+        soft = False
+        iterations = int(info["iterations"])
+        lam = info["lam"]
+        if flag == QP_INFEASIBLE:
+            soft = True
+            n_s = 2 * self.N
+            H_s = self._H_soft
+            H_s[:n, :n] = H
+            lower_s, upper_s = self._lower_soft, self._upper_soft
+            lower_s[:n], upper_s[:n] = lower[:n], upper[:n]
+            lower_s[n + n_s :] = lower[n:]
+            f_s = np.concatenate([f[:, 0], self._slack_cost])
+            z, _, flag, info = daqp.solve(
+                H_s, f_s, np.hstack([A, self._E]), upper_s, lower_s, self._sense_soft
+            )
+            iterations += int(info["iterations"])
+            dU = z[:n]
+            lam = np.concatenate([info["lam"][:n], info["lam"][n + n_s :]])
+        if flag == QP_SOLVED:
+            lam[np.abs(lam) < TINY] = 0.0
+            self._lam = lam
+        else:
+            self._lam = None
+        violation = np.maximum(-(g + A @ dU), 0.0).reshape(self.N, self._rows_per_stage)
+        return QPResult(
+            dU=dU,
+            exitflag=int(flag),
+            iterations=iterations,
+            soft=soft,
+            cbf_violation=violation[:, N_SPEED_ROWS:],
+            speed_violation=violation[:, :N_SPEED_ROWS],
+        )
+
+    def solve(
+        self, p: np.ndarray, u_guess: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, QPResult, int]:
+        """One RTI step (Gauss-Newton steps until the step is small, on a cold start).
+
+        Returns (U, X, last QP, Gauss-Newton iterations). ``u_guess`` (4,) seeds a cold
+        start (the filter seeds it with the proposal); otherwise the plan of the last step,
+        shifted by one stage, is the linearisation point and its active set the QP's start.
+        """
+        tau_max = self._tau_max[:, None]
+        if self._U is None:
+            U = np.zeros((N_INPUTS, self.N), order="F")
+            if u_guess is not None:
+                U[:, :] = np.clip(u_guess, -self._tau_max, self._tau_max)[:, None]
+            lam0, iterations = None, self._cold_iterations
+        else:
+            U = np.empty_like(self._U, order="F")
+            U[:, :-1] = self._U[:, 1:]
+            U[:, -1] = self._U[:, -1]
+            lam0 = None if self._lam is None else self._shift_duals(self._lam)
+            iterations = 1
+        for it in range(1, iterations + 1):
+            qp = self._qp_step(U, p, lam0)
+            if qp.exitflag != QP_SOLVED:
+                self.reset()
+                return U, self._rollout(U, p)[0].copy(), qp, it
+            step = qp.dU.reshape(N_INPUTS, self.N, order="F")
+            # DAQP leaves subnormal numbers (~1e-319) where a step is zero; fed back into
+            # the compiled functions they cost ~10x in floating-point assists
+            step[np.abs(step) < TINY] = 0.0
+            U = np.clip(U + step, -tau_max, tau_max)
+            lam0 = self._lam
+            if np.max(np.abs(step) / tau_max) < self._tolerance:
+                break
+        self._U = U
+        return U, self._rollout(U, p)[0].copy(), qp, it
