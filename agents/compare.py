@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-AGENTS = ("random", "scripted", "scripted+filter", "ppo", "ppo+filter", "mpc")
+from agents.episode import AGENTS, make_agent  # noqa: F401  (make_agent: one implementation)
+
 AGENT_COLORS = {
     "random": "0.6",
     "scripted": "tab:orange",
@@ -40,67 +41,31 @@ class CompareRun:
     disturbance_scale: float
     compile: bool
 
+    def episode(self):
+        """This run as an :class:`~agents.episode.Episode` (ends at B or the duration)."""
+        from agents.episode import Episode
 
-def _scenario(spec: str):
-    from auv_gym.scenario import make_scenario
-
-    if spec.startswith("random:"):
-        return make_scenario("random", np.random.default_rng(int(spec.split(":", 1)[1])))
-    return make_scenario(spec)
-
-
-def make_agent(agent: str, env, seed: int, method: str, model: str | None, compile: bool):
-    """The env to step (possibly filtered) and the policy for one agent name."""
-    from agents.mpc_policy import MPCPolicy
-    from agents.scripted import GoToGoalPolicy, RandomPolicy
-    from safety.filter import SafetyFilter
-    from safety.mpc import MPCConfig
-
-    config = MPCConfig(compile=True) if compile else MPCConfig()
-    if agent not in AGENTS:
-        raise ValueError(f"unknown agent {agent!r}; choose from {AGENTS}")
-    if agent.endswith("+filter"):
-        env = SafetyFilter(env, method=method, mpc_config=config)
-    base = agent.split("+")[0]
-    if base == "random":
-        policy = RandomPolicy(env.action_space, seed=seed)
-    elif base == "scripted":
-        policy = GoToGoalPolicy(env)
-    elif base == "ppo":
-        if model is None:
-            raise ValueError(f"agent {agent!r} needs a trained model: pass --model PATH")
-        from agents.train_ppo import GoToGoalResidual, TrainedPolicy
-
-        policy = TrainedPolicy(model)  # applies the saved observation normalisation
-        if policy.settings.residual:  # the action is a residual on the go-to-goal law
-            env = GoToGoalResidual(env, scale=policy.settings.residual_scale)
-    else:
-        policy = MPCPolicy(env, method, mpc_config=config)
-    return env, policy
+        return Episode(
+            agent=self.agent,
+            method=self.method,
+            seed=self.seed,
+            scenario=self.scenario,
+            disturbance_scale=self.disturbance_scale,
+            model=self.model,
+            compile=self.compile,
+        )
 
 
 def run_one(run: CompareRun) -> dict[str, Any]:
-    import gymnasium as gym
+    from agents.episode import run_episode
 
-    import auv_gym  # noqa: F401
-    from agents.evaluate import rollout
-
-    scenario = _scenario(run.scenario)
-    env = gym.make(
-        "AUVObstacle-v0",
-        scenario=scenario,
-        disturbance_scale=run.disturbance_scale,
-        max_episode_steps=int(round(scenario.duration / 0.05)),
-    )
-    env, policy = make_agent(run.agent, env, run.seed, run.method, run.model, run.compile)
-    rec = rollout(env, policy, seed=run.seed)
-    env.close()
+    rec = run_episode(run.episode())
     record = {"agent": run.agent, "seed": run.seed, "scenario": run.scenario, **rec.summary()}
     return {
         "record": record,
         "path": rec.states[:, :3],
         "hits": rec.collision_points,
-        "scenario": scenario,
+        "scenario": rec.extra["scenario"],
     }
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -198,21 +197,26 @@ def run_episodes(
     runs: Sequence[Any],
     workers: int | None = None,
     progress: bool = True,
+    backend: str = "auto",
+    address: str | None = None,
 ) -> list[Any]:
-    """``[fn(run) for run in runs]``, in ``workers`` processes (default: the CPU count), in
-    order, with a progress bar. Each process builds its own solvers."""
+    """``[fn(run) for run in runs]`` on the backend :func:`agents.backend.make_backend`
+    chooses (``workers`` defaults to the CPU count, at most one per run), in order, with a
+    progress bar. Each worker builds its own solvers once and reuses them. The first run
+    that raised is re-raised here, with the worker's traceback as its cause."""
     from tqdm import tqdm
 
+    from agents.backend import make_backend
+
     workers = workers or min(len(runs), os.cpu_count() or 1)
-    results: list[Any] = []
-    with tqdm(total=len(runs), desc="episodes", disable=not progress, unit="run") as bar:
-        if workers <= 1:
-            for run in runs:
-                results.append(fn(run))
+    results: list[Any] = [None] * len(runs)
+    engine = make_backend(backend, workers, address)
+    try:
+        with tqdm(total=len(runs), desc="episodes", disable=not progress, unit="run") as bar:
+            for outcome in engine.imap(fn, runs):
+                outcome.raise_error()
+                results[outcome.index] = outcome.result
                 bar.update(1)
-        else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                for res in pool.map(fn, runs):
-                    results.append(res)
-                    bar.update(1)
+    finally:
+        engine.close()
     return results

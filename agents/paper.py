@@ -41,43 +41,37 @@ class PaperRun:
     mismatch: tuple[tuple[str, float], ...] = ()
     """Plant parameter scales against the nominal model, e.g. (("inertia", 1.2),)."""
 
+    def episode(self):
+        """This run as an :class:`~agents.episode.Episode` of the MPC planner, kept going at B."""
+        from agents.episode import Episode
 
-def _make_env(run: PaperRun):
-    import gymnasium as gym
-
-    import auv_gym  # noqa: F401  (registers the env)
-    from auv_gym.scenario import make_scenario
-
-    if run.scenario == "random":
-        scenario = make_scenario("random", np.random.default_rng(run.scenario_seed or 0))
-    else:
-        scenario = make_scenario(run.scenario)
-    steps = int(round((run.duration or scenario.duration) / 0.05))
-    return gym.make(
-        "AUVObstacle-v0",
-        scenario=scenario,
-        disturbance=run.disturbance,
-        disturbance_scale=run.disturbance_scale,
-        terminate_on_goal=False,
-        max_episode_steps=steps,
-        model_mismatch=dict(run.mismatch) or None,
-    )
+        scenario = (
+            f"random:{self.scenario_seed or 0}" if self.scenario == "random" else self.scenario
+        )
+        return Episode(
+            agent="mpc",
+            method=self.method,
+            seed=self.seed,
+            scenario=scenario,
+            disturbance=self.disturbance,
+            disturbance_scale=self.disturbance_scale,
+            mismatch=self.mismatch,
+            duration=self.duration,
+            hold_at_goal=True,
+            compile=self.compile,
+        )
 
 
 def run_one(run: PaperRun) -> dict[str, Any]:
     """Run one episode; returns the results.json record plus the arrays the figures need."""
-    from agents.evaluate import rollout
-    from agents.mpc_policy import MPCPolicy
-    from safety.mpc import MPCConfig
+    from agents.episode import run_episode
 
-    env = _make_env(run)
-    config = MPCConfig(compile=True) if run.compile else MPCConfig()
-    policy = MPCPolicy(env, run.method, mpc_config=config)
-    rec = rollout(env, policy, seed=run.seed)
+    rec = run_episode(run.episode())
+    scenario = rec.extra["scenario"]
     record = {
         "method": run.method,
         "seed": run.seed,
-        "scenario": env.unwrapped.scenario.name,
+        "scenario": scenario.name,
         "disturbance_scale": run.disturbance_scale,
         "model_mismatch": dict(run.mismatch),
         **rec.summary(),
@@ -92,8 +86,7 @@ def run_one(run: PaperRun) -> dict[str, Any]:
         "d_true": rec.disturbance_accel,
         "clearance": rec.clearance,
     }
-    env.close()
-    return {"record": record, "arrays": arrays, "scenario": env.unwrapped.scenario}
+    return {"record": record, "arrays": arrays, "scenario": scenario}
 
 
 def run_paper(

@@ -1,0 +1,268 @@
+"""One episode of any agent in any condition: what ``paper``, ``compare`` and ``sweep`` run.
+
+An :class:`Episode` is a small, frozen, picklable description of one closed-loop run: the
+agent and its CBF variant, the seed, the scenario, the disturbance, the model mismatch and
+the map error. :func:`run_episode` builds the env and the agent where it runs (a worker of
+:mod:`agents.backend`) and returns the :class:`~agents.evaluate.EpisodeRecord` of
+:func:`~agents.evaluate.rollout`.
+
+The safety layers (the MPC planner's and the filter's CasADi solvers) are built once per
+worker process and reused by every later episode that needs the same configuration
+(:class:`SafetyCache`); a solver is never pickled. Reuse does not change a result: the
+controller is reset at every episode (tests/test_sweep.py checks that an episode run after
+others in a worker is bit-identical to one run in a fresh worker).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+AGENTS = ("random", "scripted", "scripted+filter", "ppo", "ppo+filter", "mpc")
+"""The agents of ``auv-safe compare``; ``+filter`` wraps the env in the safety filter."""
+
+MISMATCH_KEYS = ("inertia", "damping", "buoyancy")
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One closed-loop run, everything that decides its result.
+
+    The disturbance is the ``disturbance`` preset times ``disturbance_scale``; for the
+    ``"paper"`` current (eq. 31) ``amplitude_scale``, ``omega`` and ``yaw_noise_std`` change
+    its parts (None: the paper's 0.08 rad/s and 0.1 N m).
+    """
+
+    agent: str = "mpc"
+    """One of :data:`AGENTS`."""
+    method: str = "rcbf"
+    """CBF variant of the MPC planner or of the filter: ``cbf``, ``dcbf:GAMMA``, ``rcbf``."""
+    seed: int = 0
+    """``env.reset(seed=...)``: the yaw noise, a random map error, a random agent."""
+    scenario: str = "paper"
+    """``"paper"``, ``"diagonal"``, ``"random:K"`` (the layout drawn from seed K) or a file."""
+    disturbance: str = "paper"
+    """Preset of :data:`auv_gym.disturbances.DISTURBANCES`."""
+    disturbance_scale: float = 1.0
+    """Multiplies the whole disturbance, yaw noise included."""
+    amplitude_scale: float = 1.0
+    """Multiplies the current's force amplitudes (20, 20, 10) N only."""
+    omega: float | None = None
+    """Angular frequency of the current (rad/s); the period is 2 pi / omega."""
+    yaw_noise_std: float | None = None
+    """Standard deviation of the yaw moment (N m)."""
+    mismatch: tuple[tuple[str, float], ...] = ()
+    """Plant parameter scales against the nominal model, e.g. (("inertia", 1.2),)."""
+    map_radius_error: float = 0.0
+    """The safety layer's radii are ``(1 + map_radius_error)`` times the true ones."""
+    map_center_error: float = 0.0
+    """Std (m) of the error of the map's centres, drawn per axis at reset."""
+    duration: float | None = None
+    """Seconds; None: the scenario's."""
+    hold_at_goal: bool = False
+    """Keep going at B until the duration ends (the paper's runs) instead of stopping there."""
+    model: str | None = None
+    """A trained PPO model for the ``ppo`` agents."""
+    compile: bool = False
+    """Compile the solvers to C (cached on disk)."""
+
+    def make_env(self):
+        """The ``AUVObstacle-v0`` env of this episode (``gym.make``, time limit included)."""
+        import gymnasium as gym
+
+        import auv_gym  # noqa: F401  (registers the env)
+        from auv_gym.env import DT, MapError
+
+        scenario = load_scenario(self.scenario)
+        steps = int(round((self.duration or scenario.duration) / DT))
+        map_error = (
+            MapError(self.map_radius_error, self.map_center_error)
+            if (self.map_radius_error or self.map_center_error)
+            else None
+        )
+        return gym.make(
+            "AUVObstacle-v0",
+            scenario=scenario,
+            disturbance=self._disturbance(),
+            disturbance_scale=self.disturbance_scale,
+            terminate_on_goal=not self.hold_at_goal,
+            max_episode_steps=steps,
+            model_mismatch=dict(self.mismatch) or None,
+            map_error=map_error,
+        )
+
+    def _disturbance(self):
+        from auv_gym.disturbances import SinusoidalDisturbance
+
+        parts = {}
+        if self.amplitude_scale != 1.0:
+            parts["amplitude"] = tuple(
+                self.amplitude_scale * a for a in SinusoidalDisturbance().amplitude
+            )
+        if self.omega is not None:
+            parts["omega"] = float(self.omega)
+        if self.yaw_noise_std is not None:
+            parts["yaw_noise_std"] = float(self.yaw_noise_std)
+        if not parts:
+            return self.disturbance
+        if self.disturbance != "paper":
+            raise ValueError(
+                f"{', '.join(sorted(parts))} apply to the 'paper' current only, "
+                f"not to disturbance {self.disturbance!r}"
+            )
+        return dataclasses.replace(SinusoidalDisturbance(), **parts)
+
+
+def load_scenario(spec: str):
+    """A scenario by name, ``"random:K"`` (the layout drawn from seed K) or file path."""
+    from auv_gym.scenario import make_scenario
+
+    if spec.startswith("random:"):
+        return make_scenario("random", np.random.default_rng(int(spec.split(":", 1)[1])))
+    return make_scenario(spec)
+
+
+class SafetyCache:
+    """The safety layers one worker process has built, by configuration.
+
+    :meth:`mpc_policy` and :meth:`safety_filter` return an agent bound to the episode's env,
+    built on first use and rebound (their public ``env``) afterwards, so that the solvers
+    (CasADi functions, possibly compiled C) are built once per worker and configuration. The
+    key holds everything the objects take from the env when they build their controllers:
+    the nominal vehicle, the input bounds, the scenario's heading weight and the configs; the
+    rest (map, goal, start) they read at every reset.
+    """
+
+    def __init__(self) -> None:
+        self._objects: dict[tuple, Any] = {}
+        self.built = 0
+        """Safety layers built so far (the reuse test reads it)."""
+
+    @staticmethod
+    def _key(kind: str, env, method: str, config) -> tuple:
+        base = env.unwrapped
+        return (
+            kind,
+            method,
+            repr(config),
+            repr(base.vehicle),
+            repr(base.bounds),
+            base.dt,
+            base.scenario.heading_weight,
+        )
+
+    def mpc_policy(self, env, method: str, config):
+        from agents.mpc_policy import MPCPolicy, unwrap_auv
+
+        key = self._key("mpc", env, method, config)
+        policy = self._objects.get(key)
+        if policy is None:
+            policy = self._objects[key] = MPCPolicy(env, method, mpc_config=config)
+            self.built += 1
+        elif hasattr(policy, "env"):
+            # an MPCPolicy that reads its env (not only the info rollout hands it) is
+            # pointed at this episode's; it resets its controller at the first step
+            policy.env = unwrap_auv(env)
+        return policy
+
+    def safety_filter(self, env, method: str, config):
+        from safety.filter import SafetyFilter
+
+        key = self._key("filter", env, method, config)
+        wrapped = self._objects.get(key)
+        if wrapped is None:
+            wrapped = self._objects[key] = SafetyFilter(env, method=method, mpc_config=config)
+            self.built += 1
+        else:
+            wrapped.env = env  # resets its controller in reset()
+        return wrapped
+
+    def trained_policy(self, model: str):
+        from agents.train_ppo import TrainedPolicy
+
+        key = ("ppo", str(Path(model).resolve()))
+        policy = self._objects.get(key)
+        if policy is None:
+            policy = self._objects[key] = TrainedPolicy(model)
+        return policy
+
+
+WORKER_CACHE = SafetyCache()
+"""This process's safety layers: every episode run here reuses them."""
+
+
+def make_agent(
+    agent: str,
+    env,
+    seed: int,
+    method: str,
+    model: str | None,
+    compile: bool,
+    cache: SafetyCache | None = None,
+):
+    """The env to step (possibly filtered) and the policy for one agent name.
+
+    ``cache``: reuse the safety layers built for earlier episodes (default: build new ones).
+    """
+    from agents.scripted import GoToGoalPolicy, RandomPolicy
+    from safety.mpc import MPCConfig
+
+    if agent not in AGENTS:
+        raise ValueError(f"unknown agent {agent!r}; choose from {AGENTS}")
+    cache = cache or SafetyCache()
+    config = MPCConfig(compile=True) if compile else MPCConfig()
+    if agent.endswith("+filter"):
+        env = cache.safety_filter(env, method, config)
+    base = agent.split("+")[0]
+    if base == "random":
+        policy = RandomPolicy(env.action_space, seed=seed)
+    elif base == "scripted":
+        policy = GoToGoalPolicy(env)
+    elif base == "ppo":
+        if model is None:
+            raise ValueError(f"agent {agent!r} needs a trained model: pass --model PATH")
+        from agents.train_ppo import GoToGoalResidual
+
+        policy = cache.trained_policy(model)  # applies the saved observation normalisation
+        if policy.settings.residual:  # the action is a residual on the go-to-goal law
+            env = GoToGoalResidual(env, scale=policy.settings.residual_scale)
+    else:
+        policy = cache.mpc_policy(env, method, config)
+    return env, policy
+
+
+def run_episode(episode: Episode, cache: SafetyCache | None = WORKER_CACHE):
+    """Run one episode; the :class:`~agents.evaluate.EpisodeRecord`, with the scenario in
+    ``extra["scenario"]``. ``cache``: this worker's safety layers (None: build afresh)."""
+    from agents.evaluate import rollout
+
+    env = episode.make_env()
+    stepped, policy = make_agent(
+        episode.agent,
+        env,
+        episode.seed,
+        episode.method,
+        episode.model,
+        episode.compile,
+        cache if cache is not None else SafetyCache(),
+    )
+    try:
+        record = rollout(stepped, policy, seed=episode.seed)
+    finally:
+        env.close()
+    record.extra["scenario"] = env.unwrapped.scenario
+    return record
+
+
+def check_mismatch(mismatch: dict[str, float]) -> None:
+    """Refuse unknown mismatch keys and non-positive scales, naming the key."""
+    for key, value in mismatch.items():
+        if key not in MISMATCH_KEYS:
+            raise ValueError(f"unknown mismatch {key!r}; choose from {MISMATCH_KEYS}")
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"mismatch {key!r} must be a positive scale, got {value!r}")
