@@ -18,7 +18,7 @@ from typing import Any, Protocol, runtime_checkable
 import gymnasium as gym
 import numpy as np
 
-from auv_gym.dynamics import rotation_J
+from auv_gym.dynamics import disturbance_acceleration
 
 
 @runtime_checkable
@@ -47,8 +47,14 @@ class EpisodeRecord:
     """(T + 1, n_obstacles) m."""
     rewards: np.ndarray
     costs: np.ndarray
+    """The env's ``info["cost"]`` per step, (T,): 1.0 for a step that ends inside an
+    obstacle, else 0.0 (safety-gymnasium's constraint signal, not an objective value)."""
+    disturbance: np.ndarray
+    """The true perturbation p of each step, (T, 4): ``info["disturbance"]``, the force the
+    plant integrated over step k (at the step's start; its yaw noise is held over the step)."""
     disturbance_accel: np.ndarray
-    """True perturbation as an acceleration, M(eta)^-1 p (eq. 10c), (T, 4)."""
+    """The same as an acceleration, M(eta_k)^-1 p_k (eq. 10c) at the step's start state and
+    with the plant's inertia, (T, 4): the truth the MHE's w_f[4:8] estimates (Fig. 3)."""
     solve_time: np.ndarray
     """Seconds per step spent in the safety layer (MHE + MPC), NaN without one."""
     solver_ok: np.ndarray
@@ -126,9 +132,8 @@ def rollout(
         policy.reset(info)
     elif hasattr(policy, "reset"):
         policy.reset()
-    M_inv = 1.0 / base.plant_vehicle.inertia_diag
     states, clear = [info["state"]], [info["clearance"]]
-    taus, rewards, costs, d_acc = [], [], [], []
+    taus, rewards, costs, forces = [], [], [], []
     times, oks, interv, w_fs, e_hs, e_gs, ts = [], [], [], [], [], [], []
     time_to_goal = None
     n_obs = len(info["clearance"])
@@ -142,11 +147,9 @@ def rollout(
             obs, state=state, episode_start=episode_start, deterministic=deterministic, **extra
         )
         episode_start = np.zeros(1, dtype=bool)
-        p = np.asarray(base.disturbance.force(base.t + 0.5 * base.dt))  # mid-step
         obs, reward, terminated, truncated, info = env.step(action)
         steps += 1
-        J = rotation_J(info["state"][3])
-        d_acc.append(J @ (M_inv * (J.T @ p)))
+        forces.append(info["disturbance"])  # what the plant integrated over this step
         states.append(info["state"])
         taus.append(info["tau"])
         clear.append(info["clearance"])
@@ -172,14 +175,16 @@ def rollout(
             time_to_goal = float(info["t"])
         if terminated or truncated:
             break
+    states, forces = np.asarray(states), np.asarray(forces).reshape(-1, 4)
     return EpisodeRecord(
         t=np.asarray(ts),
-        states=np.asarray(states),
+        states=states,
         tau=np.asarray(taus).reshape(-1, 4),
         clearance=np.asarray(clear).reshape(len(clear), n_obs),
         rewards=np.asarray(rewards),
         costs=np.asarray(costs),
-        disturbance_accel=np.asarray(d_acc).reshape(-1, 4),
+        disturbance=forces,
+        disturbance_accel=disturbance_acceleration(states[:-1], forces, base.plant_vehicle),
         solve_time=np.asarray(times),
         solver_ok=np.asarray(oks, dtype=bool),
         intervened=np.asarray(interv, dtype=bool),

@@ -12,6 +12,7 @@ import auv_gym  # noqa: F401
 from agents.evaluate import rollout, run_episodes
 from agents.mpc_policy import MPCPolicy, unwrap_auv
 from agents.scripted import GoToGoalPolicy, RandomPolicy
+from auv_gym.disturbances import SinusoidalDisturbance
 from safety import SafetyFilter
 
 FREE = {"start": [0, 0, 0, 0], "goal": [2.0, 0, 0], "obstacles": []}
@@ -79,3 +80,41 @@ def test_run_episodes_keeps_order_in_processes():
         16,
         25,
     ]
+
+
+class _RecordingDisturbance(SinusoidalDisturbance):
+    """The paper's disturbance, logging the forces asked for in each control step."""
+
+    def reset(self, rng):
+        super().reset(rng)
+        self.steps = []  # steps[k]: the (t, p) evaluated after begin_step of step k
+
+    def begin_step(self, t, rng):
+        super().begin_step(t, rng)
+        self.steps.append([])
+
+    def force(self, t):
+        p = super().force(t)
+        if self.steps:
+            self.steps[-1].append((t, p))
+        return p
+
+
+def test_recorded_disturbance_is_what_the_plant_integrated():
+    dist = _RecordingDisturbance()
+    env = gym.make("AUVObstacle-v0", scenario=ONE, disturbance=dist, max_episode_steps=60)
+    rec = rollout(env, RandomPolicy(env.action_space, seed=2), seed=5)
+    dt = env.unwrapped.dt
+    assert len(dist.steps) == rec.steps
+    for k, calls in enumerate(dist.steps):
+        times = [t for t, _ in calls]
+        assert min(times) == pytest.approx(k * dt) and max(times) == pytest.approx((k + 1) * dt)
+        # the force at the step's start, and the yaw noise of step k itself (not k - 1's),
+        # which the plant held over every stage of the step
+        np.testing.assert_array_equal(rec.disturbance[k], calls[0][1])
+        assert {p[3] for _, p in calls} == {rec.disturbance[k][3]}
+    assert len({p[3] for p in rec.disturbance}) == rec.steps  # a new draw every step
+    # as an acceleration (eq. 10c): yaw and heave are p_4 / m_44 and p_3 / m_33
+    m = env.unwrapped.plant_vehicle.inertia_diag
+    np.testing.assert_allclose(rec.disturbance_accel[:, 3], rec.disturbance[:, 3] / m[3])
+    np.testing.assert_allclose(rec.disturbance_accel[:, 2], rec.disturbance[:, 2] / m[2])
