@@ -11,33 +11,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-
-def _seeds(text: str) -> list[int]:
-    """``"0-9"``, ``"0,3,5"`` or ``"4"`` -> a list of seeds."""
-    seeds: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        if "-" in part:
-            lo, hi = part.split("-", 1)
-            seeds.extend(range(int(lo), int(hi) + 1))
-        elif part:
-            seeds.append(int(part))
-    if not seeds:
-        raise argparse.ArgumentTypeError(f"no seeds in {text!r}")
-    return seeds
-
-
-def _mismatch(text: str) -> dict[str, float]:
-    """``"inertia=1.2,damping=0.8"`` -> {"inertia": 1.2, "damping": 0.8}."""
-    out: dict[str, float] = {}
-    for part in filter(None, (p.strip() for p in text.split(","))):
-        key, sep, value = part.partition("=")
-        if not sep or key not in ("inertia", "damping", "buoyancy"):
-            raise argparse.ArgumentTypeError(
-                f"bad mismatch {part!r}: use inertia=, damping= or buoyancy= with a number"
-            )
-        out[key] = float(value)
-    return out
+from agents.arguments import add_seeds_argument, parse_mismatch, parse_names
 
 
 def _add_paper(sub: argparse._SubParsersAction) -> None:
@@ -46,10 +20,11 @@ def _add_paper(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("paper", help="the paper's comparison of CBF variants (Fig. 1-4)")
     p.add_argument(
         "--methods",
-        default=",".join(DEFAULT_METHODS),
-        help="comma-separated: cbf, dcbf:GAMMA, rcbf (default: %(default)s)",
+        type=parse_names,
+        default=list(DEFAULT_METHODS),
+        help=f"comma-separated: cbf, dcbf:GAMMA, rcbf (default: {','.join(DEFAULT_METHODS)})",
     )
-    p.add_argument("--seeds", type=_seeds, default=[0], help="e.g. 0-9 or 0,1,2 (default 0)")
+    add_seeds_argument(p, help="seeds of the yaw noise")
     p.add_argument(
         "--scenario",
         default="paper",
@@ -61,7 +36,7 @@ def _add_paper(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=None, help="seconds (default: scenario's)")
     p.add_argument(
         "--mismatch",
-        type=_mismatch,
+        type=parse_mismatch,
         default=None,
         help="plant vs model, e.g. inertia=1.2,damping=0.8 (scale factors)",
     )
@@ -79,9 +54,8 @@ def _add_paper(sub: argparse._SubParsersAction) -> None:
 def _cmd_paper(args: argparse.Namespace) -> int:
     from agents.paper import run_paper
 
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     records = run_paper(
-        methods=methods,
+        methods=args.methods,
         seeds=args.seeds,
         scenario=args.scenario,
         scenario_seed=args.scenario_seed,

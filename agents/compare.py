@@ -182,11 +182,16 @@ def plot_paths(path: Path, results: Sequence[dict[str, Any]]) -> None:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from agents.cli import _seeds
+    from agents.arguments import add_seeds_argument, parse_names
 
     p = sub.add_parser("compare", help="all agents, with and without the safety filter")
-    p.add_argument("--agents", default=",".join(AGENTS), help="comma-separated: %(default)s")
-    p.add_argument("--seeds", type=_seeds, default=[0], help="seeds on --scenario, e.g. 0-9")
+    p.add_argument(
+        "--agents",
+        type=parse_names,
+        default=list(AGENTS),
+        help=f"comma-separated (default: {','.join(AGENTS)})",
+    )
+    add_seeds_argument(p, help="seeds on --scenario")
     p.add_argument("--scenario", default="paper")
     p.add_argument(
         "--random-scenarios",
@@ -206,7 +211,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _cmd(args: argparse.Namespace) -> int:
     records = run_compare(
-        agents=[a.strip() for a in args.agents.split(",") if a.strip()],
+        agents=args.agents,
         seeds=args.seeds,
         n_random=args.random_scenarios,
         scenario=args.scenario,

@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.cli import _seeds, build_parser, main
+from agents.arguments import parse_seeds
+from agents.cli import build_parser, main
 
 PAPER_FIGURES = ("fig1_paths.png", "fig2_bounds.png", "fig3_perturbation.png", "fig4_inputs.png")
 PAPER_KEYS = {
@@ -130,15 +131,35 @@ def test_paper_writes_results_table_and_figures(tmp_path, capsys):
     ],
 )
 def test_seed_ranges(text, seeds):
-    assert _seeds(text) == seeds
+    assert parse_seeds(text) == seeds
     assert build_parser().parse_args(["paper", "--seeds", text]).seeds == seeds
 
 
-@pytest.mark.parametrize("text", ["", ",", "a", "1-b"])
+@pytest.mark.parametrize(
+    "argv, seeds",
+    [
+        (["0", "1", "2"], [0, 1, 2]),  # what argparse users type
+        (["0-2", "7"], [0, 1, 2, 7]),
+        (["0,3", "5-6"], [0, 3, 5, 6]),
+    ],
+)
+@pytest.mark.parametrize("command", ["paper", "compare"])
+def test_seeds_as_several_words(command, argv, seeds):
+    if command == "compare" and importlib.util.find_spec("agents.compare") is None:
+        pytest.skip("no compare subcommand")
+    parser = build_parser()
+    assert parser.parse_args([command, "--seeds", *argv]).seeds == seeds
+    assert parser.parse_args([command]).seeds == [0]  # the default is not extended
+
+
+@pytest.mark.parametrize("text", ["", ",", "a", "1-b", "5-3", "-1"])
 def test_bad_seeds_are_usage_errors(text, capsys):
     if text in ("", ","):
         with pytest.raises(argparse.ArgumentTypeError, match="no seeds"):
-            _seeds(text)
+            parse_seeds(text)
+    if text == "5-3":
+        with pytest.raises(argparse.ArgumentTypeError, match="empty seed range '5-3'"):
+            parse_seeds(text)
     with pytest.raises(SystemExit) as exc:
         build_parser().parse_args(["paper", "--seeds", text])
     assert exc.value.code == 2
@@ -148,7 +169,7 @@ def test_bad_seeds_are_usage_errors(text, capsys):
 def test_paper_defaults():
     args = build_parser().parse_args(["paper"])
     assert args.seeds == [0]
-    assert args.methods == "cbf,dcbf:0.01,dcbf:0.05,dcbf:0.1,rcbf"
+    assert args.methods == ["cbf", "dcbf:0.01", "dcbf:0.05", "dcbf:0.1", "rcbf"]
     assert args.scenario == "paper" and args.duration is None and not args.compile
 
 

@@ -1,0 +1,98 @@
+"""Command-line argument types shared by the ``auv-safe`` subcommands and the benchmarks.
+
+* :func:`add_seeds_argument` / :func:`parse_seeds`: ``--seeds 0 1 2``, ``--seeds 0-9``,
+  ``--seeds 0,3,5`` and mixtures (``--seeds 0-2 7``) all give a flat list of seeds.
+* :func:`parse_mismatch`: ``inertia=1.2,damping=0.8`` -> the env's ``model_mismatch``.
+* :func:`parse_names`: a comma-separated list (``cbf,dcbf:0.1,rcbf``), blanks dropped.
+
+Each raises :class:`argparse.ArgumentTypeError` with a message naming what was wrong, so
+argparse reports it as a usage error of the option.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from agents.episode import MISMATCH_KEYS
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-9"``, ``"0,3,5"``, ``"4"`` or ``"0-1, 7"`` -> a list of seeds (ranges inclusive)."""
+    seeds: list[int] = []
+    for part in (p.strip() for p in str(text).split(",")):
+        if not part:
+            continue
+        lo, sep, hi = part.partition("-")
+        try:
+            first, last = (int(lo), int(hi)) if sep else (int(part), int(part))
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"bad seed {part!r} in {text!r}: use N, N-M or N,M,... (non-negative integers)"
+            ) from None
+        if last < first:
+            raise argparse.ArgumentTypeError(f"empty seed range {part!r}: {lo} > {hi}")
+        seeds.extend(range(first, last + 1))
+    if not seeds:
+        raise argparse.ArgumentTypeError(f"no seeds in {text!r}")
+    return seeds
+
+
+class _FlattenSeeds(argparse.Action):
+    """``nargs="+"`` of :func:`parse_seeds` lists, flattened; replaces the default."""
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
+        setattr(namespace, self.dest, [seed for group in values for seed in group])
+
+
+def add_seeds_argument(
+    parser: argparse.ArgumentParser,
+    default: Sequence[int] = (0,),
+    help: str = "seeds",
+) -> None:
+    """Add ``--seeds`` taking one or more of ``N``, ``N-M``, ``N,M,...``."""
+    parser.add_argument(
+        "--seeds",
+        nargs="+",
+        type=parse_seeds,
+        action=_FlattenSeeds,
+        default=list(default),
+        metavar="SEEDS",
+        help=f"{help}: e.g. 0 1 2, 0-9 or 0,3,5 (default: {' '.join(map(str, default))})",
+    )
+
+
+def parse_mismatch(text: str) -> dict[str, float]:
+    """``"inertia=1.2,damping=0.8"`` -> {"inertia": 1.2, "damping": 0.8} (positive scales)."""
+    out: dict[str, float] = {}
+    for part in filter(None, (p.strip() for p in str(text).split(","))):
+        key, sep, value = part.partition("=")
+        try:
+            scale = float(value) if sep else math.nan
+        except ValueError:
+            scale = math.nan
+        if key not in MISMATCH_KEYS or not (math.isfinite(scale) and scale > 0):
+            raise argparse.ArgumentTypeError(
+                f"bad mismatch {part!r}: use {'=, '.join(MISMATCH_KEYS)}= with a positive number"
+            )
+        out[key] = scale
+    return out
+
+
+def parse_names(text: str) -> list[str]:
+    """``"cbf, dcbf:0.1,rcbf"`` -> ["cbf", "dcbf:0.1", "rcbf"]."""
+    names = [n.strip() for n in str(text).split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"no names in {text!r}")
+    return names
+
+
+__all__ = ["MISMATCH_KEYS", "add_seeds_argument", "parse_mismatch", "parse_names", "parse_seeds"]
