@@ -1,0 +1,64 @@
+"""Agents for ``AUVObstacle-v0`` and the loop that evaluates them.
+
+Every agent follows stable-baselines3's ``predict(obs, state, episode_start, deterministic)``:
+
+* :class:`GoToGoalPolicy`, :class:`RandomPolicy` (:mod:`agents.scripted`);
+* :class:`MPCPolicy`, the paper's planner: MHE + safe MPC (:mod:`agents.mpc_policy`);
+* :class:`TrainedPolicy`, a PPO model trained by ``auv-safe train`` (:mod:`agents.train_ppo`).
+
+:func:`rollout` runs one episode of any of them and returns an :class:`EpisodeRecord`
+(:mod:`agents.evaluate`). The names are imported on first use, so ``import agents`` stays
+cheap (the MPC needs CasADi, the trained policy torch).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+_EXPORTS = {
+    "EpisodeRecord": "agents.evaluate",
+    "Policy": "agents.evaluate",
+    "rollout": "agents.evaluate",
+    "run_episodes": "agents.evaluate",
+    "GoToGoalGains": "agents.scripted",
+    "GoToGoalPolicy": "agents.scripted",
+    "RandomPolicy": "agents.scripted",
+    "MPCPolicy": "agents.mpc_policy",
+    "TrainSettings": "agents.train_ppo",
+    "TrainedPolicy": "agents.train_ppo",
+    "train": "agents.train_ppo",
+}
+
+__all__ = [
+    "EpisodeRecord",
+    "GoToGoalGains",
+    "GoToGoalPolicy",
+    "MPCPolicy",
+    "Policy",
+    "RandomPolicy",
+    "TrainSettings",
+    "TrainedPolicy",
+    "rollout",
+    "run_episodes",
+    "train",
+]
+
+if TYPE_CHECKING:
+    from agents.evaluate import EpisodeRecord, Policy, rollout, run_episodes
+    from agents.mpc_policy import MPCPolicy
+    from agents.scripted import GoToGoalGains, GoToGoalPolicy, RandomPolicy
+    from agents.train_ppo import TrainedPolicy, TrainSettings, train
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'agents' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # imported once
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -408,3 +408,27 @@ def test_paper_rejects_a_bad_mismatch(capsys):
     with pytest.raises(SystemExit):
         main(["paper", "--mismatch", "mass=2"])
     assert "bad mismatch 'mass=2'" in capsys.readouterr().err
+
+
+def test_installed_console_script_runs_the_paper_comparison(tmp_path):
+    """``auv-safe paper`` as a user types it: the installed script, seeds as separate words."""
+    import os
+    import shutil
+    import subprocess
+
+    exe = shutil.which("auv-safe")
+    assert exe is not None, "the auv-safe console script is not installed"
+    out = tmp_path / "paper"
+    cmd = [exe, "paper", "--methods", "rcbf", "--seeds", "0", "1", "--duration", "1"]
+    cmd += ["--out", str(out), "--workers", "1", "--no-progress"]
+    env = dict(os.environ, MPLBACKEND="Agg")
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert done.returncode == 0, done.stderr[-2000:]
+    runs = json.loads((out / "results.json").read_text())["runs"]
+    assert [(r["method"], r["seed"], r["steps"]) for r in runs] == [
+        ("rcbf", 0, 20),
+        ("rcbf", 1, 20),
+    ]
+    assert "| rcbf | 2 |" in done.stdout
+    for name in PAPER_FIGURES:
+        assert_png(out / name)
