@@ -130,12 +130,13 @@ def load_scenario(spec: str):
 class SafetyCache:
     """The safety layers one worker process has built, by configuration.
 
-    :meth:`mpc_policy` and :meth:`safety_filter` return an agent bound to the episode's env,
-    built on first use and rebound (their public ``env``) afterwards, so that the solvers
-    (CasADi functions, possibly compiled C) are built once per worker and configuration. The
-    key holds everything the objects take from the env when they build their controllers:
-    the nominal vehicle, the input bounds, the scenario's heading weight and the configs; the
-    rest (map, goal, start) they read at every reset.
+    :meth:`mpc_policy` and :meth:`safety_filter` return the agent for the episode's env,
+    built on first use and reused afterwards (the filter, a wrapper, is pointed at the new env
+    through its public ``env``), so that the solvers (CasADi functions, compiled C) are built
+    once per worker and configuration. The key holds what a controller takes from the env
+    when it is built (:meth:`~safety.controller.SafetyController.for_env`: the nominal
+    vehicle, the period, the input bounds) and the configs; the map, goal and start it reads
+    at every reset.
     """
 
     def __init__(self) -> None:
@@ -153,22 +154,17 @@ class SafetyCache:
             repr(base.vehicle),
             repr(base.bounds),
             base.dt,
-            base.scenario.heading_weight,
         )
 
     def mpc_policy(self, env, method: str, config):
-        from agents.mpc_policy import MPCPolicy, unwrap_auv
+        from agents.mpc_policy import MPCPolicy
 
         key = self._key("mpc", env, method, config)
         policy = self._objects.get(key)
         if policy is None:
             policy = self._objects[key] = MPCPolicy(env, method, mpc_config=config)
             self.built += 1
-        elif hasattr(policy, "env"):
-            # an MPCPolicy that reads its env (not only the info rollout hands it) is
-            # pointed at this episode's; it resets its controller at the first step
-            policy.env = unwrap_auv(env)
-        return policy
+        return policy  # it plans from the info rollout hands it: reset(info) starts anew
 
     def safety_filter(self, env, method: str, config):
         from safety.filter import SafetyFilter
