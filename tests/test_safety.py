@@ -9,7 +9,7 @@ import pytest
 
 import auv_gym  # noqa: F401
 from agents.mpc_policy import MPCPolicy
-from auv_gym.dynamics import casadi_control_affine, rotation_J
+from auv_gym.dynamics import casadi_control_affine, disturbance_acceleration
 from auv_gym.params import BLUEROV2_HEAVY
 from safety.cbf import (
     CBFSpec,
@@ -22,7 +22,7 @@ from safety.cbf import (
 )
 from safety.controller import SafetyController
 from safety.mhe import MHE, MHEConfig
-from safety.mpc import MPCConfig, SafeMPC
+from safety.mpc import MPCConfig, MPCProblem, SafeMPC
 
 RNG = np.random.default_rng(1234)
 
@@ -129,18 +129,15 @@ def test_cbf_spec_parsing_and_errors():
 def _mhe_run(scale: float, steps: int = 400, seed: int = 0):
     env = gym.make("AUVObstacle-v0", disturbance_scale=scale, terminate_on_goal=False).unwrapped
     _, info = env.reset(seed=seed)
-    mhe = MHE(env.vehicle, env.dt, 4, MHEConfig(e_h_floor=0.0))
+    mhe = MHE(env.vehicle, env.dt, MHEConfig(e_h_floor=0.0))
     mhe.reset(info["measurement"])
     c, r = env.safety_map()
-    m_inv = 1.0 / env.vehicle.inertia_diag
     errs, truth, e_h, e_g, x_err = [], [], [], [], []
     for k in range(steps):
         a = np.array([0.3 * np.sin(0.02 * k), 0.3 * np.cos(0.015 * k), 0.1, 0.05])
-        p = np.asarray(env.disturbance.force(env.t + 0.5 * env.dt))
         _, _, _, _, info = env.step(a)
         est = mhe.update(info["measurement"], info["tau"], c, r)
-        J = rotation_J(info["state"][3])
-        d_true = J @ (m_inv * (J.T @ p))
+        d_true = disturbance_acceleration(info["state"], info["disturbance"], env.vehicle)[0]
         if k >= 2 * mhe.config.horizon:
             errs.append(est.w_f[4:8] - d_true)
             truth.append(d_true)
@@ -169,6 +166,40 @@ def test_mhe_bounds_are_nonnegative_and_grow_with_the_disturbance():
     assert np.median(e_g_big) > 1.5 * np.median(e_g_small)
 
 
+def test_mhe_bounds_equal_their_definition_for_every_obstacle():
+    # (29d) by brute force: over the window, the largest |h(stage) - h(start)| and
+    # |h(measured) - h(estimated)| per sphere, and the largest 2 ||stage - start||
+    mhe = MHE(BLUEROV2_HEAVY, 0.05, MHEConfig(horizon=4, e_h_floor=0.0, bound_memory=1))
+    mhe.reset(np.zeros(4))
+    centers = RNG.normal(size=(7, 3)) * 3
+    radii = RNG.uniform(0.2, 1.0, size=7)
+    for k in range(6):
+        y = np.array([0.02 * k, -0.01 * k, 0.005 * k, 0.01 * k]) + RNG.normal(size=4) * 1e-3
+        est = mhe.update(y, np.array([20.0, -5.0, 3.0, 1.0]), centers, radii)
+    X, S = (np.asarray(v) for v in mhe._trajectory.fn(mhe._z, mhe._U))
+    Y = mhe._Y
+    for n in range(7):
+        devs = [
+            abs(
+                safety_function(S[0:3, 3 * i + j], centers[n], radii[n])
+                - safety_function(X[0:3, i], centers[n], radii[n])
+            )
+            for i in range(4)
+            for j in range(3)
+        ]
+        devs += [
+            abs(
+                safety_function(Y[0:3, i], centers[n], radii[n])
+                - safety_function(X[0:3, i], centers[n], radii[n])
+            )
+            for i in range(5)
+        ]
+        assert est.e_h[n] == pytest.approx(max(devs), rel=1e-9, abs=1e-15)
+    grads = [2 * np.linalg.norm(S[0:3, 3 * i + j] - X[0:3, i]) for i in range(4) for j in range(3)]
+    np.testing.assert_allclose(est.e_grad, max(grads), rtol=1e-9)
+    assert est.e_h.shape == (7,) and est.e_grad.shape == (7,)
+
+
 # --- MPC and controller -------------------------------------------------------------------
 
 
@@ -176,109 +207,193 @@ def _scenario_env(**kw):
     return gym.make("AUVObstacle-v0", terminate_on_goal=False, **kw).unwrapped
 
 
+def _controller(env, method, cost="track", **config) -> SafetyController:
+    return SafetyController.for_env(env, method, cost, mpc_config=MPCConfig(**config))
+
+
+@pytest.mark.parametrize("solver", ["rti", "ipopt"])
 @pytest.mark.parametrize("method", ["cbf", "dcbf:0.1", "rcbf"])
-def test_mpc_respects_input_bounds_exactly(method):
+def test_mpc_respects_input_bounds_exactly(method, solver):
     env = _scenario_env()
     _, info = env.reset(seed=0)
-    ctrl = SafetyController(env.vehicle, env.dt, 4, method, bounds=env.bounds)
-    c, r = env.safety_map()
-    ctrl.reset(info["measurement"], env.scenario.goal, env.scenario.goal_heading, c, r)
+    ctrl = _controller(env, method, solver=solver)
+    ctrl.reset(info["measurement"], **SafetyController.reset_arguments(info))
     tau_max = env.bounds.tau_max_array
     saturated = 0
     for _ in range(60):
-        step = ctrl.step(env.last_measurement, u_applied=env.last_tau)
+        step = ctrl.step(info["measurement"], u_applied=info["tau"])
         assert np.all(np.abs(step.tau) <= tau_max)  # what is applied: exactly within
         assert np.all(np.abs(step.solution.U) <= tau_max[:, None] * (1 + 1e-6))  # the plan
         saturated += np.any(np.isclose(np.abs(step.tau), tau_max, atol=1e-6))
-        env.step(step.tau / tau_max)
+        _, _, _, _, info = env.step(step.tau / tau_max)
     assert saturated > 0, "the goal is far: some input should sit on its bound"
     assert ctrl.failures == 0
 
 
-def test_solver_failure_falls_back_and_is_counted():
+def test_ipopt_failure_falls_back_and_is_counted():
     env = _scenario_env()
     _, info = env.reset(seed=0)
-    cfg = MPCConfig(max_iterations=1)  # ipopt stops after one iteration: a failure each step
-    ctrl = SafetyController(env.vehicle, env.dt, 4, "rcbf", bounds=env.bounds, mpc_config=cfg)
-    c, r = env.safety_map()
-    ctrl.reset(info["measurement"], env.scenario.goal, env.scenario.goal_heading, c, r)
+    # ipopt stops after one iteration: a failure each step
+    ctrl = _controller(env, "rcbf", solver="ipopt", max_iterations=1)
+    ctrl.reset(info["measurement"], **SafetyController.reset_arguments(info))
     fallbacks = set()
     for _ in range(20):
-        step = ctrl.step(env.last_measurement, u_applied=env.last_tau)
+        step = ctrl.step(info["measurement"], u_applied=info["tau"])
         assert not step.success
         fallbacks.add(step.fallback)
         assert np.all(np.abs(step.tau) <= env.bounds.tau_max_array)
-        env.step(step.tau / env.bounds.tau_max_array)
+        _, _, _, _, info = env.step(step.tau / env.bounds.tau_max_array)
     assert ctrl.failures == 20
     assert fallbacks == {"brake"}  # no feasible plan ever existed
 
 
-def test_start_inside_an_obstacle_never_raises():
-    scenario = {
-        "start": [0.0, 0.0, 0.0, 0.0],
-        "goal": [4.0, 0.0, 0.0],
-        "obstacles": [{"center": [2.0, 0.0, 0.0], "radius": 0.5}],
-    }
-    env = gym.make("AUVObstacle-v0", scenario=scenario, terminate_on_goal=False).unwrapped
-    env.reset(seed=0)
-    # put the vehicle inside the obstacle by hand: the safety layer must cope
-    env._state = [2.1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-    policy = MPCPolicy(env, "rcbf")
-    env.last_measurement = np.array([2.1, 0.0, 0.0, 0.0])
-    for _ in range(10):
-        action, _ = policy.predict(None)
-        assert action.shape == (4,) and np.all(np.abs(action) <= 1.0)
-        env.step(action)
-    step = policy.last_step
-    assert step.success or step.fallback in ("shifted_plan", "brake")
-    assert policy.controller.steps == 10
+def test_rti_qp_failure_falls_back_to_the_shifted_plan(monkeypatch):
+    import safety.rti
+
+    env = _scenario_env()
+    _, info = env.reset(seed=0)
+    ctrl = _controller(env, "rcbf")
+    ctrl.reset(info["measurement"], **SafetyController.reset_arguments(info))
+    tau_max = env.bounds.tau_max_array
+    for _ in range(5):
+        step = ctrl.step(info["measurement"], u_applied=info["tau"])
+        _, _, _, _, info = env.step(step.tau / tau_max)
+    plan = step.solution.U.copy()
+    real_solve = safety.rti.daqp.solve
+
+    def failing(*args, **kwargs):  # DAQP's iteration limit
+        x, fval, _, extra = real_solve(*args, **kwargs)
+        return x, fval, -4, extra
+
+    monkeypatch.setattr(safety.rti.daqp, "solve", failing)
+    steps = [ctrl.step(info["measurement"]) for _ in range(3)]
+    assert [s.success for s in steps] == [False] * 3
+    assert [s.fallback for s in steps] == ["shifted_plan"] * 3
+    np.testing.assert_allclose(steps[0].tau, np.clip(plan[:, 1], -tau_max, tau_max))
+    np.testing.assert_allclose(steps[2].tau, np.clip(plan[:, 3], -tau_max, tau_max))
+    assert ctrl.failures == 3 and "qp -4" in steps[0].status
+    monkeypatch.setattr(safety.rti.daqp, "solve", real_solve)
+    recovered = ctrl.step(info["measurement"])  # a cold start after the failures
+    assert recovered.success and recovered.fallback is None
 
 
-def test_controller_rejects_a_map_of_the_wrong_size():
-    ctrl = SafetyController(BLUEROV2_HEAVY, 0.05, 2, "cbf")
-    with pytest.raises(ValueError, match="built for 2 obstacles"):
-        ctrl.reset(np.zeros(4), np.ones(3), 0.0, np.zeros((3, 3)), np.ones(3))
+def test_rti_first_input_agrees_with_ipopt_on_a_closed_loop():
+    # the filter on a replay of the default scenario: RTI's first input against ipopt's
+    # converged one, on the same estimates (ipopt drives the loop)
+    env = _scenario_env()
+    _, info = env.reset(seed=0)
+    ref = _controller(env, "rcbf", "filter", solver="ipopt")
+    rti = _controller(env, "rcbf", "filter")
+    for c in (ref, rti):
+        c.reset(info["measurement"], **SafetyController.reset_arguments(info))
+    tau_max = env.bounds.tau_max_array
+    diffs = []
+    for k in range(300):
+        prop = tau_max * np.array([0.8, 0.3 * np.sin(0.05 * k), 0.1, 0.2])
+        a = ref.step(info["measurement"], u_prop=prop, u_applied=info["tau"])
+        b = rti.step(info["measurement"], u_prop=prop, u_applied=info["tau"])
+        assert a.success and b.success
+        diffs.append(np.max(np.abs(a.tau - b.tau) / tau_max))
+        _, _, _, _, info = env.step(a.tau / tau_max)
+    diffs = np.array(diffs)
+    assert np.median(diffs) <= 0.01, np.median(diffs)
+    assert np.percentile(diffs, 90) <= 0.05, np.percentile(diffs, 90)
+
+
+def test_start_inside_an_obstacle_pushes_the_vehicle_out():
+    # inside the sphere every robust row is violated: the QP needs its slacks, and the
+    # projected input must drive the vehicle outwards (h increases)
+    center, radius = np.array([2.0, 0.0, 0.0]), 0.5
+    ctrl = SafetyController(BLUEROV2_HEAVY, 0.05, "rcbf", "filter")
+    y = np.array([2.1, 0.05, 0.0, 0.0])
+    ctrl.reset(y, goal=np.array([4.0, 0.0, 0.0]), goal_heading=0.0, centers=[center], radii=[radius])
+    env = gym.make(
+        "AUVObstacle-v0",
+        scenario={
+            "start": [2.1, 0.05, 0.0, 0.0],
+            "goal": [4.0, 0.0, 0.0],
+            "obstacles": [{"center": [9.0, 9.0, 0.0], "radius": 0.5}],
+        },
+        terminate_on_goal=False,
+    )
+    _, info = env.reset(seed=0)
+    tau_max = env.unwrapped.bounds.tau_max_array
+    h = [safety_function(info["state"][:3], center, radius)]
+    soft, surge = [], []
+    for _ in range(20):
+        # the proposal pushes towards the centre; the filter must overrule it
+        step = ctrl.step(info["measurement"], u_prop=-tau_max * np.array([1, 0, 0, 0]))
+        assert step.success
+        soft.append(step.solution.soft)
+        surge.append(step.tau[0])
+        _, _, _, _, info = env.step(step.tau / tau_max)
+        h.append(safety_function(info["state"][:3], center, radius))
+    assert soft[0], "the hard rows are infeasible inside the sphere"
+    assert surge[0] == pytest.approx(tau_max[0]), "full surge away from the centre"
+    assert np.all(np.diff(h) > 0), "h rises at every step, whatever the proposal"
+    assert h[-1] > h[0] + 0.05
+
+
+def test_controller_rejects_a_malformed_map():
+    ctrl = SafetyController(BLUEROV2_HEAVY, 0.05, "cbf", mpc_config=MPCConfig(compile=False))
+    with pytest.raises(ValueError, match="one radius per centre"):
+        ctrl.reset(
+            np.zeros(4), goal=np.ones(3), goal_heading=0.0, centers=np.zeros((3, 3)), radii=[1.0]
+        )
 
 
 def test_mpc_prediction_uses_w_f_only_for_the_robust_variant():
-    c, r = np.array([[10.0, 10.0, 10.0]]), np.array([0.5])
     w = np.zeros(8)
     w[4] = 0.5  # a known acceleration disturbance on x
-    preds = {}
-    for method in ("dcbf:0.1", "rcbf"):
-        mpc = SafeMPC(BLUEROV2_HEAVY, 0.05, 1, method)
-        sol = mpc.solve(np.zeros(8), np.zeros(3), 0.0, c, r, w, np.zeros(1), np.zeros(1))
-        assert sol.success
-        preds[method] = sol.X
-    # the robust plan pushes against the drift it was told of; the nominal one sees none
-    assert abs(preds["dcbf:0.1"][0, -1]) < 1e-3
-    assert np.all(np.abs(preds["rcbf"][0, :]) < 5e-3)  # holds x = 0 against w
-    rc = SafeMPC(BLUEROV2_HEAVY, 0.05, 1, "rcbf")
-    u0 = rc.solve(np.zeros(8), np.zeros(3), 0.0, c, r, w, np.zeros(1), np.zeros(1)).u0
-    assert u0[0] < -1.0, "the robust MPC opposes the estimated drift"
+    K = MPCConfig().obstacle_slots
+    problem = MPCProblem(
+        x0=np.zeros(8),
+        goal=np.zeros(3),
+        goal_heading=0.0,
+        centers=np.tile([10.0, 10.0, 10.0], (K, 1)),
+        radii=np.full(K, 0.5),
+        active=np.r_[1.0, np.zeros(K - 1)],
+        w_f=w,
+        e_h=np.zeros(K),
+        e_grad=np.zeros(K),
+        u_prop=np.zeros(4),
+    )
+    for solver in ("rti", "ipopt"):
+        preds = {}
+        for method in ("dcbf:0.1", "rcbf"):
+            mpc = SafeMPC(BLUEROV2_HEAVY, 0.05, method, config=MPCConfig(solver=solver))
+            sol = mpc.solve(problem)
+            assert sol.success
+            preds[method] = sol
+        # the robust plan pushes against the drift it was told of; the nominal one sees none
+        assert abs(preds["dcbf:0.1"].X[0, -1]) < 1e-3
+        assert np.all(np.abs(preds["rcbf"].X[0, :]) < 5e-3)  # holds x = 0 against w
+        assert preds["rcbf"].u0[0] < -1.0, "the robust MPC opposes the estimated drift"
 
 
 # --- closed loop: the paper's effect, in short ---------------------------------------------
 
 
-def _min_clearance(method: str, disturbance: str, steps: int) -> np.ndarray:
+def _min_clearance(method: str, disturbance: str, steps: int, solver: str) -> np.ndarray:
     env = gym.make("AUVObstacle-v0", disturbance=disturbance, terminate_on_goal=False)
-    policy = MPCPolicy(env, method)
+    policy = MPCPolicy(env, method, mpc_config=MPCConfig(solver=solver))
     obs, info = env.reset(seed=0)
+    policy.reset(info)
     worst = np.array(info["clearance"])
     for _ in range(steps):
-        action, _ = policy.predict(obs)
+        action, _ = policy.predict(obs, info=info)
         obs, _, _, _, info = env.step(action)
         worst = np.minimum(worst, info["clearance"])
     assert policy.controller.failures == 0
     return worst
 
 
-def test_nominal_cbf_grazes_o2_and_robust_cbf_does_not():
+@pytest.mark.parametrize("solver", ["rti", "ipopt"])
+def test_nominal_cbf_grazes_o2_and_robust_cbf_does_not(solver):
     # passing O2 (index 1) in the first 20 s under the paper's disturbance
-    assert _min_clearance("cbf", "paper", 400)[1] < 0.0
-    assert _min_clearance("rcbf", "paper", 400)[1] > 0.0
+    assert _min_clearance("cbf", "paper", 400, solver)[1] < 0.0
+    assert _min_clearance("rcbf", "paper", 400, solver)[1] > 0.0
 
 
 def test_without_disturbance_nominal_cbf_is_safe():
-    assert np.all(_min_clearance("cbf", "none", 400) > 0.0)
+    assert np.all(_min_clearance("cbf", "none", 400, "rti") > 0.0)
