@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -99,38 +101,72 @@ def test_solver_failure_inside_the_filter_falls_back_and_counts():
     assert info["filter"]["failures"] == 5 and env.total_failures == 5
 
 
-def _thunk(seed: int):
-    def make():
-        return SafetyFilter(gym.make("AUVObstacle-v0", scenario=WALL, disturbance="none"))
+def _filtered_wall():
+    return SafetyFilter(gym.make("AUVObstacle-v0", scenario=WALL))
 
-    return make
+
+def _proposals(n_steps: int) -> np.ndarray:
+    """Per step and env: full ahead for env 0 (the wall makes the filter intervene), a
+    seeded random walk for env 1."""
+    rng = np.random.default_rng(11)
+    walk = np.clip(np.cumsum(rng.normal(0.0, 0.2, size=(n_steps, 4)), axis=0), -1, 1)
+    ahead = np.tile([1.0, 0.1, 0.0, 0.0], (n_steps, 1))
+    return np.stack([ahead, walk], axis=1).astype(np.float32)  # (steps, envs, 4)
+
+
+@functools.lru_cache(maxsize=2)
+def _single_env_projections(n_steps: int, seeds: tuple[int, ...]) -> np.ndarray:
+    """What the filter applies to :func:`_proposals`, env by env, each alone in this process."""
+    proposals = _proposals(n_steps)
+    applied = np.zeros_like(proposals, dtype=np.float64)
+    for i, seed in enumerate(seeds):
+        env = _filtered_wall()
+        env.reset(seed=seed)
+        for k, a in enumerate(proposals[:, i]):
+            applied[k, i] = env.step(a)[4]["filter"]["applied"]
+        env.close()
+    return applied
 
 
 @pytest.mark.parametrize("vec_cls", [DummyVecEnv, SubprocVecEnv])
-def test_filter_in_sb3_vector_envs(vec_cls):
+def test_filter_in_sb3_vector_envs_projects_as_a_single_env_does(vec_cls):
+    # same seeds, same proposals: each sub-env's filter (solvers built in its own worker for
+    # SubprocVecEnv) applies what a lone filtered env applies
+    n_steps = 40
+    proposals = _proposals(n_steps)
     kwargs = {"start_method": "fork"} if vec_cls is SubprocVecEnv else {}
-    venv = vec_cls([_thunk(0), _thunk(1)], **kwargs)
-    venv.seed(0)
+    venv = vec_cls([_filtered_wall, _filtered_wall], **kwargs)
+    venv.seed(5)  # env i is reset with seed 5 + i
     venv.reset()
-    for _ in range(5):
-        _, _, _, infos = venv.step(np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)).astype(np.float32))
-        assert all("filter" in i for i in infos)
+    applied = np.zeros_like(proposals, dtype=np.float64)
+    for k in range(n_steps):
+        _, _, dones, infos = venv.step(proposals[k])
+        assert not dones.any()
+        applied[k] = [info["filter"]["applied"] for info in infos]
     venv.close()
+    np.testing.assert_allclose(applied, _single_env_projections(n_steps, (5, 6)), atol=1e-12)
+    # the projection did something: env 0 was held off the wall
+    assert np.max(np.abs(applied[:, 0] - proposals[:, 0])) > 0.05
 
 
-def test_filter_with_gym_make_vec():
+def test_filter_with_gym_make_vec_projects_as_a_single_env_does():
+    n_steps = 40
+    proposals = _proposals(n_steps)
     venv = gym.make_vec(
         "AUVObstacle-v0",
         num_envs=2,
         vectorization_mode="sync",
         wrappers=[SafetyFilter],
         scenario=WALL,
-        disturbance="none",
     )
-    venv.reset(seed=0)
-    _, _, _, _, infos = venv.step(np.zeros((2, 4), dtype=np.float32))
-    assert "filter" in infos
+    venv.reset(seed=5)  # env i is reset with seed 5 + i
+    applied = np.zeros_like(proposals, dtype=np.float64)
+    for k in range(n_steps):
+        _, _, _, _, infos = venv.step(proposals[k])
+        assert infos["_filter"].all()
+        applied[k] = infos["filter"]["applied"]
     venv.close()
+    np.testing.assert_allclose(applied, _single_env_projections(n_steps, (5, 6)), atol=1e-12)
 
 
 def test_filter_is_deterministic_given_a_seed():
