@@ -1,7 +1,9 @@
-"""Solver construction of the safe MPC: compiled vs uncompiled, the cache, the fallback."""
+"""Solver construction of the safe MPC: compiled vs uncompiled, the cache, the fallback,
+obstacle slots (one problem for every map)."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import warnings
@@ -12,26 +14,34 @@ import pytest
 
 from auv_gym.params import InputBounds, get_vehicle
 from safety import codegen
-from safety.mpc import MPCConfig, SafeMPC
+from safety.mpc import MPCConfig, MPCProblem, SafeMPC
 
 DT = 0.05
-# A small problem (N = 2, one obstacle) so that compiling takes a few seconds at -O0.
-SMALL = dict(horizon=2)
-CENTERS = np.array([[2.0, 0.3, 0.0]])
-RADII = np.array([0.8])
-GOAL = np.array([5.0, 0.0, 0.0])
+# A small problem (N = 2, two slots) so that compiling takes a few seconds at -O0.
+SMALL = dict(horizon=2, obstacle_slots=2)
 X0 = np.array([0.0, 0.0, 0.0, 0.05, 0.1, 0.0, 0.0, 0.0])
-W_F = np.array([0, 0, 0, 0, 0.01, -0.02, 0.0, 0.0])
+PROBLEM = MPCProblem(
+    x0=X0,
+    goal=np.array([5.0, 0.0, 0.0]),
+    goal_heading=0.0,
+    centers=np.array([[2.0, 0.3, 0.0], [100.0, 0.0, 0.0]]),
+    radii=np.array([0.8, 1.0]),
+    active=np.array([1.0, 0.0]),
+    w_f=np.array([0, 0, 0, 0, 0.01, -0.02, 0.0, 0.0]),
+    e_h=np.array([0.05, 0.0]),
+    e_grad=np.array([0.01, 0.0]),
+    u_prop=np.zeros(4),
+)
 
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available")
 
 
 def _mpc(config: MPCConfig, method: str = "rcbf", cost: str = "track") -> SafeMPC:
-    return SafeMPC(get_vehicle("bluerov2_heavy"), DT, 1, method, cost, InputBounds(), config)
+    return SafeMPC(get_vehicle("bluerov2_heavy"), DT, method, cost, InputBounds(), config)
 
 
 def _solve(mpc: SafeMPC):
-    return mpc.solve(X0, GOAL, 0.0, CENTERS, RADII, W_F, np.array([0.05]), np.array([0.01]))
+    return mpc.solve(PROBLEM)
 
 
 @pytest.fixture
@@ -47,33 +57,31 @@ def test_cache_dir_env(cache):
 
 
 @needs_gcc
-def test_compiled_matches_uncompiled_and_cache_hits(cache):
-    cfg = MPCConfig(**SMALL, compile=True, compile_flags=("-O0",))
-    plain = _mpc(MPCConfig(**SMALL))
+@pytest.mark.parametrize("solver", ["rti", "ipopt"])
+def test_compiled_matches_uncompiled_and_cache_hits(cache, solver):
+    cfg = MPCConfig(**SMALL, solver=solver, compile=True, compile_flags=("-O0",))
+    plain = _mpc(MPCConfig(**SMALL, solver=solver, compile=False))
     compiled = _mpc(cfg)
-    assert compiled.compiled and codegen.LAST["compiled"]
-    libs = list(cache.glob("*.so"))
-    assert len(libs) == 1
-    mtime = libs[0].stat().st_mtime_ns
-    compiles = codegen.STATS["compiles"]
+    assert compiled.compiled
+    libs = sorted(cache.glob("*.so"))
+    n_libs = {"rti": 2, "ipopt": 1}[solver]  # RTI: the QP data and the rollout
+    assert len(libs) == n_libs
+    mtimes = [lib.stat().st_mtime_ns for lib in libs]
 
     a, b = _solve(plain), _solve(compiled)
     assert a.success and b.success
     np.testing.assert_allclose(b.X, a.X, atol=1e-6, rtol=0)
     np.testing.assert_allclose(b.U, a.U, atol=1e-6 * InputBounds().tau_max_array.max(), rtol=0)
-    assert abs(a.cost - b.cost) <= 1e-6 * max(1.0, abs(a.cost))
 
     # second build of the same problem: loaded from the cache, no compiler run
     again = _mpc(cfg)
-    assert again.compiled and not codegen.LAST["compiled"]
-    assert codegen.STATS["compiles"] == compiles
-    assert libs[0].stat().st_mtime_ns == mtime
+    assert again.compiled
+    assert [lib.stat().st_mtime_ns for lib in sorted(cache.glob("*.so"))] == mtimes
     np.testing.assert_allclose(_solve(again).X, a.X, atol=1e-6, rtol=0)
 
-    # a different problem (another CBF variant) gets its own library
+    # a different problem (another CBF variant) gets its own libraries
     _mpc(cfg, method="dcbf:0.1")
-    assert len(list(cache.glob("*.so"))) == 2
-    assert codegen.STATS["compiles"] == compiles + 1
+    assert len(list(cache.glob("*.so"))) == 2 * n_libs
 
 
 def test_key_depends_on_problem_not_on_solve_options():
@@ -86,33 +94,59 @@ def test_key_depends_on_problem_not_on_solve_options():
     assert k1 == codegen.problem_key(nlp1, "ipopt", "gcc", ("-O1",))
     assert k1 != codegen.problem_key(nlp2, "ipopt", "gcc", ("-O1",))
     assert k1 != codegen.problem_key(nlp1, "ipopt", "gcc", ("-O2",))
-    assert k1 != codegen.problem_key(nlp1, "fatrop", "gcc", ("-O1",))
+    assert k1 != codegen.problem_key(nlp1, "sqpmethod", "gcc", ("-O1",))
 
 
-def test_broken_compiler_falls_back_with_warning(cache):
-    cfg = MPCConfig(**SMALL, compile=True, compiler="/nonexistent/bin/gcc")
+@pytest.mark.parametrize("solver", ["rti", "ipopt"])
+def test_broken_compiler_falls_back_with_warning(cache, solver):
+    cfg = MPCConfig(**SMALL, solver=solver, compiler="/nonexistent/bin/gcc")
     with pytest.warns(RuntimeWarning, match="uncompiled"):
         mpc = _mpc(cfg)
     assert not mpc.compiled
     assert not list(cache.glob("*.so"))
-    ref = _mpc(MPCConfig(**SMALL))
+    ref = _mpc(MPCConfig(**SMALL, solver=solver, compile=False))
     np.testing.assert_allclose(_solve(mpc).X, _solve(ref).X, atol=1e-9, rtol=0)
 
 
 @needs_gcc
 def test_failing_compilation_falls_back(cache):
     # a flag gcc rejects: the compiler runs and fails
-    cfg = MPCConfig(**SMALL, compile=True, compile_flags=("-fno-such-flag-xyz",))
+    cfg = MPCConfig(**SMALL, compile_flags=("-fno-such-flag-xyz",))
     with pytest.warns(RuntimeWarning, match="uncompiled"):
         mpc = _mpc(cfg, cost="filter")
     assert not mpc.compiled and _solve(mpc).success
 
 
-def test_uncompiled_by_default():
+@needs_gcc
+def test_compiled_rti_by_default(cache):
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        mpc = _mpc(MPCConfig(**SMALL))
-    assert not MPCConfig().compile and not mpc.compiled
+        warnings.simplefilter("error")  # no fallback warning where gcc exists
+        mpc = _mpc(MPCConfig(**SMALL, compile_flags=("-O0",)))
+    assert MPCConfig().compile and MPCConfig().solver == "rti"
+    assert mpc.compiled and len(list(cache.glob("*.so"))) == 2
+
+
+def test_unknown_solver_and_bad_sizes_are_refused():
+    with pytest.raises(ValueError, match="unknown solver 'fatrop'"):
+        MPCConfig(solver="fatrop")
+    with pytest.raises(ValueError, match="obstacle_slots"):
+        MPCConfig(obstacle_slots=0)
+    mpc = _mpc(MPCConfig(**SMALL, compile=False))
+    bad = dataclasses.replace(PROBLEM, centers=np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="holds 2 obstacle slots"):
+        mpc.solve(bad)
+
+
+def test_empty_slots_do_not_change_the_solution():
+    # a slot marked inactive is ignored, wherever its sphere is
+    mpc = _mpc(MPCConfig(**SMALL, compile=False))
+    a = mpc.solve(PROBLEM)
+    mpc.reset()
+    moved = dataclasses.replace(
+        PROBLEM, centers=np.array([[2.0, 0.3, 0.0], [0.0, 0.0, 0.0]]), radii=np.array([0.8, 5.0])
+    )
+    b = mpc.solve(moved)
+    np.testing.assert_allclose(b.U, a.U, atol=1e-9)
 
 
 def test_buffered_function_equals_a_plain_call():
@@ -140,11 +174,12 @@ def test_compiled_mhe_matches_uncompiled(cache):
     centers, radii = np.array([[2.0, 1.0, 0.0]]), np.array([0.5])
     estimates = []
     for compile_ in (False, True):
-        mhe = MHE(BLUEROV2_HEAVY, 0.05, 1, MHEConfig(horizon=3, compile=compile_))
+        mhe = MHE(BLUEROV2_HEAVY, 0.05, MHEConfig(horizon=3, compile=compile_))
+        assert len(list(cache.glob("*.so"))) == (2 if compile_ else 0)
         mhe.reset(np.zeros(4))
         for k in range(5):
             est = mhe.update(np.array([0.01 * k, 0.0, 0.0, 0.0]), np.ones(4), centers, radii)
         estimates.append(est)
     np.testing.assert_allclose(estimates[1].x_hat, estimates[0].x_hat, atol=1e-10)
     np.testing.assert_allclose(estimates[1].e_h, estimates[0].e_h, atol=1e-10)
-    assert codegen.STATS["compiles"] >= 2  # residual and bounds, into the test's cache
+    np.testing.assert_allclose(estimates[1].w_f, estimates[0].w_f, atol=1e-10)
