@@ -9,7 +9,7 @@ Two presets are provided:
 * :data:`BLUEROV2_HEAVY` (default): the documented BlueROV2 Heavy of von Benzon et al.,
   "An Open-Source Benchmark Simulator: Control of a BlueROV2 Underwater Robot",
   J. Mar. Sci. Eng. 10(12):1898, 2022. The paper's model parameters come from its
-  reference [13], which our copy does not carry; DESIGN.md explains why this fully
+  reference [13], which our copy does not carry; docs/design.md explains why this fully
   actuated vehicle replaces it.
 * :data:`NPS_AUV_RESCALED`: the NPS AUV II coefficients rescaled to a small vehicle, as in
   the public example of the paper's research group, but with dissipative (negative) damping
@@ -106,7 +106,7 @@ class InputBounds:
     """Symmetric bounds on tau = [X, Y, Z, N] (eq. 32) and on body speeds |u|, |v|, |w|.
 
     The paper bounds tau1, tau2, tau4; it gives no bound on the heave force tau3, and
-    DESIGN.md fixes |tau3| <= 20 N. The speed bounds are soft constraints of the planner
+    docs/design.md fixes |tau3| <= 20 N. The speed bounds are soft constraints of the planner
     and the filter (eq. 30e-f), not of the plant.
     """
 
@@ -141,7 +141,7 @@ BLUEROV2_HEAVY = VehicleParams(
 )
 
 # NPS AUV II (Healey & Lienard 1993) as rescaled in the research group's public CasADi
-# example of this model (m = 54.54 kg, G = 535 N), with two corrections that DESIGN.md
+# example of this model (m = 54.54 kg, G = 535 N), with two corrections that docs/design.md
 # records: every damping derivative made dissipative (the example has X_u, N_r and all
 # quadratic terms positive, i.e. anti-damping), and B = 534 N (the example's 53.4 N would
 # sink the vehicle at 49 m/s^2 against the 0.2 m/s speed bound).

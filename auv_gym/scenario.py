@@ -1,6 +1,6 @@
 """Scenarios: start A, goal B, spherical obstacles, and how long a run lasts.
 
-The paper does not publish its layout. Two named layouts come from DESIGN.md:
+The paper does not publish its layout. Two named layouts (docs/design.md, "Scenario"):
 
 * ``"paper"`` (default), the *sandwich*: B = 8 m from A along (1, -1, 0)/sqrt 2, across the
   horizontal disturbance, flanked by two spheres O1 and O4 whose surfaces pass 5 cm from B
@@ -13,7 +13,7 @@ The paper does not publish its layout. Two named layouts come from DESIGN.md:
   (the line cuts 0.45 m into it) and O3 off it. The heading goal 0.1419 rad is the heading
   with the most thrust against a (1, 1) force.
 * ``"diagonal"``: A = 0, B = (8, 8, 4) with four spheres along the diagonal, the first layout
-  of DESIGN.md's feasibility study; its margins are centimetres, kept for comparison.
+  of the design's feasibility study; its margins are centimetres, kept for comparison.
 
 ``"random"`` layouts are drawn from the env's ``np_random`` and validated; scenarios may also
 be given as data (a dict, or a JSON / YAML file) and are validated alike.

@@ -6,7 +6,7 @@ the augmented perturbation w_f and, per obstacle, the bounds e_h and e_grad_h of
 
 Eq. (29) as printed is degenerate: w_f appears only in the CBF constraint (29c), so the
 measurements cannot identify it, and the penalty L_n drives the bounds to zero. Our reading
-(DESIGN.md, "Safety layer"):
+(docs/design.md, "MHE: reading of eq. (29)"):
 
 * **w_f** (8 values, an additive term on x_dot, constant over the window) enters the
   prediction model (29b): ``x_{i+1} = F_d(x_i, u_i, w_f)``, one RK4 step of

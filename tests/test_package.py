@@ -36,3 +36,16 @@ def test_import_agents_is_cheap():
 
 def test_all_lists_every_export():
     assert sorted(agents.__all__) == sorted(agents._EXPORTS)
+
+
+def test_ci_runs_the_readmes_test_command_in_a_fresh_venv():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text().splitlines()
+    marker = next(i for i, line in enumerate(readme) if "what .ci/run does" in line)
+    command = readme[marker + 1].strip()
+    assert "pytest" in command and "constraints.txt" in command
+    ci = (root / ".ci" / "run").read_text()
+    assert command in ci.splitlines()[ci.splitlines().index("# the README's test command:") + 1]
+    assert "-m venv" in ci and "MPLBACKEND=Agg" in ci
