@@ -245,7 +245,7 @@ class PlantConstants:
         self.n_substeps = n_substeps
 
 
-def plant_step(  # noqa: PLR0915 - the RK4 stages written out: see the docstring
+def plant_step(
     x: Sequence[float],
     tau: Sequence[float],
     force: Callable[[float], Sequence[float]],
@@ -259,18 +259,19 @@ def plant_step(  # noqa: PLR0915 - the RK4 stages written out: see the docstring
     at every sub-step's RK4 stage times, so the plant sees the disturbance vary inside a
     control period, which the one-step discrete models of the MPC and MHE do not.
 
-    This is the model's one fast copy: the four RK4 stages are written out in place on
-    floats, because a Python call per stage costs as much as the arithmetic (and a CasADi
-    call tens of microseconds). ``tests/test_dynamics.py`` holds it to :func:`rk4_step` over
-    :func:`casadi_dynamics` on random states, inputs and time-varying forces. Stage ``s``
-    has velocities ``s0..s3`` (the derivative of the position part) and accelerations
-    ``s4..s7``; per stage, ``u, v`` are the body velocities J^T eta_dot, ``f1..f4`` the
-    right-hand side ``tau + J^T p - C(nu) nu - D(nu) nu - g`` and the accelerations
+    This is the model's one fast copy: the body equations are written out on floats inside
+    the loop over the RK4 stages, because a Python call per stage costs as much as the
+    arithmetic (and a CasADi call tens of microseconds). ``tests/test_dynamics.py`` holds
+    it to :func:`rk4_step` over :func:`casadi_dynamics` on random states, inputs and
+    time-varying forces. The dynamics do not depend on the position, so a stage needs only
+    the heading ``psi`` and the velocities ``eta_dot = (vx, vy, vz, r)``; from those, ``u, v``
+    are the body velocities J^T eta_dot, ``f1..f4`` the right-hand side
+    ``tau + J^T p - C(nu) nu - D(nu) nu - g``, and ``ax..ar`` the accelerations
     ``J nu_dot + J_dot nu``, with ``J_dot nu = r [-s u - c v, c u - s v, 0, 0]``.
     """
-    dt, n_substeps = k.dt, k.n_substeps
-    h = dt / n_substeps
+    h = k.dt / k.n_substeps
     h2, h6 = 0.5 * h, h / 6.0
+    advance = (h2, h2, h)  # stage i + 1 starts at x + advance[i] * (stage i's derivative)
     x0, x1, x2, x3, x4, x5, x6, x7 = x
     tau0, tau1, tau2, tau3 = tau
     cos, sin = math.cos, math.sin
@@ -279,72 +280,38 @@ def plant_step(  # noqa: PLR0915 - the RK4 stages written out: see the docstring
     im0, im1, im2, im3 = k.inv_m
     m11, m22, g3 = k.m11, k.m22, k.g3
     dm = m22 - m11
-    for j in range(n_substeps):
+    for j in range(k.n_substeps):
         t0 = t + j * h
-        p0, ph, p1 = force(t0), force(t0 + h2), force(t0 + h)
-        px, py, pz, pn = p0
-        c, s = cos(x3), sin(x3)
-        u = c * x4 + s * x5
-        v = -s * x4 + c * x5
-        f1 = tau0 + c * px + s * py + m22 * v * x7 + (l0 + q0 * abs(u)) * u
-        f2 = tau1 - s * px + c * py - m11 * u * x7 + (l1 + q1 * abs(v)) * v
-        f3 = tau2 + pz + (l2 + q2 * abs(x6)) * x6 - g3
-        f4 = tau3 + pn - dm * u * v + (l3 + q3 * abs(x7)) * x7
-        ud, vd = f1 * im0, f2 * im1
-        a4 = c * ud - s * vd + x7 * (-s * u - c * v)
-        a5 = s * ud + c * vd + x7 * (c * u - s * v)
-        a6 = f3 * im2
-        a7 = f4 * im3
-        b0, b1, b2, b3 = x4 + h2 * a4, x5 + h2 * a5, x6 + h2 * a6, x7 + h2 * a7
-        px, py, pz, pn = ph
-        c, s = cos(x3 + h2 * x7), sin(x3 + h2 * x7)
-        u = c * b0 + s * b1
-        v = -s * b0 + c * b1
-        f1 = tau0 + c * px + s * py + m22 * v * b3 + (l0 + q0 * abs(u)) * u
-        f2 = tau1 - s * px + c * py - m11 * u * b3 + (l1 + q1 * abs(v)) * v
-        f3 = tau2 + pz + (l2 + q2 * abs(b2)) * b2 - g3
-        f4 = tau3 + pn - dm * u * v + (l3 + q3 * abs(b3)) * b3
-        ud, vd = f1 * im0, f2 * im1
-        b4 = c * ud - s * vd + b3 * (-s * u - c * v)
-        b5 = s * ud + c * vd + b3 * (c * u - s * v)
-        b6 = f3 * im2
-        b7 = f4 * im3
-        c0, c1, c2, c3 = x4 + h2 * b4, x5 + h2 * b5, x6 + h2 * b6, x7 + h2 * b7
-        px, py, pz, pn = ph
-        c, s = cos(x3 + h2 * b3), sin(x3 + h2 * b3)
-        u = c * c0 + s * c1
-        v = -s * c0 + c * c1
-        f1 = tau0 + c * px + s * py + m22 * v * c3 + (l0 + q0 * abs(u)) * u
-        f2 = tau1 - s * px + c * py - m11 * u * c3 + (l1 + q1 * abs(v)) * v
-        f3 = tau2 + pz + (l2 + q2 * abs(c2)) * c2 - g3
-        f4 = tau3 + pn - dm * u * v + (l3 + q3 * abs(c3)) * c3
-        ud, vd = f1 * im0, f2 * im1
-        c4 = c * ud - s * vd + c3 * (-s * u - c * v)
-        c5 = s * ud + c * vd + c3 * (c * u - s * v)
-        c6 = f3 * im2
-        c7 = f4 * im3
-        e0, e1, e2, e3 = x4 + h * c4, x5 + h * c5, x6 + h * c6, x7 + h * c7
-        px, py, pz, pn = p1
-        c, s = cos(x3 + h * c3), sin(x3 + h * c3)
-        u = c * e0 + s * e1
-        v = -s * e0 + c * e1
-        f1 = tau0 + c * px + s * py + m22 * v * e3 + (l0 + q0 * abs(u)) * u
-        f2 = tau1 - s * px + c * py - m11 * u * e3 + (l1 + q1 * abs(v)) * v
-        f3 = tau2 + pz + (l2 + q2 * abs(e2)) * e2 - g3
-        f4 = tau3 + pn - dm * u * v + (l3 + q3 * abs(e3)) * e3
-        ud, vd = f1 * im0, f2 * im1
-        e4 = c * ud - s * vd + e3 * (-s * u - c * v)
-        e5 = s * ud + c * vd + e3 * (c * u - s * v)
-        e6 = f3 * im2
-        e7 = f4 * im3
-        x0 += h6 * (x4 + 2.0 * (b0 + c0) + e0)
-        x1 += h6 * (x5 + 2.0 * (b1 + c1) + e1)
-        x2 += h6 * (x6 + 2.0 * (b2 + c2) + e2)
-        x3 += h6 * (x7 + 2.0 * (b3 + c3) + e3)
-        x4 += h6 * (a4 + 2.0 * (b4 + c4) + e4)
-        x5 += h6 * (a5 + 2.0 * (b5 + c5) + e5)
-        x6 += h6 * (a6 + 2.0 * (b6 + c6) + e6)
-        x7 += h6 * (a7 + 2.0 * (b7 + c7) + e7)
+        p_mid = force(t0 + h2)
+        # the stage state: heading psi and velocities (vx, vy, vz, r) = eta_dot
+        psi, vx, vy, vz, r = x3, x4, x5, x6, x7
+        stages = []
+        for i, (px, py, pz, pn) in enumerate((force(t0), p_mid, p_mid, force(t0 + h))):
+            c, s = cos(psi), sin(psi)
+            u = c * vx + s * vy
+            v = -s * vx + c * vy
+            f1 = tau0 + c * px + s * py + m22 * v * r + (l0 + q0 * abs(u)) * u
+            f2 = tau1 - s * px + c * py - m11 * u * r + (l1 + q1 * abs(v)) * v
+            f3 = tau2 + pz + (l2 + q2 * abs(vz)) * vz - g3
+            f4 = tau3 + pn - dm * u * v + (l3 + q3 * abs(r)) * r
+            ud, vd = f1 * im0, f2 * im1
+            ax = c * ud - s * vd + r * (-s * u - c * v)
+            ay = s * ud + c * vd + r * (c * u - s * v)
+            az = f3 * im2
+            ar = f4 * im3
+            stages.append((vx, vy, vz, r, ax, ay, az, ar))
+            if i < 3:
+                a = advance[i]
+                psi, vx, vy, vz, r = x3 + a * r, x4 + a * ax, x5 + a * ay, x6 + a * az, x7 + a * ar
+        (a0, a1, a2, a3, a4, a5, a6, a7), b, c_, e = stages
+        x0 += h6 * (a0 + 2.0 * (b[0] + c_[0]) + e[0])
+        x1 += h6 * (a1 + 2.0 * (b[1] + c_[1]) + e[1])
+        x2 += h6 * (a2 + 2.0 * (b[2] + c_[2]) + e[2])
+        x3 += h6 * (a3 + 2.0 * (b[3] + c_[3]) + e[3])
+        x4 += h6 * (a4 + 2.0 * (b[4] + c_[4]) + e[4])
+        x5 += h6 * (a5 + 2.0 * (b[5] + c_[5]) + e[5])
+        x6 += h6 * (a6 + 2.0 * (b[6] + c_[6]) + e[6])
+        x7 += h6 * (a7 + 2.0 * (b[7] + c_[7]) + e[7])
     return [x0, x1, x2, x3, x4, x5, x6, x7]
 
 
