@@ -72,6 +72,7 @@ def run_one(run: CompareRun) -> dict[str, Any]:
 def run_compare(
     agents: Sequence[str] = AGENTS,
     seeds: Sequence[int] = (0,),
+    *,
     n_random: int = 0,
     scenario: str = "paper",
     method: str = "rcbf",

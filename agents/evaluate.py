@@ -103,16 +103,23 @@ class EpisodeRecord:
         }
 
 
-def _safety_info(policy: Any, info: dict[str, Any]) -> dict[str, Any] | None:
-    """The safety layer's report for this step: a filter's ``info["filter"]`` or the MPC's."""
+def _safety_info(policy: Any, info: dict[str, Any], n_obstacles: int) -> dict[str, Any]:
+    """The safety layer's report for this step: a filter's ``info["filter"]``, the MPC's, or
+    (without a safety layer) NaN estimates, no solve time, success and no intervention."""
     if "filter" in info:
         return info["filter"]
     step = getattr(policy, "last_step", None)
     if step is not None:
-        d = step.as_info()
-        d["intervened"] = False
-        return d
-    return None
+        return {**step.as_info(), "intervened": False}
+    nan = math.nan
+    no_bound = np.full(n_obstacles, nan)
+    return {
+        "solve_time": nan,
+        "success": True,
+        "w_f": np.full(8, nan),
+        "e_h": no_bound,
+        "e_grad": no_bound,
+    }
 
 
 def rollout(
@@ -156,21 +163,13 @@ def rollout(
         rewards.append(reward)
         costs.append(info["cost"])
         ts.append(info["t"])
-        s = _safety_info(policy, info)
-        if s is None:
-            times.append(math.nan)
-            oks.append(True)
-            interv.append(False)
-            w_fs.append(np.full(8, math.nan))
-            e_hs.append(np.full(n_obs, math.nan))
-            e_gs.append(np.full(n_obs, math.nan))
-        else:
-            times.append(s["solve_time"])
-            oks.append(bool(s["success"]))
-            interv.append(bool(s.get("intervened", False)))
-            w_fs.append(s["w_f"])
-            e_hs.append(s["e_h"])
-            e_gs.append(s["e_grad"])
+        s = _safety_info(policy, info, n_obs)
+        times.append(s["solve_time"])
+        oks.append(bool(s["success"]))
+        interv.append(bool(s.get("intervened", False)))
+        w_fs.append(s["w_f"])
+        e_hs.append(s["e_h"])
+        e_gs.append(s["e_grad"])
         if info["is_success"] and time_to_goal is None:
             time_to_goal = float(info["t"])
         if terminated or truncated:

@@ -92,6 +92,7 @@ def run_one(run: PaperRun) -> dict[str, Any]:
 def run_paper(
     methods: Sequence[str] = DEFAULT_METHODS,
     seeds: Sequence[int] = (0,),
+    *,
     scenario: str = "paper",
     scenario_seed: int | None = None,
     disturbance: str = "paper",
