@@ -74,6 +74,11 @@ class SweepError(ValueError):
     """A sweep file or flag the grid cannot be built from; the message names the key."""
 
 
+class StoreError(ValueError):
+    """A results store that cannot be written now: it holds rows (and no ``--resume``), or
+    another sweep is writing it."""
+
+
 # ---------------------------------------------------------------------------------------------
 # Factors and settings
 # ---------------------------------------------------------------------------------------------
@@ -133,7 +138,7 @@ def _check_method(key: str, value: Any) -> str:
         try:
             CBFSpec.parse(cbf)
         except ValueError as exc:
-            raise SweepError(f"{key}: {value!r}: {exc}") from None
+            raise SweepError(f"{key}: {exc}") from None
     return value.strip()
 
 
@@ -186,7 +191,7 @@ class Settings:
     model: str | None = None
     """Trained PPO model for the ``ppo`` agents."""
     compile: bool = False
-    """Compile the solvers to C (``MPCConfig(compile=True)``)."""
+    """Compile the solvers to C (``MPCConfig(compile=True)``; else MPCConfig's default)."""
 
 
 def _check_settings(data: Mapping[str, Any], base: Path) -> Settings:
@@ -255,6 +260,7 @@ class Cell:
             else self.factors["period"],
             "omega": omega,
             **dataclasses.asdict(self.settings),
+            **solver_config(self.settings),
             "agent": agent,
             "cbf": cbf,
         }
@@ -449,9 +455,18 @@ def _make_cell(factors: dict[str, Any], settings: Settings) -> Cell:
         model=settings.model if agent.startswith("ppo") else None,
         compile=settings.compile,
     )
-    text = json.dumps(dataclasses.asdict(episode), sort_keys=True)
+    # the solver is part of what a cell is: a new default solver makes new cells
+    text = json.dumps([dataclasses.asdict(episode), solver_config(settings)], sort_keys=True)
     key = hashlib.sha256(text.encode()).hexdigest()[:16]
     return Cell(key, dict(factors), settings, episode)
+
+
+def solver_config(settings: Settings) -> dict[str, Any]:
+    """The safety layer's solver every cell of these settings runs (:class:`MPCConfig`)."""
+    from safety.mpc import MPCConfig
+
+    config = MPCConfig(compile=True) if settings.compile else MPCConfig()
+    return {"solver": config.solver, "compiled": bool(config.compile)}
 
 
 def load_spec(path: str | Path) -> dict[str, Any]:
@@ -519,12 +534,12 @@ class ResultStore:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(fd)
-            raise RuntimeError(f"another sweep is writing to {self.path}") from None
+            raise StoreError(f"another sweep is writing to {self.path}") from None
         rows, good = _read_rows(self.path)
         size = os.fstat(fd).st_size
         if size and not resume:
             os.close(fd)
-            raise FileExistsError(
+            raise StoreError(
                 f"{self.path} holds {len(rows)} finished cells: pass --resume to run the rest, "
                 "or choose another --out"
             )
