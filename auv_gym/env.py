@@ -246,11 +246,6 @@ class AUVObstacleEnv(gym.Env):
         self._reached = False
         self._last_p = (0.0, 0.0, 0.0, 0.0)
         self._renderer = None
-        self.episode_count = 0
-        self.last_measurement = np.zeros(4)
-        """The latest measurement y = eta (what a safety layer or planner may read)."""
-        self.last_tau: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
-        """The input tau applied in the latest step (N, N, N, N m)."""
         self._set_geometry(self.scenario)
         self.map_centers, self.map_radii = self._centers.copy(), self._radii.copy()
 
@@ -291,7 +286,6 @@ class AUVObstacleEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        self.episode_count += 1
         options = options or {}
         if "scenario" in options:
             self._scenario_spec = options["scenario"]
@@ -368,8 +362,6 @@ class AUVObstacleEnv(gym.Env):
         y = state[:4].copy()
         if self.measurement_noise > 0:
             y = y + self.np_random.normal(0.0, self.measurement_noise, size=4)
-        self.last_measurement = y
-        self.last_tau = tau
         return {
             "t": self._t,
             "state": state,
