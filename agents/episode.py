@@ -222,11 +222,8 @@ def make_agent(
     elif base == "ppo":
         if model is None:
             raise ValueError(f"agent {agent!r} needs a trained model: pass --model PATH")
-        from agents.train_ppo import GoToGoalResidual
-
         policy = cache.trained_policy(model)  # applies the saved observation normalisation
-        if policy.settings.residual:  # the action is a residual on the go-to-goal law
-            env = GoToGoalResidual(env, scale=policy.settings.residual_scale)
+        env = policy.wrap_env(env)  # its training's residual law and current observation
     else:
         policy = cache.mpc_policy(env, method, config)
     return env, policy

@@ -114,8 +114,11 @@ class TrainSettings:
     filter_speed_max: float | None = None
     """Body speed bound (m/s) the filter enforces; None: the planner's 0.2 m/s."""
     pretrain_timesteps: int = 0
-    """Env steps of training without the filter (collisions terminate) before the filtered
-    run, which goes on from that policy and its VecNormalize statistics."""
+    """Env steps of training without the filter before the filtered run, which goes on from
+    that policy and its VecNormalize statistics."""
+    pretrain_ignore_obstacles: bool = True
+    """In pre-training, obstacles neither end an episode nor cost reward (the filter takes
+    care of them later): the policy learns to reach B against the current."""
     normalize: bool | None = None
     """VecNormalize observations and rewards; None: ``normalize`` of the hyperparams file."""
     hyperparams: str = str(DEFAULT_HYPERPARAMS)
@@ -285,15 +288,25 @@ def make_env(
     ``use_filter`` overrides ``settings.use_filter`` (pre-training runs without it).
     """
     filtered = settings.use_filter if use_filter is None else use_filter
+    ghost_obstacles = (
+        not evaluation
+        and not filtered
+        and settings.use_filter
+        and settings.pretrain_timesteps > 0
+        and settings.pretrain_ignore_obstacles
+    )  # the pre-training phase of a filtered run
 
     def thunk() -> gym.Env:
         terminate = False if evaluation else settings.resolved_terminate_on_collision(filtered)
+        weights = dict(settings.reward_weights)
+        if ghost_obstacles:
+            terminate, weights["collision"] = False, 0.0
         kwargs: dict[str, Any] = dict(
             scenario=settings.scenario if scenario is None else scenario,
             disturbance=settings.disturbance,
             disturbance_scale=settings.disturbance_scale,
             terminate_on_collision=terminate,
-            reward_weights=RewardWeights(**settings.reward_weights),
+            reward_weights=RewardWeights(**weights),
         )
         if settings.filter_speed_max is not None:
             kwargs["bounds"] = InputBounds(speed_max=float(settings.filter_speed_max))

@@ -95,8 +95,8 @@ class CurrentObservation(gym.Wrapper):
         super().__init__(env)
         self._base = _auv(env)
         self._mhe_config = mhe_config
-        self._mhes: dict[int, Any] = {}
         self._mhe: Any = None
+        self._own = False
         box = env.observation_space
         if not (isinstance(box, spaces.Box) and len(box.shape) == 1):
             raise TypeError(f"CurrentObservation needs a flat Box observation, got {box!r}")
@@ -109,12 +109,11 @@ class CurrentObservation(gym.Wrapper):
     def _own_mhe(self) -> Any:
         from safety.mhe import MHE, MHEConfig
 
-        n = len(self._base.map_radii)
-        if n not in self._mhes:  # built lazily, in the process that steps the env
-            self._mhes[n] = MHE(
-                self._base.vehicle, self._base.dt, n, self._mhe_config or MHEConfig()
+        if self._mhe is None:  # built lazily, in the process that steps the env
+            self._mhe = MHE(
+                self._base.vehicle, self._base.dt, config=self._mhe_config or MHEConfig()
             )
-        return self._mhes[n]
+        return self._mhe
 
     def _extend(self, obs: np.ndarray, w_f: np.ndarray | None, psi: float) -> np.ndarray:
         extra = np.zeros(4)
@@ -127,10 +126,9 @@ class CurrentObservation(gym.Wrapper):
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
-        self._mhe = None
-        if "filter" not in info:
-            self._mhe = self._own_mhe()
-            self._mhe.reset(info["measurement"])
+        self._own = "filter" not in info
+        if self._own:
+            self._own_mhe().reset(info["measurement"])
         return self._extend(obs, None, float(info["measurement"][3])), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -139,7 +137,7 @@ class CurrentObservation(gym.Wrapper):
         if report is not None:
             w_f = report["w_f"]
         else:
-            if self._mhe is None:
+            if not self._own:
                 raise RuntimeError("CurrentObservation.step() called before reset()")
             centers, radii = self._base.safety_map()
             est = self._mhe.update(info["measurement"], info["tau"], centers, radii)

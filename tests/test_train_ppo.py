@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import re
 import types
@@ -98,7 +99,10 @@ def test_load_policy_names_a_missing_path(tmp_path):
 
 
 def test_training_with_the_filter_records_interventions(tmp_path):
-    path = train(_settings(tmp_path, use_filter=True))
+    # wide exploration (std e^1 of the normalised action) drives past the speed bound
+    settings = _settings(tmp_path, use_filter=True)
+    settings.hyperparam_overrides = {**TINY_PPO, "policy_kwargs": "dict(log_std_init=1.0)"}
+    path = train(settings)
     assert path.is_file() and path.parent.name == "ppo_rcbf-filter_tiny_s0_256"
     saved = json.loads((path.parent / "settings.json").read_text())
     assert saved["use_filter"] is True and saved["filter_method"] == "rcbf"
@@ -235,6 +239,7 @@ NON_DEFAULT = {
     "random_layout_fraction": ("0.5", 0.5),
     "filter_speed_max": ("0.4", 0.4),
     "pretrain_timesteps": ("100", 100),
+    "pretrain_ignore_obstacles": (None, False),
     "normalize": ("no", False),
     "hyperparams": ("h.yml", "h.yml"),
     "hyperparam_overrides": ("{n_steps: 64, gamma: 0.9}", {"n_steps": 64, "gamma": 0.9}),
@@ -356,3 +361,139 @@ def test_installed_console_script_trains_with_its_default_flags(tmp_path):
     assert saved["use_filter"] is True and saved["progress_bar"] is True
     assert saved["env_steps"] >= 128
     assert f"saved {model}" in done.stdout
+
+
+# ---------------------------------------------------------------------------------------------
+# wrappers of the recipe (agents/wrappers.py) and the policy side of a trained model
+# ---------------------------------------------------------------------------------------------
+def _tiny_env(**kwargs):
+    import gymnasium as gym
+
+    import auv_gym  # noqa: F401
+
+    return gym.make("AUVObstacle-v0", scenario=TINY, **kwargs)
+
+
+def test_action_repeat_holds_the_action_and_sums_the_rewards():
+    from agents.wrappers import ActionRepeat
+
+    action = np.array([0.5, -0.2, 0.1, 0.0], dtype=np.float32)
+    plain, held = _tiny_env(max_episode_steps=7), ActionRepeat(_tiny_env(max_episode_steps=7), 3)
+    plain.reset(seed=3)
+    held.reset(seed=3)
+    rewards = [plain.step(action)[1] for _ in range(3)]
+    obs, reward, terminated, truncated, info = held.step(action)
+    assert reward == pytest.approx(sum(rewards))
+    assert info["repeat"]["steps"] == 3 and held.unwrapped.step_count == 3
+    np.testing.assert_allclose(info["state"], plain.unwrapped.state)
+    held.step(action)
+    *_, truncated, info = held.step(action)  # the time limit ends it after one more step
+    assert truncated and info["repeat"]["steps"] == 1 and held.unwrapped.step_count == 7
+    with pytest.raises(ValueError, match="positive integer"):
+        ActionRepeat(_tiny_env(), 0)
+
+
+def test_current_observation_estimates_a_constant_current():
+    """Own MHE (no filter): the appended entries converge to M^-1 p in the body frame."""
+    from agents.wrappers import CurrentObservation
+
+    env = CurrentObservation(_tiny_env(disturbance="constant"))
+    assert env.observation_space.shape == (25,)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (25,) and np.all(obs[21:] == 0.0)
+    for _ in range(60):
+        obs, *_, info = env.step(np.zeros(4, dtype=np.float32))
+    base = env.unwrapped
+    psi = info["state"][3]
+    c, s = np.cos(psi), np.sin(psi)
+    p = np.array([5.0, 5.0, 0.0])  # ConstantCurrent's default force (N)
+    body = np.array([c * p[0] + s * p[1], -s * p[0] + c * p[1], p[2]])
+    want = body / base.vehicle.inertia_diag[:3]
+    np.testing.assert_allclose(obs[21:24], want, rtol=0.1, atol=0.01)
+    assert env.observation_space.contains(obs)
+
+
+def test_current_observation_reads_the_filter_estimate():
+    from agents.wrappers import CurrentObservation
+    from safety import SafetyFilter
+
+    env = CurrentObservation(SafetyFilter(_tiny_env(), method="rcbf"))
+    env.reset(seed=0)
+    for _ in range(3):
+        obs, *_, info = env.step(np.zeros(4, dtype=np.float32))
+    np.testing.assert_array_equal(info["current_estimate"], info["filter"]["w_f"][4:8])
+    psi = info["measurement"][3]
+    ax, ay = info["filter"]["w_f"][4:6]
+    assert obs[21] == pytest.approx(np.cos(psi) * ax + np.sin(psi) * ay, abs=1e-6)
+
+
+def test_curriculum_ramps_the_disturbance_and_mixes_layouts():
+    from agents.wrappers import Curriculum
+
+    env = Curriculum(_tiny_env(), scenario=TINY, ramp_steps=10, start_scale=0.0, seed=0)
+    _, info = env.reset(seed=0)
+    assert info["curriculum"]["disturbance_scale"] == 0.0
+    assert env.unwrapped.disturbance.force(20.0)[0] == 0.0
+    for _ in range(5):
+        env.step(np.zeros(4, dtype=np.float32))
+    _, info = env.reset()
+    assert info["curriculum"]["disturbance_scale"] == pytest.approx(0.5)
+    for _ in range(5):
+        env.step(np.zeros(4, dtype=np.float32))
+    _, info = env.reset()
+    assert info["curriculum"]["disturbance_scale"] == 1.0
+    assert env.unwrapped.disturbance.force(20.0)[0] == pytest.approx(20 * np.sin(0.08 * 20))
+    mixed = Curriculum(_tiny_env(), scenario=TINY, random_fraction=1.0, seed=0)
+    _, info = mixed.reset(seed=0)
+    assert info["curriculum"]["random_layout"] and info["scenario"].name == "random"
+    with pytest.raises(ValueError, match="random_fraction"):
+        Curriculum(_tiny_env(), random_fraction=1.5)
+
+
+def test_trained_policy_holds_its_decisions_for_the_action_repeat(tmp_path, monkeypatch):
+    settings = _settings(tmp_path, use_filter=False)
+    settings.action_repeat = 3
+    settings.observe_current = True
+    model = train(settings)
+    saved = json.loads((model.parent / "settings.json").read_text())
+    assert saved["env_steps"] >= 256 and saved["policy_decisions"] < saved["env_steps"] / 2
+    policy = TrainedPolicy(model)
+    env = policy.make_eval_env(TINY)
+    assert env.observation_space.shape == (25,)  # the current observation, as in training
+    calls = []
+    original = policy.model.predict
+    monkeypatch.setattr(
+        policy.model, "predict", lambda *a, **k: calls.append(1) or original(*a, **k)
+    )
+    obs, _ = env.reset(seed=0)
+    actions = [policy.predict(obs, episode_start=np.array([i == 0]))[0] for i in range(7)]
+    assert len(calls) == 3  # decisions at calls 0, 3 and 6
+    np.testing.assert_array_equal(actions[0], actions[2])
+    policy.reset()
+    policy.predict(obs)
+    assert len(calls) == 4
+
+
+def test_pretraining_without_the_filter_then_fine_tuning_with_it(tmp_path):
+    settings = _settings(tmp_path, use_filter=True)
+    settings.hyperparam_overrides = {**TINY_PPO, "policy_kwargs": "dict(log_std_init=1.0)"}
+    settings.pretrain_timesteps = 128
+    model = train(settings)
+    saved = json.loads((model.parent / "settings.json").read_text())
+    assert [p["use_filter"] for p in saved["phases"]] == [False, True]
+    assert [p["env_steps"] for p in saved["phases"]] == [128, 128]
+    assert (model.parent / "pretrain" / "progress.csv").is_file()
+    assert model.parent.name == "ppo_rcbf-filter_pre128_tiny_s0_256"
+    rows = _progress(model.parent)  # the fine-tuning phase's log, with the filter's counts
+    assert max(float(r["safety/intervention_rate"]) for r in rows) > 0.0
+    # pre-training envs: obstacles are ghosts (no termination, no collision cost)
+    from agents.train_ppo import make_env
+
+    pre = make_env(settings, use_filter=False)().unwrapped
+    assert not pre.terminate_on_collision and pre.reward_weights.collision == 0.0
+    strict = make_env(
+        dataclasses.replace(settings, pretrain_ignore_obstacles=False), use_filter=False
+    )
+    assert strict().unwrapped.terminate_on_collision
+    with pytest.raises(ValueError, match="pretrain_timesteps"):
+        train(dataclasses.replace(settings, pretrain_timesteps=256))
