@@ -15,7 +15,7 @@ from auv_gym.disturbances import (
 )
 from auv_gym.env import DT, AUVObstacleEnv, MapError, RewardWeights
 from auv_gym.params import BLUEROV2_HEAVY, NPS_AUV_RESCALED, InputBounds, VehicleParams
-from auv_gym.scenario import Scenario, Sphere, make_scenario, random_scenario
+from auv_gym.scenario import RandomLayout, Scenario, Sphere, make_scenario, random_scenario
 
 __version__ = "0.1.0"
 
@@ -35,6 +35,7 @@ __all__ = [
     "MapError",
     "NPS_AUV_RESCALED",
     "NoDisturbance",
+    "RandomLayout",
     "RewardWeights",
     "Scenario",
     "SinusoidalDisturbance",

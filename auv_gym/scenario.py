@@ -181,24 +181,46 @@ def _diagonal() -> Scenario:
 SCENARIOS = {"paper": _sandwich, "sandwich": _sandwich, "diagonal": _diagonal}
 
 
+@dataclass(frozen=True)
+class RandomLayout:
+    """How :func:`random_scenario` draws a layout (m, s)."""
+
+    extent: float = 8.0
+    """Distance from A to B."""
+    radius_range: tuple[float, float] = (0.4, 1.0)
+    """Smallest and largest sphere radius."""
+    min_clearance: float = 0.5
+    """Clearance of A and B from every sphere surface."""
+    duration: float = 120.0
+    """Length of a run."""
+
+    def __post_init__(self) -> None:
+        lo, hi = self.radius_range
+        if not (0 < lo <= hi):
+            raise ValueError(f"radius_range must satisfy 0 < low <= high, got {self.radius_range}")
+        if not (self.extent > 0 and self.min_clearance >= 0 and self.duration > 0):
+            raise ValueError(
+                "extent and duration must be positive and min_clearance non-negative, got "
+                f"{self.extent}, {self.duration}, {self.min_clearance}"
+            )
+
+
+_DEFAULT_LAYOUT = RandomLayout()
+
+
 def random_scenario(
     rng: np.random.Generator,
     n_obstacles: int = 4,
-    *,
-    extent: float = 8.0,
-    radius_range: tuple[float, float] = (0.4, 1.0),
-    min_clearance: float = 0.5,
-    duration: float = 120.0,
+    layout: RandomLayout = _DEFAULT_LAYOUT,
     max_tries: int = 1000,
 ) -> Scenario:
-    """A random layout: A at the origin, B at distance ``extent`` in a random direction
-    (|dz| <= extent / 4), obstacles near the segment AB, each at least ``min_clearance`` from
-    A and B. Draws only from ``rng``."""
+    """A random layout: A at the origin, B at distance ``layout.extent`` in a random
+    direction (|dz| <= extent / 4), ``n_obstacles`` spheres near the segment AB, each at
+    least ``layout.min_clearance`` from A and B. Draws only from ``rng``."""
     if n_obstacles < 0:
         raise ValueError(f"n_obstacles must be >= 0, got {n_obstacles}")
-    lo, hi = radius_range
-    if not (0 < lo <= hi):
-        raise ValueError(f"radius_range must satisfy 0 < low <= high, got {radius_range}")
+    extent, min_clearance = layout.extent, layout.min_clearance
+    lo, hi = layout.radius_range
     az = rng.uniform(-math.pi, math.pi)
     dz = rng.uniform(-0.25, 0.25) * extent
     horiz = math.sqrt(extent**2 - dz**2)
@@ -228,7 +250,7 @@ def random_scenario(
         goal=tuple(goal),
         goal_heading=heading,
         obstacles=tuple(obstacles),
-        duration=duration,
+        duration=layout.duration,
         min_clearance=min_clearance,
     )
 
@@ -257,6 +279,7 @@ def make_scenario(
 
 
 __all__: Sequence[str] = (
+    "RandomLayout",
     "Scenario",
     "Sphere",
     "SCENARIOS",

@@ -10,7 +10,14 @@ import pytest
 import yaml
 
 from auv_gym.env import AUVObstacleEnv
-from auv_gym.scenario import SCENARIOS, Scenario, Sphere, make_scenario, random_scenario
+from auv_gym.scenario import (
+    SCENARIOS,
+    RandomLayout,
+    Scenario,
+    Sphere,
+    make_scenario,
+    random_scenario,
+)
 
 BASE = {
     "name": "t",
@@ -153,7 +160,12 @@ def test_random_scenario_arguments() -> None:
     with pytest.raises(ValueError, match="n_obstacles"):
         random_scenario(np.random.default_rng(0), n_obstacles=-1)
     with pytest.raises(ValueError, match="radius_range"):
-        random_scenario(np.random.default_rng(0), radius_range=(1.0, 0.5))
+        RandomLayout(radius_range=(1.0, 0.5))
+    with pytest.raises(ValueError, match="extent"):
+        RandomLayout(extent=-1.0)
+    wide = random_scenario(np.random.default_rng(0), 3, RandomLayout(extent=12.0, duration=60.0))
+    assert math.dist(wide.start[:3], wide.goal) == pytest.approx(12.0)
+    assert wide.duration == 60.0 and len(wide.obstacles) == 3
     with pytest.raises(ValueError, match="needs an rng"):
         make_scenario("random")
     assert len(random_scenario(np.random.default_rng(0), n_obstacles=0).obstacles) == 0
