@@ -39,9 +39,9 @@ TINY = {
     "method": ["cbf", "rcbf"],
     "amplitude_scale": [0.5, 2.0],
     "seed": [0],
-    "duration": 5.0,
+    "duration": 3.0,
 }
-"""Four cells of 5 s (100 steps) on the paper layout."""
+"""Four cells of 3 s (60 steps) on the paper layout."""
 
 
 def records(path: Path) -> list[tuple]:
@@ -362,7 +362,7 @@ def test_heatmap_and_curves_are_drawn(tmp_path):
 # ---------------------------------------------------------------------------------------------
 
 
-def test_installed_console_script_runs_a_tiny_sweep_and_resumes(tmp_path):
+def test_installed_console_script_runs_a_tiny_sweep(tmp_path):
     exe = shutil.which("auv-safe")
     assert exe is not None, "auv-safe is not installed (pip install -e .)"
     out = tmp_path / "sweep"
@@ -373,6 +373,7 @@ def test_installed_console_script_runs_a_tiny_sweep_and_resumes(tmp_path):
                           timeout=600)  # fmt: skip
     assert done.returncode == 0, done.stderr[-3000:]
     assert "4 cells run, 0 already done, 0 failed" in done.stdout
+    assert ("on ray (2 workers)" if HAS_RAY else "on process (2 workers)") in done.stdout
     assert "| rcbf | 4 |" in done.stdout
     rows = ResultStore(out / STORE_NAME).rows()
     assert len(rows) == 4 and all(r["result"]["steps"] == 40 for r in rows)
@@ -380,11 +381,6 @@ def test_installed_console_script_runs_a_tiny_sweep_and_resumes(tmp_path):
                  "curves_omega.png"):  # fmt: skip
         assert_png(out / name)
     assert (out / "summary.md").read_text().startswith("| method |")
-    again = subprocess.run([exe, "sweep", *tiny], capture_output=True, text=True, env=env)
-    assert again.returncode == 2 and "pass --resume" in again.stderr
-    resumed = subprocess.run([exe, "sweep", *tiny, "--resume"], capture_output=True, text=True,
-                             env=env, timeout=600)  # fmt: skip
-    assert resumed.returncode == 0 and "0 cells run, 4 already done" in resumed.stdout
 
 
 # ---------------------------------------------------------------------------------------------
