@@ -1,37 +1,36 @@
-"""Per-step cost of the safety layer (MHE, eq. 29 + RCBF-MPC, eq. 30) against CasADi Opti.
+"""Per-step cost of the safety filter (MHE, eq. 29 + the safe MPC, eq. 30) for every solver.
 
-One closed-loop rollout of the default scenario (``AUVObstacle-v0``, ``terminate_on_goal=
-False``, seed 0) per configuration, driven by :class:`agents.MPCPolicy` (cost ``"track"``)
-or a :class:`safety.controller.SafetyController` (cost ``"filter"``, proposal from a
-go-to-goal P controller). Printed per control step, median and p95 in ms:
+One closed loop of the default scenario (``AUVObstacle-v0``, seed 0, the paper's current),
+the rcbf filter with the default configuration (RTI, compiled) projecting the proposals of
+the scripted go-to-goal controller. Every step's MPC problem is recorded; afterwards each
+other solver is run on the same problems, in order, warm-starting from its own previous
+solution, so all rows see identical closed-loop states:
 
-* ``MHE``: the moving horizon estimator's update;
-* ``MPC``: the safe MPC's solve (parameters set, warm start, solve, read back);
-* ``MHE+MPC``: the controller's whole step (``SafetyController.step`` wall time).
+* ``rti``: the default (:mod:`safety.rti`): one Gauss-Newton step on the condensed QP, DAQP;
+* ``rti uncompiled``: the same in CasADi's virtual machine (``MPCConfig(compile=False)``);
+* ``ipopt``: the exact reference, ``MPCConfig(solver="ipopt")``, compiled;
+* ``Opti+ipopt``: the same problem written plainly with ``casadi.Opti`` (MX, default ipopt
+  options but printing, primal warm start with ``set_initial``), the map's 4 obstacles;
+* ``do-mpc``: written as a do-mpc user would (``benchmarks/dompc_filter.py``), when do-mpc
+  is installed (``pip install -e ".[bench]"``).
 
-Rows:
+Printed per row, in ms: the solve (median, p99) and ``MHE+MPC``, the whole filter step (for
+``rti`` its measured ``SafetyController.step``; for a replayed row the recorded MHE and slot
+time plus its own solve). Agreement: the first input against ipopt's converged one, max-norm
+relative to tau_max (median, p95, worst). Targets (issue 7): rti MHE+MPC median <= 1 ms,
+p99 <= 3 ms, >= 15x faster than Opti+ipopt, agreement median <= 1%.
 
-* ``rcbf compiled``: the chosen configuration, ``MPCConfig(compile=True)`` (ipopt, exact
-  Hessian, functions compiled to C by :mod:`safety.codegen`, loaded from the cache);
-* ``rcbf uncompiled``: ``MPCConfig()``, the same solver in CasADi's SX virtual machine;
-* ``rcbf Opti+ipopt``: a straightforward ``casadi.Opti`` formulation of the same problem
-  (below, written plainly: MX, default ipopt options except printing, primal warm start with
-  ``set_initial`` from the previous solution). After the compiled rollout it is solved on
-  that rollout's MHE estimates, step by step in order, so both see identical parameters; its
-  ``MHE+MPC`` is the same MHE time plus its own solve. ``|du0|`` is the largest difference of
-  its first input from the compiled solver's, relative to tau_max: the two are one problem.
-* ``filter``: the safety-filter cost, compiled and uncompiled.
+``--qp`` adds the QP solvers that were candidates for the RTI step, on the QPs of the same
+loop: DAQP cold and warm-started (chosen), proxsuite (dense), and CasADi's ``conic``
+plugins qrqp, osqp and hpipm (dense); time per QP and the largest difference from DAQP's
+solution.
 
-Build times (including any compilation; a second run loads the cached library) are
-printed too.
-
-    python benchmarks/bench_safety.py [--steps 400] [--no-opti] [--no-filter]
+    python benchmarks/bench_safety.py [--steps 1500] [--no-opti] [--qp]
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 import casadi as ca
@@ -39,25 +38,20 @@ import gymnasium as gym
 import numpy as np
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
-from agents.mpc_policy import MPCPolicy
-from auv_gym.dynamics import body_velocity, casadi_discrete_model, casadi_dynamics, ssa
+from agents.scripted import GoToGoalPolicy
+from auv_gym.dynamics import casadi_discrete_model, casadi_dynamics
 from safety.cbf import CBFSpec, rcbf_row
 from safety.controller import SafetyController
-from safety.mpc import MPCConfig
-
-CHOSEN = MPCConfig(compile=True)
-"""The configuration the benchmark reports as chosen (see safety/mpc.py's docstring)."""
+from safety.mpc import MPCConfig, MPCProblem, SafeMPC
+from safety.ocp import body_speed
 
 
-class OptiRCBF:
-    """The RCBF-MPC of eq. (30), written plainly with ``casadi.Opti``."""
+class OptiFilter:
+    """The rcbf safety filter of eq. (30), written plainly with ``casadi.Opti``."""
 
-    def __init__(
-        self, env, n_obs: int, cfg: MPCConfig | None = None, spec: CBFSpec | None = None
-    ) -> None:
+    def __init__(self, env, n_obs: int, cfg: MPCConfig = MPCConfig()) -> None:
         t0 = time.perf_counter()
-        cfg = MPCConfig() if cfg is None else cfg
-        spec = CBFSpec("rcbf") if spec is None else spec
+        spec = CBFSpec("rcbf")
         N, veh, b = cfg.horizon, env.vehicle, env.bounds
         tau_max = b.tau_max_array
         F_d = casadi_discrete_model(veh, env.dt)
@@ -65,30 +59,16 @@ class OptiRCBF:
         opti = ca.Opti()
         X, U = opti.variable(8, N + 1), opti.variable(4, N)
         Sc, Sv = opti.variable(n_obs, N), opti.variable(3, N)
-        x0, goal = opti.parameter(8), opti.parameter(4)
+        x0, u_prop = opti.parameter(8), opti.parameter(4)
         C, R = opti.parameter(3, n_obs), opti.parameter(n_obs)
         w_f, e_h, e_g = opti.parameter(8), opti.parameter(n_obs), opti.parameter(n_obs)
-        hw = env.scenario.heading_weight
-
-        def l_x(x):
-            return (
-                cfg.position_weight * ca.sumsqr(x[0:3] - goal[0:3])
-                + hw * (x[3] - goal[3]) ** 2
-                + cfg.velocity_weight * ca.sumsqr(x[4:8])
-            )
-
-        J = cfg.terminal_scale * l_x(X[:, N])
+        J = 0
         opti.subject_to(X[:, 0] == x0)
         for k in range(N):
             x1 = X[:, k + 1]
             opti.subject_to(x1 == F_d(X[:, k], U[:, k], w_f)[0])
             opti.subject_to(opti.bounded(-tau_max, U[:, k], tau_max))
-            psi = x1[3]
-            nu = ca.vertcat(
-                ca.cos(psi) * x1[4] + ca.sin(psi) * x1[5],
-                -ca.sin(psi) * x1[4] + ca.cos(psi) * x1[5],
-                x1[6],
-            )
+            nu = body_speed(x1)
             opti.subject_to(nu <= b.speed_max + Sv[:, k])
             opti.subject_to(-nu <= b.speed_max + Sv[:, k])
             opti.subject_to(Sv[:, k] >= 0)
@@ -98,217 +78,295 @@ class OptiRCBF:
                 opti.subject_to(
                     rcbf_row(x1, xi, C[:, n], R[n], e_h[n], e_g[n], spec.alpha) + Sc[n, k] >= 0
                 )
-            J += (
-                l_x(X[:, k])
-                + ca.sum1(ca.DM(cfg.input_weights) * U[:, k] ** 2)
-                + cfg.cbf_slack_weight * ca.sum1(Sc[:, k])
-                + cfg.speed_slack_weight * ca.sum1(Sv[:, k])
+            du = (U[:, k] - u_prop) / tau_max if k == 0 else U[:, k] / tau_max
+            J += (1.0 if k == 0 else cfg.filter_regularisation) * ca.sumsqr(du)
+            J += cfg.cbf_slack_weight * ca.sum1(Sc[:, k]) + cfg.speed_slack_weight * ca.sum1(
+                Sv[:, k]
             )
         opti.minimize(J)
         opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes"})
-        self.opti, self.X, self.U, self.Sc, self.Sv = opti, X, U, Sc, Sv
-        self.par = (x0, goal, C, R, w_f, e_h, e_g)
+        self.opti, self.vars = opti, (X, U, Sc, Sv)
+        self.par = (x0, u_prop, C, R, w_f, e_h, e_g)
         self.prev = None
         self.build_time = time.perf_counter() - t0
 
-    def solve(self, x_hat, goal, goal_heading, centers, radii, w_f, e_h, e_g):
-        """Returns (u0, seconds, success, iterations)."""
-        t0 = time.perf_counter()
+    def solve(self, problem: MPCProblem) -> tuple[np.ndarray, bool, int]:
+        on = problem.active > 0
+        values = (
+            problem.x0,
+            problem.u_prop,
+            problem.centers[on].T,
+            problem.radii[on],
+            problem.w_f,
+            problem.e_h[on],
+            problem.e_grad[on],
+        )
         opti = self.opti
-        psi_goal = x_hat[3] + math.remainder(goal_heading - x_hat[3], 2 * math.pi)
-        values = (x_hat, np.r_[goal, psi_goal], np.asarray(centers).T, radii, w_f, e_h, e_g)
         for p, v in zip(self.par, values, strict=True):
             opti.set_value(p, v)
         if self.prev is None:
-            opti.set_initial(self.X, np.tile(np.asarray(x_hat)[:, None], self.X.shape[1]))
+            opti.set_initial(self.vars[0], np.tile(problem.x0[:, None], self.vars[0].shape[1]))
         else:
-            for var, val in zip((self.X, self.U, self.Sc, self.Sv), self.prev, strict=True):
+            for var, val in zip(self.vars, self.prev, strict=True):
                 opti.set_initial(var, val)
         try:
             sol = opti.solve()
-            success, val = True, sol.value
+            success, value = True, sol.value
         except RuntimeError:
-            success, val = False, opti.debug.value
-        vals = [np.asarray(val(v)).reshape(v.shape) for v in (self.X, self.U, self.Sc, self.Sv)]
+            success, value = False, opti.debug.value
+        vals = [np.asarray(value(v)).reshape(v.shape) for v in self.vars]
         if success:
             self.prev = vals
-        it = int(opti.stats().get("iter_count", -1))
-        return vals[1][:, 0], time.perf_counter() - t0, success, it
+        return vals[1][:, 0], success, int(opti.stats().get("iter_count", -1))
 
 
-def go_to_goal(x_hat, goal, goal_heading, tau_max):
-    """A P(D) controller towards the goal, in the body frame (the filter's proposal)."""
-    psi = x_hat[3]
-    e = np.asarray(goal) - x_hat[0:3]
-    c, s = math.cos(psi), math.sin(psi)
-    e_b = np.array([c * e[0] + s * e[1], -s * e[0] + c * e[1], e[2]])
-    nu = body_velocity(x_hat)
-    lin = np.clip(0.6 * e_b - 2.0 * nu[:3], -1, 1)
-    yaw = np.clip(1.0 * ssa(goal_heading - psi) - 0.5 * nu[3], -1, 1)
-    return tau_max * np.r_[lin, yaw]
-
-
-class Rec:
+class Row:
     def __init__(self, name: str, build: float) -> None:
         self.name, self.build = name, build
-        self.mhe, self.mpc, self.step, self.its = [], [], [], []
+        self.solve, self.step, self.du = [], [], []
         self.fails = 0
-        self.statuses: dict[str, int] = {}
-        self.du = 0.0
 
-    def add(self, mhe, mpc, step, it, success, status="") -> None:
-        self.mhe.append(mhe)
-        self.mpc.append(mpc)
-        self.step.append(step)
-        self.its.append(it)
-        if not success:
-            self.fails += 1
-            self.statuses[status] = self.statuses.get(status, 0) + 1
-
-
-def _env():
-    return gym.make("AUVObstacle-v0", terminate_on_goal=False)
+    def report(self) -> str:
+        ms = 1e3 * np.asarray(self.solve)
+        st = 1e3 * np.asarray(self.step)
+        du = np.asarray(self.du) if self.du else np.array([np.nan])
+        return (
+            f"{self.name:16s} {self.build:7.2f} | {np.median(ms):7.3f} {np.percentile(ms, 99):7.3f}"
+            f" | {np.median(st):7.3f} {np.percentile(st, 99):7.3f} | {self.fails:5d} | "
+            f"{100 * np.median(du):6.3f} {100 * np.percentile(du, 95):6.3f} {100 * du.max():6.2f}"
+        )
 
 
-def run_track(cfg: MPCConfig, steps: int, name: str, opti: bool = False) -> list[Rec]:
-    env = _env()
+def closed_loop(steps: int) -> tuple[object, list, Row]:
+    """The rcbf filter (defaults) on the default scenario; returns the env, steps, RTI row."""
+    env = gym.make("AUVObstacle-v0")
     base = env.unwrapped
     obs, info = env.reset(seed=0)
     t0 = time.perf_counter()
-    policy = MPCPolicy(env, "rcbf", mpc_config=cfg)
-    policy._sync_episode()  # builds the controller (MHE + MPC) now, outside the loop
-    rec = Rec(name, time.perf_counter() - t0)
-    recs = [rec]
-    if opti:
-        centers, radii = base.safety_map()
-        o = OptiRCBF(base, len(radii), cfg)
-        ro = Rec("rcbf Opti+ipopt", o.build_time)
-        recs.append(ro)
+    ctrl = SafetyController.for_env(base, "rcbf", "filter")
+    row = Row("rti", time.perf_counter() - t0)
+    ctrl.reset(info["measurement"], **SafetyController.reset_arguments(info))
+    proposer = GoToGoalPolicy(env)
     tau_max = base.bounds.tau_max_array
-    replay = []  # (estimate, first input, success) of every step, for the Opti replay
-    for k in range(steps):
-        action, _ = policy.predict(obs)
-        st = policy.last_step
-        est = st.estimate
-        rec.add(
-            est.solve_time,
-            st.solution.solve_time,
-            st.solve_time,
-            st.solution.iterations,
-            st.success,
-            st.status,
-        )
-        replay.append((est, st.solution.u0.copy(), st.success))
-        obs, _, term, trunc, info = env.step(action)
-        if term or trunc:
-            obs, info = env.reset(seed=k + 1)
-    if opti:
-        # Solved after the rollout, on the same estimates in the same order (warm-started
-        # from its own previous solution), so the two solvers do not share the caches.
-        sc = base.scenario
-        centers, radii = base.safety_map()
-        for est, u_ref, ok_ref in replay:
-            u0, t, ok, it = o.solve(
-                est.x_hat, sc.goal, sc.goal_heading, centers, radii, est.w_f, est.e_h, est.e_grad
-            )
-            ro.add(est.solve_time, t, est.solve_time + t, it, ok, "opti failed")
-            if ok and ok_ref:
-                ro.du = max(ro.du, float(np.max(np.abs(u0 - u_ref) / tau_max)))
-    return recs
-
-
-def run_filter(cfg: MPCConfig, steps: int, name: str) -> Rec:
-    env = _env()
-    base = env.unwrapped
-    obs, info = env.reset(seed=0)
-    sc = base.scenario
-    centers, radii = base.safety_map()
-    t0 = time.perf_counter()
-    ctrl = SafetyController(
-        base.vehicle,
-        base.dt,
-        len(radii),
-        "rcbf",
-        "filter",
-        base.bounds,
-        cfg,
-        heading_weight=sc.heading_weight,
-    )
-    rec = Rec(name, time.perf_counter() - t0)
-    tau_max = base.bounds.tau_max_array
-    ctrl.reset(info["measurement"], sc.goal, sc.goal_heading, centers, radii)
-    u_applied = np.zeros(4)
-    x_hat = None
-    for k in range(steps):
-        # the proposal is computed from the last estimate (the filter sees no true state)
-        prop = (
-            np.zeros(4) if x_hat is None else go_to_goal(x_hat, sc.goal, sc.goal_heading, tau_max)
-        )
-        st = ctrl.step(info["measurement"], u_prop=prop, u_applied=u_applied)
-        x_hat = st.estimate.x_hat
-        rec.add(
-            st.estimate.solve_time,
-            st.solution.solve_time,
-            st.solve_time,
-            st.solution.iterations,
-            st.success,
-            st.status,
-        )
+    record = []
+    for _ in range(steps):
+        action, _ = proposer.predict(obs)
+        st = ctrl.step(info["measurement"], u_prop=action * tau_max, u_applied=info["tau"])
+        row.solve.append(st.solution.solve_time)
+        row.step.append(st.solve_time)
+        row.fails += not st.success
+        record.append(st)
         obs, _, term, trunc, info = env.step(st.tau / tau_max)
-        u_applied = info["tau"]
         if term or trunc:
-            obs, info = env.reset(seed=k + 1)
-            centers, radii = base.safety_map()
-            ctrl.reset(info["measurement"], sc.goal, sc.goal_heading, centers, radii)
-            u_applied, x_hat = np.zeros(4), None
-    return rec
+            break
+    return base, record, row
 
 
-def _ms(a) -> str:
-    a = 1e3 * np.asarray(a)
-    return f"{np.median(a):6.2f} {np.percentile(a, 95):6.2f}"
+def replay(name: str, solve, build: float, record: list, ref: list | None, tau_max) -> Row:
+    row = Row(name, build)
+    for k, st in enumerate(record):
+        t0 = time.perf_counter()
+        u0, ok = solve(st.problem)
+        dt = time.perf_counter() - t0
+        row.solve.append(dt)
+        row.step.append(st.solve_time - st.solution.solve_time + dt)  # recorded MHE + slots
+        row.fails += not ok
+        if ref is not None and ok:
+            row.du.append(float(np.max(np.abs(u0 - ref[k]) / tau_max)))
+    return row
 
 
-def report(recs: list[Rec]) -> None:
-    print(
-        f"{'configuration':22s} {'build s':>8s} | {'MHE med':>7s} {'p95':>6s} | "
-        f"{'MPC med':>7s} {'p95':>6s} | {'MHE+MPC':>7s} {'p95':>6s} | iters med/max | fails"
-    )
-    for r in recs:
-        extra = f"  |du0|/tau_max {r.du:.1e}" if r.name.endswith("Opti+ipopt") else ""
+def _mpc_solver(base, config: MPCConfig):
+    t0 = time.perf_counter()
+    mpc = SafeMPC(base.vehicle, base.dt, "rcbf", "filter", base.bounds, config)
+    build = time.perf_counter() - t0
+
+    def solve(problem):
+        sol = mpc.solve(problem)
+        return sol.u0, sol.success
+
+    return solve, build
+
+
+def qp_candidates(base, record: list) -> None:
+    """The RTI step's QPs, solved by each candidate QP solver."""
+    import daqp
+
+    from safety.rti import INF, RTISolver
+
+    cfg = MPCConfig()
+    rti = SafeMPC(base.vehicle, base.dt, "rcbf", "filter", base.bounds, cfg)
+    solver: RTISolver = rti._solver.rti  # the benchmark looks inside on purpose
+    qps = []
+    prev_U = None
+    for st in record[:400]:
+        U = st.solution.U if prev_U is None else np.column_stack([prev_U[:, 1:], prev_U[:, -1]])
+        p = solver.par.pack(
+            x0=st.problem.x0,
+            goal=st.problem.goal,
+            goal_heading=st.problem.goal_heading,
+            centers=st.problem.centers,
+            radii=st.problem.radii,
+            active=st.problem.active,
+            w_f=st.problem.w_f,
+            e_h=st.problem.e_h,
+            e_grad=st.problem.e_grad,
+            u_prop=st.problem.u_prop,
+            heading_weight=st.problem.heading_weight,
+        )
+        H, f, g, J_g = (np.array(a) for a in solver._qp(np.asfortranarray(U), p))
+        u = U.ravel(order="F")
+        qps.append((H, f.ravel(), J_g, -g.ravel(), np.r_[solver._lb_u - u], solver._ub_u - u))
+        prev_U = st.solution.U
+    n, m = qps[0][0].shape[0], qps[0][2].shape[0]
+    print(f"\nQP candidates on {len(qps)} RTI QPs ({n} variables, {m} rows + bounds), ms per QP")
+
+    def run_daqp(warm: bool):
+        out, times, lam = [], [], None
+        for H, f, A, lo, lb, ub in qps:
+            lower, upper = np.r_[lb, lo], np.r_[ub, np.full(m, INF)]
+            t0 = time.perf_counter()
+            x, _, flag, info = daqp.solve(
+                H, f, A, upper, lower, np.zeros(n + m, np.int32), dual_start=lam if warm else None
+            )
+            times.append(time.perf_counter() - t0)
+            lam = info["lam"] if flag == 1 else None
+            out.append(x if flag == 1 else None)
+        return out, times
+
+    ref, t_ref = run_daqp(False)
+    rows = [("daqp", ref, t_ref), ("daqp warm", *run_daqp(True))]
+    try:
+        import proxsuite
+
+        out, times = [], []
+        for H, f, A, lo, lb, ub in qps:
+            t0 = time.perf_counter()
+            qp = proxsuite.proxqp.dense.QP(n, 0, m, True)
+            qp.settings.eps_abs = 1e-9
+            qp.init(H, f, None, None, A, lo, np.full(m, 1e20), lb, ub)
+            qp.solve()
+            times.append(time.perf_counter() - t0)
+            ok = qp.results.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+            out.append(qp.results.x.copy() if ok else None)
+        rows.append(("proxsuite dense", out, times))
+    except ImportError:
+        print("  proxsuite not installed: skipped")
+    H0, _, A0, *_ = qps[0]
+    for plugin, opts in (
+        ("qrqp", {"print_iter": False, "print_header": False, "error_on_fail": False}),
+        (
+            "osqp",
+            {
+                "osqp.verbose": False,
+                "osqp.eps_abs": 1e-9,
+                "osqp.eps_rel": 1e-9,
+                "error_on_fail": False,
+            },
+        ),
+        ("hpipm", {"error_on_fail": False, "hpipm.iter_max": 100}),
+    ):
+        try:
+            S = ca.conic(
+                "q", plugin, {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(m, n)}, opts
+            )
+        except RuntimeError as exc:
+            print(f"  {plugin}: {exc}")
+            continue
+        out, times = [], []
+        for H, f, A, lo, lb, ub in qps:
+            t0 = time.perf_counter()
+            r = S(h=H, g=f, a=A, lba=lo, uba=np.inf, lbx=lb, ubx=ub)
+            times.append(time.perf_counter() - t0)
+            out.append(np.asarray(r["x"]).ravel() if S.stats()["success"] else None)
+        rows.append((f"casadi {plugin}", out, times))
+    print(f"{'solver':16s} {'median':>7s} {'p99':>7s} | fails | max |x - x_daqp|")
+    for name, out, times in rows:
+        fails = sum(x is None for x in out)
+        diffs = [
+            np.max(np.abs(x - r))
+            for x, r in zip(out, ref, strict=True)
+            if x is not None and r is not None
+        ]
+        t = 1e3 * np.asarray(times)
         print(
-            f"{r.name:22s} {r.build:8.2f} | {_ms(r.mhe):>14s} | {_ms(r.mpc):>14s} | "
-            f"{_ms(r.step):>14s} | {np.median(r.its):5.0f}/{np.max(r.its):<5.0f} | "
-            f"{r.fails} {r.statuses if r.fails else ''}{extra}"
+            f"{name:16s} {np.median(t):7.3f} {np.percentile(t, 99):7.3f} | {fails:5d} | "
+            f"{max(diffs) if diffs else float('nan'):.1e}"
         )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=400)
-    ap.add_argument("--no-opti", action="store_true", help="skip the Opti + ipopt baseline")
-    ap.add_argument("--no-filter", action="store_true", help="skip the filter-cost rows")
+    ap.add_argument("--steps", type=int, default=1500)
+    ap.add_argument("--no-opti", action="store_true", help="skip Opti+ipopt and do-mpc")
+    ap.add_argument("--qp", action="store_true", help="add the QP solver candidates")
     args = ap.parse_args()
     print(
-        f"default scenario, rcbf, {args.steps} closed-loop steps per row; casadi "
-        f"{ca.__version__}; times in ms (median, p95)"
+        f"default scenario, rcbf filter projecting the go-to-goal controller, casadi "
+        f"{ca.__version__}; times in ms"
     )
-    recs = run_track(CHOSEN, args.steps, "rcbf compiled", opti=not args.no_opti)
-    recs += run_track(MPCConfig(), args.steps, "rcbf uncompiled")
-    if not args.no_filter:
-        recs.append(run_filter(CHOSEN, args.steps, "filter compiled"))
-        recs.append(run_filter(MPCConfig(), args.steps, "filter uncompiled"))
-    report(recs)
-    by = {r.name: r for r in recs}
-    a = by["rcbf compiled"]
-    for other in ("rcbf uncompiled", "rcbf Opti+ipopt"):
+    base, record, rti = closed_loop(args.steps)
+    tau_max = base.bounds.tau_max_array
+    print(f"{len(record)} closed-loop steps (RTI drives; the other rows replay its problems)")
+    ipopt_solve, build = _mpc_solver(base, MPCConfig(solver="ipopt"))
+    ref_u, ipopt_row = [], Row("ipopt", build)
+    for st in record:
+        t0 = time.perf_counter()
+        u0, ok = ipopt_solve(st.problem)
+        dt = time.perf_counter() - t0
+        ipopt_row.solve.append(dt)
+        ipopt_row.step.append(st.solve_time - st.solution.solve_time + dt)
+        ipopt_row.fails += not ok
+        ref_u.append(u0)
+    rti.du = [
+        float(np.max(np.abs(st.solution.u0 - u) / tau_max))
+        for st, u in zip(record, ref_u, strict=True)
+    ]
+    rows = [rti]
+    solve, build = _mpc_solver(base, MPCConfig(compile=False))
+    rows.append(replay("rti uncompiled", solve, build, record, ref_u, tau_max))
+    rows.append(ipopt_row)
+    if not args.no_opti:
+        opti = OptiFilter(base, len(base.map_radii))
+
+        def opti_solve(problem):
+            u0, ok, _ = opti.solve(problem)
+            return u0, ok
+
+        rows.append(replay("Opti+ipopt", opti_solve, opti.build_time, record, ref_u, tau_max))
+        try:
+            from dompc_filter import DoMPCFilter
+        except ImportError as exc:
+            print(f"do-mpc row skipped ({exc})")
+        else:
+            t0 = time.perf_counter()
+            dm = DoMPCFilter(base.vehicle, base.dt, base.bounds, len(base.map_radii), "rcbf")
+            build = time.perf_counter() - t0
+
+            def dompc_solve(problem):
+                u0, _, ok, _ = dm.solve(problem)
+                return u0, ok
+
+            rows.append(replay("do-mpc", dompc_solve, build, record, ref_u, tau_max))
+    print(
+        f"\n{'solver':16s} {'build s':>7s} | {'solve':>7s} {'p99':>7s} | {'MHE+MPC':>7s} "
+        f"{'p99':>7s} | fails | |du0|/tau_max vs ipopt, %: median p95 worst"
+    )
+    for row in rows:
+        print(row.report())
+    mhe = 1e3 * np.asarray([st.estimate.solve_time for st in record])
+    print(f"\nMHE update: median {np.median(mhe):.3f} ms, p99 {np.percentile(mhe, 99):.3f} ms")
+    soft = sum(st.solution.soft for st in record)
+    print(f"RTI steps that needed the slack form: {soft}/{len(record)}")
+    by = {r.name: r for r in rows}
+    for other in ("rti uncompiled", "ipopt", "Opti+ipopt", "do-mpc"):
         if other in by:
-            b = by[other]
             print(
-                f"ratio of medians {other} / rcbf compiled: MPC "
-                f"{np.median(b.mpc) / np.median(a.mpc):.2f}x, MHE+MPC "
-                f"{np.median(b.step) / np.median(a.step):.2f}x"
+                f"ratio of MHE+MPC medians, {other} / rti: "
+                f"{np.median(by[other].step) / np.median(rti.step):.1f}x"
             )
+    if args.qp:
+        qp_candidates(base, record)
 
 
 if __name__ == "__main__":

@@ -47,6 +47,8 @@ class ControlStep:
     solution: MPCSolution
     slots: SlotSelection
     """The obstacles the MPC held this step, and the reach bound."""
+    problem: MPCProblem
+    """What the MPC was given (to replay a step with another solver)."""
     solve_time: float
     """MHE + MPC seconds."""
     cbf_slack: float
@@ -208,21 +210,20 @@ class SafetyController:
             self.reach(est.x_hat, est.w_f),
         )
         self.slot_overflows += slots.overflow
-        sol = self.mpc.solve(
-            MPCProblem(
-                x0=est.x_hat,
-                goal=self._goal,
-                goal_heading=self._goal_heading,
-                centers=slots.centers,
-                radii=slots.radii,
-                active=slots.active,
-                w_f=est.w_f,
-                e_h=slots.e_h,
-                e_grad=slots.e_grad,
-                u_prop=np.zeros(4) if u_prop is None else np.asarray(u_prop, float),
-                heading_weight=self._heading_weight,
-            )
+        problem = MPCProblem(
+            x0=est.x_hat,
+            goal=self._goal,
+            goal_heading=self._goal_heading,
+            centers=slots.centers,
+            radii=slots.radii,
+            active=slots.active,
+            w_f=est.w_f,
+            e_h=slots.e_h,
+            e_grad=slots.e_grad,
+            u_prop=np.zeros(4) if u_prop is None else np.asarray(u_prop, float),
+            heading_weight=self._heading_weight,
         )
+        sol = self.mpc.solve(problem)
         fallback = None
         if sol.success:
             tau = sol.u0
@@ -249,6 +250,7 @@ class SafetyController:
             estimate=est,
             solution=sol,
             slots=slots,
+            problem=problem,
             solve_time=time.perf_counter() - t0,
             cbf_slack=slack,
         )

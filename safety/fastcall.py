@@ -1,4 +1,5 @@
-"""Call a CasADi Function from NumPy without the per-call conversion cost.
+"""Call CasADi Functions from NumPy without the per-call conversion cost, and pickle the
+objects that hold them.
 
 ``Function.__call__`` converts every argument to a ``DM`` and every result back, which costs
 about 60 us per call here: more than a compiled MHE residual takes to evaluate. A
@@ -44,3 +45,28 @@ class BufferedFunction:
             np.copyto(dst, np.reshape(src, dst.shape, order="F"))
         self._trigger()
         return tuple(self._out)
+
+
+class RebuildsFunctions:
+    """Pickling (and ``copy.deepcopy``) for an object that holds CasADi functions.
+
+    Built solvers cannot be pickled (a compiled library, a SWIG handle). A subclass names
+    the attributes that hold them in ``_functions`` and creates them in ``_build()``; the
+    pickled state is everything else (warm starts, windows, counters), and unpickling
+    rebuilds the functions (from the compile cache where there is one).
+    """
+
+    _functions: tuple[str, ...] = ()
+
+    def _build(self) -> None:
+        raise NotImplementedError
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        for name in self._functions:
+            state.pop(name, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._build()

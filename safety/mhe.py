@@ -53,7 +53,7 @@ import numpy as np
 from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model, ssa
 from auv_gym.geometry import safety_function
 from auv_gym.params import VehicleParams
-from safety.fastcall import BufferedFunction
+from safety.fastcall import BufferedFunction, RebuildsFunctions
 
 
 @dataclass(frozen=True)
@@ -107,7 +107,7 @@ class MHEEstimate:
     success: bool
 
 
-class MHE:
+class MHE(RebuildsFunctions):
     """The moving horizon estimator of eq. (29), built once for a vehicle.
 
     The fit does not depend on the obstacles; the bounds (29d) are computed for every
@@ -118,7 +118,12 @@ class MHE:
         mhe = MHE(BLUEROV2_HEAVY, dt=0.05)
         mhe.reset(y0)
         est = mhe.update(y, tau_applied, centers, radii)
+
+    A pickled copy keeps the window, the warm start and the bound memory, and rebuilds its
+    functions.
     """
+
+    _functions = ("_residual", "_trajectory")
 
     def __init__(
         self,
@@ -130,8 +135,14 @@ class MHE:
             raise ValueError(f"MHE horizon must be >= 1, got {config.horizon}")
         self.config = config
         self.dt = dt
-        N = config.horizon
-        F = casadi_discrete_model(vehicle, dt)
+        self.vehicle = vehicle
+        self._N = config.horizon
+        self._build()
+        self.reset(np.zeros(4))
+
+    def _build(self) -> None:
+        config, N = self.config, self._N
+        F = casadi_discrete_model(self.vehicle, self.dt)
 
         z = ca.SX.sym("z", 2 * N_STATES)
         Y = ca.SX.sym("Y", 4, N + 1)
@@ -177,8 +188,6 @@ class MHE:
             self._trajectory = compiled_function(self._trajectory)
         self._residual = BufferedFunction(self._residual)
         self._trajectory = BufferedFunction(self._trajectory)
-        self._N = N
-        self.reset(np.zeros(4))
 
     def _window_bounds(
         self, X: np.ndarray, S: np.ndarray, centers: np.ndarray, radii: np.ndarray

@@ -29,6 +29,7 @@ from auv_gym.params import InputBounds, VehicleParams
 from safety import codegen
 from safety.cbf import CBFSpec
 from safety.codegen import compiled_nlpsol
+from safety.fastcall import RebuildsFunctions
 from safety.ocp import (
     COSTS,
     N_SPEED_ROWS,
@@ -284,7 +285,7 @@ class _RTI(_Solver):
         )
 
 
-class _Ipopt(_Solver):
+class _Ipopt(RebuildsFunctions, _Solver):
     """The multiple-shooting NLP of eq. (30), solved to convergence by ipopt.
 
     Variables stage by stage, ``[x_k, u_k, sigma_c,k (K), sigma_v,k (3)]`` for k < N, then
@@ -292,6 +293,8 @@ class _Ipopt(_Solver):
     through F_d(x_k, u_k), with a smaller Hessian). One speed slack per axis serves both
     signs of the bound.
     """
+
+    _functions = ("par", "solver")
 
     OPTIONS = {
         "print_time": False,
@@ -309,23 +312,9 @@ class _Ipopt(_Solver):
     def __init__(self, vehicle, dt, method, cost, bounds, config: MPCConfig) -> None:
         N, K = config.horizon, config.obstacle_slots
         self.cost, self.N, self.K = cost, N, K
-        self.par = par = Parameters(K)
-        self._tau_max = tau_max = bounds.tau_max_array
-        nlp, self._lbw, self._ubw, self._lbg, self._ubg = self._nlp(
-            vehicle, dt, method, cost, bounds, config, par
-        )
-        opts = dict(self.OPTIONS)
-        opts["ipopt.max_iter"] = config.max_iterations
-        opts["ipopt.tol"] = config.tolerance
-        opts.update(config.solver_options)
-        if config.compile:
-            self.solver = compiled_nlpsol(
-                "safe_mpc", "ipopt", nlp, opts, config.compiler, tuple(config.compile_flags)
-            )
-            self.compiled = not codegen.LAST.get("fallback")
-        else:
-            self.solver = ca.nlpsol("safe_mpc", "ipopt", nlp, opts)
-            self.compiled = False
+        self._tau_max = bounds.tau_max_array
+        self._problem = (vehicle, dt, method, cost, bounds, config)
+        nlp = self._build()
         self._nw, self._ng = int(nlp["x"].numel()), int(nlp["g"].numel())
         self.size = {"variables": self._nw, "rows": self._ng}
         stage = N_STATES + N_INPUTS + K + 3
@@ -339,6 +328,26 @@ class _Ipopt(_Solver):
         shift[self._iu[:-1].ravel()] = self._iu[1:].ravel()
         self._shift = shift
         self.reset()
+
+    def _build(self) -> dict:
+        vehicle, dt, method, cost, bounds, config = self._problem
+        self.par = Parameters(self.K)
+        nlp, self._lbw, self._ubw, self._lbg, self._ubg = self._nlp(
+            vehicle, dt, method, cost, bounds, config, self.par
+        )
+        opts = dict(self.OPTIONS)
+        opts["ipopt.max_iter"] = config.max_iterations
+        opts["ipopt.tol"] = config.tolerance
+        opts.update(config.solver_options)
+        if config.compile:
+            self.solver = compiled_nlpsol(
+                "safe_mpc", "ipopt", nlp, opts, config.compiler, tuple(config.compile_flags)
+            )
+            self.compiled = not codegen.LAST.get("fallback")
+        else:
+            self.solver = ca.nlpsol("safe_mpc", "ipopt", nlp, opts)
+            self.compiled = False
+        return nlp
 
     @staticmethod
     def _nlp(vehicle, dt, method, cost, bounds, config, par):
@@ -425,4 +434,3 @@ class _Ipopt(_Solver):
             solve_time=0.0,
             iterations=iterations,
         )
-

@@ -184,9 +184,7 @@ def stage_residual(
 ) -> ca.SX:
     """r_k with l(x_k, u_k) = ||r_k||^2."""
     if cost == "track":
-        return ca.vertcat(
-            _state_residual(par, x, weights), np.sqrt(np.asarray(weights.inputs)) * u
-        )
+        return ca.vertcat(_state_residual(par, x, weights), np.sqrt(np.asarray(weights.inputs)) * u)
     if k == 0:
         return (u - par["u_prop"]) / tau_max
     return math.sqrt(weights.filter_regularisation) * u / tau_max

@@ -36,7 +36,7 @@ from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model, casadi_d
 from auv_gym.params import InputBounds, VehicleParams
 from safety.cbf import CBFSpec
 from safety.codegen import compiled_function
-from safety.fastcall import BufferedFunction
+from safety.fastcall import BufferedFunction, RebuildsFunctions
 from safety.ocp import (
     N_SPEED_ROWS,
     CostWeights,
@@ -118,12 +118,15 @@ def condensed_functions(
     return qp, rollout
 
 
-class RTISolver:
+class RTISolver(RebuildsFunctions):
     """Condensed Gauss-Newton RTI with DAQP, built once for a problem.
 
     ``solve(p)`` returns the planned inputs (4 x N), the predicted states and the QP's
-    report; ``reset()`` forgets the linearisation point (a new run).
+    report; ``reset()`` forgets the linearisation point (a new run). A pickled copy keeps
+    the linearisation point and the active set, and rebuilds its functions.
     """
+
+    _functions = ("par", "_qp", "_rollout")
 
     def __init__(
         self,
@@ -145,20 +148,9 @@ class RTISolver:
         compile_flags: tuple[str, ...],
     ) -> None:
         self.N, self.K = horizon, slots
-        self.par = Parameters(slots)
-        qp, rollout = condensed_functions(
-            vehicle, dt, spec, cost, bounds, weights, horizon, self.par
-        )
-        t0 = time.perf_counter()
-        self.compiled = False
-        if compile:
-            compiled = compiled_function(qp, compiler, compile_flags)
-            self.compiled = compiled is not qp
-            qp = compiled
-            rollout = compiled_function(rollout, compiler, compile_flags)
-        self.build_time = time.perf_counter() - t0
-        self._qp = BufferedFunction(qp)
-        self._rollout = BufferedFunction(rollout)
+        self._problem = (vehicle, dt, spec, cost, bounds, weights, horizon)
+        self._compile = (compile, compiler, tuple(compile_flags))
+        self._build()
         self._tau_max = bounds.tau_max_array
         self._cold_iterations = cold_iterations
         self._tolerance = tolerance
@@ -190,6 +182,21 @@ class RTISolver:
         self._H_soft[n:, n:] = 1e-6 * np.max(self._slack_cost) * np.eye(n_s)
         self.reset()
 
+    def _build(self) -> None:
+        self.par = Parameters(self.K)
+        qp, rollout = condensed_functions(*self._problem, self.par)
+        compile, compiler, flags = self._compile
+        t0 = time.perf_counter()
+        self.compiled = False
+        if compile:
+            compiled = compiled_function(qp, compiler, flags)
+            self.compiled = compiled is not qp
+            qp = compiled
+            rollout = compiled_function(rollout, compiler, flags)
+        self.build_time = time.perf_counter() - t0
+        self._qp = BufferedFunction(qp)
+        self._rollout = BufferedFunction(rollout)
+
     def reset(self) -> None:
         """Forget the linearisation point and the active set."""
         self._U: np.ndarray | None = None
@@ -199,7 +206,10 @@ class RTISolver:
         # DAQP orders its multipliers as the input bounds (4 per stage), then the rows (per
         # stage): move every stage's block one stage forward, repeating the last
         out = np.empty_like(lam)
-        for block, size in ((slice(0, self._n), N_INPUTS), (slice(self._n, None), self._rows_per_stage)):
+        for block, size in (
+            (slice(0, self._n), N_INPUTS),
+            (slice(self._n, None), self._rows_per_stage),
+        ):
             src, dst = lam[block], out[block]
             dst[:-size] = src[size:]
             dst[-size:] = src[-size:]

@@ -306,7 +306,9 @@ def test_start_inside_an_obstacle_pushes_the_vehicle_out():
     center, radius = np.array([2.0, 0.0, 0.0]), 0.5
     ctrl = SafetyController(BLUEROV2_HEAVY, 0.05, "rcbf", "filter")
     y = np.array([2.1, 0.05, 0.0, 0.0])
-    ctrl.reset(y, goal=np.array([4.0, 0.0, 0.0]), goal_heading=0.0, centers=[center], radii=[radius])
+    ctrl.reset(
+        y, goal=np.array([4.0, 0.0, 0.0]), goal_heading=0.0, centers=[center], radii=[radius]
+    )
     env = gym.make(
         "AUVObstacle-v0",
         scenario={

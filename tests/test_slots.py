@@ -115,3 +115,24 @@ def test_filter_resets_to_new_layouts_without_rebuilding():
         assert info["filter"]["e_h"].shape == (n,)
         assert info["filter"]["success"] and not info["filter"]["slot_overflow"]
         assert info["filter"]["predicted_path"].shape == (9, 3)
+
+
+def test_a_live_filtered_env_pickles_and_its_copy_continues_identically():
+    import copy
+    import pickle
+
+    env = SafetyFilter(gym.make("AUVObstacle-v0"), method="rcbf")
+    env.reset(seed=3)
+    action = np.array([0.8, 0.2, 0.0, 0.1], np.float32)
+    for _ in range(30):
+        env.step(action)
+    clone = pickle.loads(pickle.dumps(env))  # the solvers are rebuilt, the state kept
+    twin = copy.deepcopy(env)
+    for _ in range(20):
+        a = env.step(action)[4]["filter"]
+        b = clone.step(action)[4]["filter"]
+        c = twin.step(action)[4]["filter"]
+        np.testing.assert_array_equal(a["applied"], b["applied"])
+        np.testing.assert_array_equal(a["applied"], c["applied"])
+        np.testing.assert_array_equal(a["x_hat"], b["x_hat"])
+    assert clone.controller is not env.controller

@@ -1,0 +1,287 @@
+"""What the safety layer knew and did, drawn over the env's frames.
+
+:class:`SafetyView` gathers one step of a safety layer, from the filter's
+``info["filter"]`` (:meth:`SafetyView.from_filter`) or the MPC planner's
+:class:`~safety.controller.ControlStep` (:meth:`SafetyView.from_step`).
+:class:`SafetyOverlay` draws it on an :class:`auv_gym.render.OverlayLayer` over a frame
+of :class:`auv_gym.render.Renderer`:
+
+* the proposed force (pink) and the applied one (green) as arrows at the vehicle, in the
+  top, side and close-up views (the horizontal, resp. x-z, part of tau in earth axes);
+* a red ring round the vehicle when the filter changed the proposal;
+* the obstacles as the safety layer sees them: its map h_a (dashed, with the map error),
+  and for the robust CBF the shell ||p - c||^2 = r^2 + e_h that its margin keeps the
+  vehicle out of (dotted; radius sqrt(r^2 + e_h), eqs. 25-28);
+* the MHE's estimated current as a force, p_hat = M(eta_hat) w_f[4:8] with the nominal
+  M(eta) = J M J^T (eq. 10c), beside the true one on the frame's compass;
+* the estimated position x_hat and its clearance to the map (and to the shell);
+* the MPC's predicted positions over the horizon, when the step has them.
+
+The env knows nothing of this: :meth:`SafetyFilter.render` and the video recorder call
+it with the frame the env drew.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from matplotlib.patches import Circle
+
+from auv_gym.dynamics import rotation_J
+from auv_gym.render import (
+    ENV_PANEL_LINES,
+    Arrow,
+    OverlayLayer,
+    circles_path,
+    panel_line,
+    rotate_to_earth,
+    sphere_slice,
+)
+from safety.cbf import CBFSpec
+
+PROPOSED_COLOR = "deeppink"
+APPLIED_COLOR = "tab:green"
+INTERVENTION_COLOR = "red"
+MAP_COLOR = "navy"
+SHELL_COLOR = "darkgoldenrod"
+ESTIMATE_COLOR = "darkmagenta"
+PLAN_COLOR = "darkviolet"
+
+FORCE_SCALE = {"top": 1.0 / 25.0, "side": 1.0 / 25.0, "close": 0.35 / 25.0}
+"""Metres of arrow per newton in each view (25 N is 1 m in the top view)."""
+
+HEAD = {"top": 0.22, "side": 0.22, "close": 0.06}
+"""Arrow head lengths (m) per view."""
+
+
+@dataclass(frozen=True)
+class SafetyView:
+    """One step of a safety layer, as much of it as is known (``None`` where not)."""
+
+    label: str
+    """What the layer is, e.g. ``"rcbf filter"`` or ``"rcbf MPC"``."""
+    robust: bool
+    """Whether the CBF keeps the margin e_h (the robust CBF)."""
+    map_centers: np.ndarray
+    map_radii: np.ndarray
+    applied: np.ndarray | None = None
+    """Applied tau, body frame (N, N, N, N m)."""
+    proposed: np.ndarray | None = None
+    """Proposed tau (a filter's input), body frame."""
+    intervened: bool = False
+    interventions: int | None = None
+    x_hat: np.ndarray | None = None
+    w_f: np.ndarray | None = None
+    e_h: np.ndarray | None = None
+    predicted_path: np.ndarray | None = None
+    """(N + 1, 3) predicted positions."""
+    success: bool = True
+    fallback: str | None = None
+    solve_time: float | None = None
+
+    @classmethod
+    def from_filter(
+        cls,
+        report: Mapping[str, Any] | None,
+        tau_max: np.ndarray,
+        map_centers: np.ndarray,
+        map_radii: np.ndarray,
+        method: str = "rcbf",
+    ) -> SafetyView:
+        """From ``info["filter"]`` (``None`` before the first step: the map only)."""
+        if report is None:
+            spec = CBFSpec.parse(method)
+            return cls(f"{spec.label} filter", spec.robust, map_centers, map_radii)
+        spec = CBFSpec.parse(report.get("method", method))
+        path = report.get("predicted_path")
+        return cls(
+            label=f"{spec.label} filter",
+            robust=spec.robust,
+            map_centers=map_centers,
+            map_radii=map_radii,
+            applied=np.asarray(report["applied"], float) * tau_max,
+            proposed=np.asarray(report["proposed"], float) * tau_max,
+            intervened=bool(report.get("intervened", False)),
+            interventions=report.get("interventions"),
+            x_hat=report.get("x_hat"),
+            w_f=report.get("w_f"),
+            e_h=report.get("e_h"),
+            predicted_path=None if path is None else np.asarray(path, float).reshape(-1, 3),
+            success=bool(report.get("success", True)),
+            fallback=report.get("fallback"),
+            solve_time=report.get("solve_time"),
+        )
+
+    @classmethod
+    def from_step(
+        cls, step: Any, method: str | CBFSpec, map_centers: np.ndarray, map_radii: np.ndarray
+    ) -> SafetyView:
+        """From the MPC planner's latest :class:`~safety.controller.ControlStep`."""
+        spec = CBFSpec.parse(method)
+        return cls(
+            label=f"{spec.label} MPC",
+            robust=spec.robust,
+            map_centers=map_centers,
+            map_radii=map_radii,
+            applied=np.asarray(step.tau, float),
+            x_hat=step.estimate.x_hat,
+            w_f=step.estimate.w_f,
+            e_h=step.estimate.e_h,
+            predicted_path=np.asarray(step.solution.X, float)[0:3].T,
+            success=bool(step.success),
+            fallback=step.fallback,
+            solve_time=step.solve_time,
+        )
+
+
+def estimated_current(w_f: np.ndarray, x_hat: np.ndarray, inertia_diag: np.ndarray) -> np.ndarray:
+    """The force the MHE's w_f stands for in the nominal model: M(eta) w_f[4:8], eq. (10c),
+    with M(eta) = J M J^T at the estimated heading (N, N, N, N m, earth frame)."""
+    J = rotation_J(float(x_hat[3]))
+    return J @ (np.asarray(inertia_diag, float) * (J.T @ np.asarray(w_f, float)[4:8]))
+
+
+class SafetyOverlay:
+    """Draws :class:`SafetyView` s over :class:`auv_gym.render.Renderer` frames."""
+
+    def __init__(self) -> None:
+        self.layer = OverlayLayer()
+        ax = self.layer.axes
+        self._proposed = {
+            v: Arrow(ax[v], PROPOSED_COLOR, head=HEAD[v], width=0.25 * HEAD[v]) for v in HEAD
+        }
+        self._applied = {
+            v: Arrow(ax[v], APPLIED_COLOR, head=HEAD[v], width=0.35 * HEAD[v]) for v in HEAD
+        }
+        self._ring = {
+            v: ax[v].add_patch(Circle((0, 0), r, fill=False, edgecolor=INTERVENTION_COLOR, lw=2))
+            for v, r in (("top", 0.3), ("close", 0.09))
+        }
+        self._plan = {
+            v: ax[v].plot([], [], ".-", color=PLAN_COLOR, lw=1.0, ms=3.5)[0]
+            for v in ("top", "side", "close")
+        }
+        (self._x_hat,) = ax["close"].plot(
+            [], [], "o", mfc="none", mec=ESTIMATE_COLOR, ms=9, mew=1.5
+        )
+        (self._map_clear,) = ax["close"].plot([], [], ":", color=MAP_COLOR, lw=1.2)
+        self._estimate = Arrow(ax["compass"], ESTIMATE_COLOR, head=6.0, width=1.2)
+        for group in (self._applied, self._proposed):  # the thin proposal on top
+            for arrow in group.values():
+                self.layer.add(*arrow.artists)
+        self.layer.add(*self._ring.values(), *self._plan.values(), self._x_hat, self._map_clear)
+        self.layer.add(*self._estimate.artists)
+        self._lines = [
+            self.layer.text.add("panel", xy=(0.03, panel_line(ENV_PANEL_LINES + k)))
+            for k in range(7)
+        ]
+        # the map and the shell: one polyline of all circles per view
+        self._outlines = {
+            (v, kind): ax[v].plot([], [], ls, color=color, lw=1.2)[0]
+            for v in ("top", "side", "close")
+            for kind, color, ls in (("map", MAP_COLOR, "--"), ("shell", SHELL_COLOR, ":"))
+        }
+        self.layer.add(*self._outlines.values())
+
+    def draw(self, frame: np.ndarray, env: Any, view: SafetyView) -> np.ndarray:
+        """``frame`` (drawn by ``env``'s renderer now) with ``view`` over it.
+
+        ``env`` is the :class:`~auv_gym.env.AUVObstacleEnv` the frame shows: its scenario,
+        path and state fix the views' limits, its nominal vehicle converts w_f to a force.
+        """
+        centers = np.asarray(view.map_centers, float).reshape(-1, 3)
+        radii = np.asarray(view.map_radii, float).reshape(-1)
+        state = env.state
+        x, y, z, psi = (float(v) for v in state[:4])
+        e_h = view.e_h if view.e_h is not None and len(view.e_h) == len(radii) else None
+        shell = (
+            np.sqrt(radii**2 + np.maximum(e_h, 0.0)) if view.robust and e_h is not None else None
+        )
+        for v, dims in (("top", (0, 1)), ("side", (0, 2)), ("close", (0, 1))):
+            for kind, rad in (("map", radii), ("shell", shell)):
+                line = self._outlines[(v, kind)]
+                if rad is None:
+                    line.set_data([], [])
+                    continue
+                if v == "close":  # cut at the vehicle's depth, like the frame's close-up
+                    rad = np.array(
+                        [sphere_slice(c, r, z) for c, r in zip(centers, rad, strict=True)]
+                    )
+                line.set_data(*circles_path(centers, rad, dims))
+
+        forces = {}
+        for name, tau in (("proposed", view.proposed), ("applied", view.applied)):
+            forces[name] = None if tau is None else rotate_to_earth(tau, psi)
+        for v, (i, j) in (("top", (0, 1)), ("side", (0, 2)), ("close", (0, 1))):
+            here = (x, y, z)
+            for name, group in (("proposed", self._proposed), ("applied", self._applied)):
+                f = forces[name]
+                if f is None or (name == "proposed" and not view.intervened):
+                    group[v].set_visible(False)  # an unchanged proposal hides under "applied"
+                    continue
+                s = FORCE_SCALE[v]
+                group[v].set(here[i], here[j], here[i] + s * f[i], here[j] + s * f[j])
+        for ring in self._ring.values():
+            ring.set_center((x, y))
+            ring.set_visible(view.intervened)
+        path = view.predicted_path
+        for v, line in self._plan.items():
+            if path is None or not len(path):
+                line.set_data([], [])
+            else:
+                j = 2 if v == "side" else 1
+                line.set_data(path[:, 0], path[:, j])
+
+        # the panel, below the env's lines; the first two stay short of the compass
+        lines: list[tuple[str, str]] = []
+        if view.proposed is None:
+            lines.append((view.label, "0.2"))
+        elif view.intervened:
+            lines.append((f"{view.label}: INTERVENED", INTERVENTION_COLOR))
+        else:
+            lines.append((f"{view.label}: passes", "0.2"))
+        for name, color in (("proposed", PROPOSED_COLOR), ("applied", APPLIED_COLOR)):
+            if forces[name] is not None:
+                lines.append((f"{name:<8} |f| {np.linalg.norm(forces[name]):4.1f} N", color))
+        if view.w_f is not None and view.x_hat is not None:
+            p_hat = estimated_current(view.w_f, view.x_hat, env.vehicle.inertia_diag)
+            self._estimate.set(0.0, 0.0, float(p_hat[0]), float(p_hat[1]))
+            lines.append((f"MHE current {math.hypot(p_hat[0], p_hat[1]):4.1f} N", ESTIMATE_COLOR))
+        else:
+            self._estimate.set_visible(False)
+        if view.x_hat is not None and len(radii):
+            p = np.asarray(view.x_hat, float)[0:3]
+            dist = np.linalg.norm(centers - p, axis=1)
+            k = int(np.argmin(dist - radii))
+            text = f"estimate to map {dist[k] - radii[k]:+.3f} m"
+            if shell is not None:
+                text += f", shell {np.min(dist - shell):+.3f}"
+            lines.append((text, MAP_COLOR))
+            self._x_hat.set_data([p[0]], [p[1]])
+            surf = centers[k] + radii[k] * (p - centers[k]) / max(dist[k], 1e-9)
+            self._map_clear.set_data([p[0], surf[0]], [p[1], surf[1]])
+        else:
+            self._x_hat.set_data([], [])
+            self._map_clear.set_data([], [])
+        if view.applied is not None:
+            solver = "solver ok" if view.success else f"solver FAILED: {view.fallback}"
+            if view.solve_time is not None:
+                solver += f" {1e3 * view.solve_time:.1f} ms"
+            if view.interventions is not None:
+                solver += f", {view.interventions} interventions"
+            lines.append((solver, "0.2" if view.success else INTERVENTION_COLOR))
+        legend = "map --, shell ··" if shell is not None else "map --"
+        if path is not None:
+            legend += ", plan ·-·"
+        lines.append((legend + ", estimate o", MAP_COLOR))
+        blank = [("", "0.2")] * len(self._lines)
+        for item, (text, color) in zip(self._lines, lines + blank, strict=False):
+            item.text, item.color = text, color
+        return self.layer.compose(frame, env.scenario, env.path, (x, y, z))
+
+
+__all__ = ["SafetyOverlay", "SafetyView", "estimated_current"]
