@@ -96,3 +96,23 @@ def parse_names(text: str) -> list[str]:
 
 
 __all__ = ["MISMATCH_KEYS", "add_seeds_argument", "parse_mismatch", "parse_names", "parse_seeds"]
+
+
+def add_solver_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--solver rti|ipopt`` and ``--no-compile``: how the safety layer's MPC is solved."""
+    from safety.mpc import SOLVERS
+
+    parser.add_argument(
+        "--solver",
+        choices=SOLVERS,
+        default="rti",
+        help="the MPC's solver: rti (real-time iteration, the default) or ipopt (the exact "
+        "reference, ~10x slower)",
+    )
+    parser.add_argument(
+        "--no-compile",
+        dest="compile",
+        action="store_false",
+        help="run the solvers in CasADi's virtual machine instead of compiled C (compiled "
+        "libraries are cached; the first build of a problem takes ~20 s)",
+    )

@@ -68,7 +68,9 @@ class Episode:
     """Keep going at B until the duration ends (the paper's runs) instead of stopping there."""
     model: str | None = None
     """A trained PPO model for the ``ppo`` agents."""
-    compile: bool = False
+    solver: str = "rti"
+    """The safety layer's MPC solver: ``"rti"`` (real-time iteration) or ``"ipopt"``."""
+    compile: bool = True
     """Compile the solvers to C (cached on disk)."""
 
     def make_env(self):
@@ -200,6 +202,7 @@ def make_agent(
     model: str | None,
     compile: bool,
     cache: SafetyCache | None = None,
+    solver: str = "rti",
 ):
     """The env to step (possibly filtered) and the policy for one agent name.
 
@@ -211,7 +214,7 @@ def make_agent(
     if agent not in AGENTS:
         raise ValueError(f"unknown agent {agent!r}; choose from {AGENTS}")
     cache = cache or SafetyCache()
-    config = MPCConfig(compile=True) if compile else MPCConfig()
+    config = MPCConfig(solver=solver, compile=compile)
     if agent.endswith("+filter"):
         env = cache.safety_filter(env, method, config)
     base = agent.split("+")[0]
@@ -229,9 +232,10 @@ def make_agent(
     return env, policy
 
 
-def run_episode(episode: Episode, cache: SafetyCache | None = WORKER_CACHE):
+def run_episode(episode: Episode, cache: SafetyCache | None = WORKER_CACHE, video=None):
     """Run one episode; the :class:`~agents.evaluate.EpisodeRecord`, with the scenario in
-    ``extra["scenario"]``. ``cache``: this worker's safety layers (None: build afresh)."""
+    ``extra["scenario"]``. ``cache``: this worker's safety layers (None: build afresh).
+    ``video``: an :class:`agents.video.VideoSpec` to film the episode with."""
     from agents.evaluate import rollout
 
     env = episode.make_env()
@@ -243,7 +247,10 @@ def run_episode(episode: Episode, cache: SafetyCache | None = WORKER_CACHE):
         episode.model,
         episode.compile,
         cache if cache is not None else SafetyCache(),
+        solver=episode.solver,
     )
+    if video is not None:
+        stepped = video.wrap(stepped, policy)  # the file is finished when the episode ends
     try:
         record = rollout(stepped, policy, seed=episode.seed)
     finally:

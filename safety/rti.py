@@ -216,7 +216,7 @@ class RTISolver(RebuildsFunctions):
         return out
 
     def _qp_step(self, U: np.ndarray, p: np.ndarray, lam0: np.ndarray | None) -> QPResult:
-        n, m = self._n, self._m
+        n = self._n
         H, f, g, J_g = self._qp(U, p)
         g = g[:, 0]
         u_vec = U.ravel(order="F")

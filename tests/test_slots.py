@@ -34,7 +34,7 @@ def test_reach_bounds_every_motion_within_the_horizon():
         bound = reach(x, w)
         sign = np.sign(RNG.normal(size=4))  # a corner of the input box, held
         xk = x.copy()
-        for k in range(N):
+        for _ in range(N):
             if RNG.random() < 0.2:
                 sign = np.sign(RNG.normal(size=4))
             xk = np.asarray(F(xk, sign * tau_max, w)[0]).ravel()
