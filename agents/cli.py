@@ -11,7 +11,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from agents.arguments import add_seeds_argument, parse_mismatch, parse_names
+from agents.arguments import add_seeds_argument, add_solver_arguments, parse_mismatch, parse_names
 
 
 def _add_paper(sub: argparse._SubParsersAction) -> None:
@@ -42,12 +42,11 @@ def _add_paper(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", default="results/paper", help="output folder")
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
-    p.add_argument(
-        "--compile",
-        action="store_true",
-        help="compile the solvers to C (cached; faster per step, slow first build)",
-    )
+    add_solver_arguments(p)
     p.add_argument("--no-progress", action="store_true")
+    from agents.video import add_video_arguments
+
+    add_video_arguments(p)
     p.set_defaults(func=_cmd_paper)
 
 
@@ -65,8 +64,11 @@ def _cmd_paper(args: argparse.Namespace) -> int:
         duration=args.duration,
         workers=args.workers,
         compile=args.compile,
+        solver=args.solver,
         progress=not args.no_progress,
         mismatch=args.mismatch,
+        video=f"{args.out}/videos" if args.video else None,
+        video_frame_skip=args.video_frame_skip,
     )
     from agents.paper import summary_table
 

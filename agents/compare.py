@@ -40,6 +40,17 @@ class CompareRun:
     model: str | None
     disturbance_scale: float
     compile: bool
+    video: str | None = None
+    """Folder for this run's MP4 (None: no video)."""
+    video_frame_skip: int = 4
+    solver: str = "rti"
+    """The safety layer's MPC solver: ``"rti"`` or ``"ipopt"``."""
+
+    @property
+    def video_name(self) -> str:
+        from agents.video import run_name
+
+        return run_name(self.agent, self.scenario, f"seed{self.seed}") + ".mp4"
 
     def episode(self):
         """This run as an :class:`~agents.episode.Episode` (ends at B or the duration)."""
@@ -53,13 +64,19 @@ class CompareRun:
             disturbance_scale=self.disturbance_scale,
             model=self.model,
             compile=self.compile,
+            solver=self.solver,
         )
 
 
 def run_one(run: CompareRun) -> dict[str, Any]:
     from agents.episode import run_episode
 
-    rec = run_episode(run.episode())
+    video = None
+    if run.video:
+        from agents.video import VideoSpec
+
+        video = VideoSpec(str(Path(run.video) / run.video_name), run.video_frame_skip)
+    rec = run_episode(run.episode(), video=video)
     record = {"agent": run.agent, "seed": run.seed, "scenario": run.scenario, **rec.summary()}
     return {
         "record": record,
@@ -80,10 +97,17 @@ def run_compare(
     disturbance_scale: float = 1.0,
     out: str | Path = "results/compare",
     workers: int | None = None,
-    compile: bool = False,
+    compile: bool = True,
+    solver: str = "rti",
     progress: bool = True,
+    video: str | Path | None = None,
+    video_frame_skip: int = 4,
 ) -> list[dict[str, Any]]:
-    """Run each agent on ``scenario`` for every seed, and on ``n_random`` random layouts."""
+    """Run each agent on ``scenario`` for every seed, and on ``n_random`` random layouts.
+
+    ``video``: a folder for one MP4 per run (``AGENT_SCENARIO_seedS.mp4``, every
+    ``video_frame_skip``-th step) and, with several agents, one grid per layout and seed
+    (``SCENARIO_seedS_grid.mp4``)."""
     from agents.evaluate import run_episodes
 
     agents = list(agents)
@@ -99,17 +123,29 @@ def run_compare(
             raise ValueError(f"unknown agent {a!r}; choose from {AGENTS}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    film = (str(video), video_frame_skip) if video else (None, video_frame_skip)
     runs = [
-        CompareRun(a, s, scenario, method, model, disturbance_scale, compile)
+        CompareRun(a, s, scenario, method, model, disturbance_scale, compile, *film, solver)
         for s in seeds
         for a in agents
     ]
     runs += [
-        CompareRun(a, k, f"random:{k}", method, model, disturbance_scale, compile)
+        CompareRun(
+            a, k, f"random:{k}", method, model, disturbance_scale, compile, *film, solver
+        )
         for k in range(n_random)
         for a in agents
     ]
     results = run_episodes(run_one, runs, workers, progress)
+    if video and len(agents) > 1:
+        from agents.video import run_name, tile_videos
+
+        groups: dict[tuple[str, int], list[Path]] = {}
+        for r in runs:
+            groups.setdefault((r.scenario, r.seed), []).append(Path(video) / r.video_name)
+        for (scen, seed), names in groups.items():
+            grid = Path(video) / (run_name(scen, f"seed{seed}", "grid") + ".mp4")
+            tile_videos(names, grid, columns=2)
     records = [r["record"] for r in results]
     (out / "results.json").write_text(json.dumps({"runs": records}, indent=2))
     (out / "table.md").write_text(compare_table(records))
@@ -183,7 +219,7 @@ def plot_paths(path: Path, results: Sequence[dict[str, Any]]) -> None:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from agents.arguments import add_seeds_argument, parse_names
+    from agents.arguments import add_seeds_argument, add_solver_arguments, parse_names
 
     p = sub.add_parser("compare", help="all agents, with and without the safety filter")
     p.add_argument(
@@ -205,8 +241,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--disturbance-scale", type=float, default=1.0)
     p.add_argument("--out", default="results/compare")
     p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--compile", action="store_true", help="compile the solvers (cached)")
+    add_solver_arguments(p)
     p.add_argument("--no-progress", action="store_true")
+    from agents.video import add_video_arguments
+
+    add_video_arguments(p)
     p.set_defaults(func=_cmd)
 
 
@@ -222,7 +261,10 @@ def _cmd(args: argparse.Namespace) -> int:
         out=args.out,
         workers=args.workers,
         compile=args.compile,
+        solver=args.solver,
         progress=not args.no_progress,
+        video=f"{args.out}/videos" if args.video else None,
+        video_frame_skip=args.video_frame_skip,
     )
     print(compare_table(records))
     print(f"wrote {args.out}/results.json, table.md, paths.png")

@@ -40,6 +40,12 @@ class PaperRun:
     compile: bool
     mismatch: tuple[tuple[str, float], ...] = ()
     """Plant parameter scales against the nominal model, e.g. (("inertia", 1.2),)."""
+    video: str | None = None
+    """Folder for this run's MP4 (None: no video)."""
+    video_frame_skip: int = 4
+    """Film every this many steps."""
+    solver: str = "rti"
+    """The MPC's solver: ``"rti"`` or ``"ipopt"``."""
 
     def episode(self):
         """This run as an :class:`~agents.episode.Episode` of the MPC planner, kept going at B."""
@@ -59,6 +65,7 @@ class PaperRun:
             duration=self.duration,
             hold_at_goal=True,
             compile=self.compile,
+            solver=self.solver,
         )
 
 
@@ -66,7 +73,13 @@ def run_one(run: PaperRun) -> dict[str, Any]:
     """Run one episode; returns the results.json record plus the arrays the figures need."""
     from agents.episode import run_episode
 
-    rec = run_episode(run.episode())
+    video = None
+    if run.video:
+        from agents.video import VideoSpec, run_name
+
+        name = run_name(run.method, f"seed{run.seed}") + ".mp4"
+        video = VideoSpec(str(Path(run.video) / name), run.video_frame_skip)
+    rec = run_episode(run.episode(), video=video)
     scenario = rec.extra["scenario"]
     record = {
         "method": run.method,
@@ -100,14 +113,20 @@ def run_paper(
     out: str | Path = "results/paper",
     duration: float | None = None,
     workers: int | None = None,
-    compile: bool = False,
+    compile: bool = True,
+    solver: str = "rti",
     progress: bool = True,
     mismatch: dict[str, float] | None = None,
+    video: str | Path | None = None,
+    video_frame_skip: int = 4,
 ) -> list[dict[str, Any]]:
     """Run every method on every seed; write results.json, table.md and Fig. 1-4 to ``out``.
 
     ``mismatch`` scales the plant against the model the safety layer uses
     (:meth:`~auv_gym.params.VehicleParams.scaled`: ``inertia``, ``damping``, ``buoyancy``).
+    ``video``: a folder for one MP4 per run (``METHOD_seedS.mp4``, every
+    ``video_frame_skip``-th step) and, with several methods, ``seedS_grid.mp4`` with them
+    side by side.
     """
     from agents.evaluate import run_episodes
     from safety.cbf import CBFSpec
@@ -127,11 +146,20 @@ def run_paper(
             duration,
             compile,
             tuple(sorted((mismatch or {}).items())),
+            str(video) if video else None,
+            video_frame_skip,
+            solver,
         )
         for s in seeds
         for m in methods
     ]
     results = run_episodes(run_one, runs, workers, progress)
+    if video and len(methods) > 1:
+        from agents.video import run_name, tile_videos
+
+        for s in seeds:
+            names = [Path(video) / (run_name(m, f"seed{s}") + ".mp4") for m in methods]
+            tile_videos(names, Path(video) / f"seed{s}_grid.mp4", columns=2)
     records = [r["record"] for r in results]
     (out / "results.json").write_text(json.dumps({"runs": records}, indent=2, default=_json))
     (out / "table.md").write_text(summary_table(records))

@@ -21,9 +21,10 @@ relative to tau_max (median, p95, worst). Targets (issue 7): rti MHE+MPC median 
 p99 <= 3 ms, >= 15x faster than Opti+ipopt, agreement median <= 1%.
 
 ``--qp`` adds the QP solvers that were candidates for the RTI step, on the QPs of the same
-loop: DAQP cold and warm-started (chosen), proxsuite (dense), and CasADi's ``conic``
-plugins qrqp, osqp and hpipm (dense); time per QP and the largest difference from DAQP's
-solution.
+loop: DAQP cold and warm-started (chosen), proxsuite (dense, built once and updated), and
+CasADi's ``conic`` plugins qrqp, osqp and hpipm; time per QP and the largest difference
+from DAQP's solution. (HPIPM takes only the stage-wise structure of an uncondensed OCP, so
+the condensed QP is refused; the multiple-shooting form it needs was not built.)
 
     python benchmarks/bench_safety.py [--steps 1500] [--no-opti] [--qp]
 """
@@ -240,11 +241,13 @@ def qp_candidates(base, record: list) -> None:
         import proxsuite
 
         out, times = [], []
+        qp = proxsuite.proxqp.dense.QP(n, 0, m, True)  # built once, updated per QP
+        qp.settings.eps_abs = 1e-9
+        H, f, A, lo, lb, ub = qps[0]
+        qp.init(H, f, None, None, A, lo, np.full(m, 1e20), lb, ub)
         for H, f, A, lo, lb, ub in qps:
             t0 = time.perf_counter()
-            qp = proxsuite.proxqp.dense.QP(n, 0, m, True)
-            qp.settings.eps_abs = 1e-9
-            qp.init(H, f, None, None, A, lo, np.full(m, 1e20), lb, ub)
+            qp.update(H, f, None, None, A, lo, np.full(m, 1e20), lb, ub)
             qp.solve()
             times.append(time.perf_counter() - t0)
             ok = qp.results.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED

@@ -150,6 +150,12 @@ class SafetyOverlay:
 
     def __init__(self) -> None:
         self.layer = OverlayLayer()
+        self._build()
+
+    def __reduce__(self):
+        return (type(self), ())  # a copy (pickle, deepcopy) draws on a fresh layer
+
+    def _build(self) -> None:
         ax = self.layer.axes
         self._proposed = {
             v: Arrow(ax[v], PROPOSED_COLOR, head=HEAD[v], width=0.25 * HEAD[v]) for v in HEAD

@@ -1,0 +1,415 @@
+"""Videos of episodes: one MP4 per run, a grid of runs, a short GIF.
+
+:class:`VideoRecorder` wraps an ``AUVObstacle-v0`` env (filtered or not) and films its
+episodes with :class:`auv_gym.render.Renderer`, drawing the safety layer's overlay
+(:mod:`safety.overlay`) from a :class:`~safety.filter.SafetyFilter`'s ``info["filter"]``
+or from the MPC planner's latest step. Unlike Gymnasium's ``RecordVideo``, which keeps
+every frame in memory and encodes at the end, it draws only every ``frame_skip``-th step
+and streams the frames to ffmpeg (imageio-ffmpeg) as it goes, so a 120 s episode
+(2,400 steps) is 601 frames and no more than one of them is held at a time. It needs no
+``render_mode``: the frames are drawn from the env's public state and ``info``, as
+``env.render()`` draws them. The file is written as ``NAME.partial.mp4`` and renamed when
+the episode ends, so a killed run never leaves a truncated file under the final name.
+
+:func:`tile_videos` puts several videos side by side (one seed, several methods);
+:func:`make_gif` cuts a short GIF out of a video. ``auv-safe paper --video`` and
+``auv-safe compare --video`` use them (:class:`VideoSpec`); ``python -m agents.video``
+makes the README's GIF and stills.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+DEFAULT_FRAME_SKIP = 4
+"""Film every 4th step: 5 frames per simulated second, a 120 s episode in 601 frames."""
+
+
+def frame_count(steps: int, frame_skip: int) -> int:
+    """Frames a :class:`VideoRecorder` writes for an episode of ``steps`` steps: the reset,
+    every ``frame_skip``-th step, and the last step when it falls between."""
+    return 1 + steps // frame_skip + (1 if steps % frame_skip else 0)
+
+
+def _find_filter(env: gym.Env):
+    """The :class:`~safety.filter.SafetyFilter` in a wrapper stack, or None."""
+    from safety.filter import SafetyFilter
+
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, SafetyFilter):
+            return env
+        env = env.env
+    return None
+
+
+class VideoRecorder(gym.Wrapper):
+    """Film every episode of an ``AUVObstacle-v0`` env to a video file.
+
+    Args:
+        env: the env (any wrappers, any ``render_mode``).
+        path: the first episode's file (``.mp4``, or anything ffmpeg writes); later
+            episodes go to ``NAME-1.mp4``, ``NAME-2.mp4``, ...
+        frame_skip: film every ``frame_skip``-th step (and the reset and the last step).
+        fps: frames per second of the video; by default the env's ``render_fps`` (20), so
+            the video plays ``frame_skip`` times faster than real time.
+        policy: the agent stepping the env, when it is the MPC planner
+            (:class:`~agents.mpc_policy.MPCPolicy`): its estimates and plan are drawn like
+            the filter's. A filter in the wrapper stack is found by itself.
+        overlay: draw the safety layer's overlay (default True).
+
+    ``frames_written`` counts the frames of the current (or last) file, ``files`` lists
+    the files finished.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        path: str | os.PathLike,
+        frame_skip: int = DEFAULT_FRAME_SKIP,
+        fps: float | None = None,
+        policy: Any = None,
+        overlay: bool = True,
+    ) -> None:
+        super().__init__(env)
+        if not (isinstance(frame_skip, int) and frame_skip >= 1):
+            raise ValueError(f"frame_skip must be a positive integer, got {frame_skip!r}")
+        from auv_gym.env import AUVObstacleEnv
+
+        if not isinstance(env.unwrapped, AUVObstacleEnv):
+            raise TypeError(
+                f"VideoRecorder films AUVObstacle-v0 envs, got {type(env.unwrapped).__name__}"
+            )
+        self.path = Path(path)
+        self.frame_skip = frame_skip
+        self.fps = float(fps or env.metadata.get("render_fps", 20))
+        if not (math.isfinite(self.fps) and self.fps > 0):
+            raise ValueError(f"fps must be positive, got {fps!r}")
+        self.policy = policy
+        self.draw_overlay = overlay
+        self.frames_written = 0
+        self.files: list[Path] = []
+        self._episode = 0
+        self._steps = 0
+        self._writer = None
+        self._partial: Path | None = None
+        self._final: Path | None = None
+        self._renderer = None
+        self._overlay = None
+        self._filter = _find_filter(env)
+
+    # -- frames ---------------------------------------------------------------------------
+    def _view(self, info: dict[str, Any]):
+        from safety.overlay import SafetyView
+
+        base = self.env.unwrapped
+        centers, radii = base.safety_map()
+        if self._filter is not None:
+            return SafetyView.from_filter(
+                info.get("filter"),
+                base.bounds.tau_max_array,
+                centers,
+                radii,
+                method=self._filter.method.label,
+            )
+        method = getattr(self.policy, "method", None)
+        if method is None:
+            return None
+        step = getattr(self.policy, "last_step", None)
+        if step is None:
+            from safety.cbf import CBFSpec
+
+            spec = CBFSpec.parse(method)
+            return SafetyView(f"{spec.label} MPC", spec.robust, centers, radii)
+        return SafetyView.from_step(step, method, centers, radii)
+
+    def frame(self, info: dict[str, Any]) -> np.ndarray:
+        """The frame of the env's present state (``info``: the latest reset's or step's)."""
+        from auv_gym.render import Renderer
+
+        base = self.env.unwrapped
+        if self._renderer is None:
+            self._renderer = Renderer()
+        frame = self._renderer.draw(
+            scenario=base.scenario,
+            path=base.path,
+            state=base.state,
+            t=base.t,
+            disturbance=info["disturbance"],
+            collisions=info["collisions"],
+        )
+        view = self._view(info) if self.draw_overlay else None
+        if view is None:
+            return frame
+        if self._overlay is None:
+            from safety.overlay import SafetyOverlay
+
+            self._overlay = SafetyOverlay()
+        return self._overlay.draw(frame, base, view)
+
+    # -- files ----------------------------------------------------------------------------
+    def _open(self) -> None:
+        import imageio.v2 as imageio
+
+        self._finish()
+        stem = self.path.stem if self._episode == 0 else f"{self.path.stem}-{self._episode}"
+        self._final = self.path.with_name(stem + self.path.suffix)
+        self._partial = self.path.with_name(stem + ".partial" + self.path.suffix)
+        self._final.parent.mkdir(parents=True, exist_ok=True)
+        self._writer = imageio.get_writer(
+            self._partial,
+            fps=self.fps,
+            codec="libx264",
+            quality=7,
+            pixelformat="yuv420p",
+            macro_block_size=16,
+            ffmpeg_log_level="error",
+        )
+        self.frames_written = 0
+        self._episode += 1
+
+    def _write(self, info: dict[str, Any]) -> None:
+        self._writer.append_data(self.frame(info))
+        self.frames_written += 1
+
+    def _finish(self) -> None:
+        if self._writer is None:
+            return
+        self._writer.close()
+        self._writer = None
+        os.replace(self._partial, self._final)
+        self.files.append(self._final)
+
+    # -- the wrapper ----------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._open()
+        self._steps = 0
+        self._write(info)
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if self._writer is not None:
+            self._steps += 1
+            done = terminated or truncated
+            if self._steps % self.frame_skip == 0 or done:
+                self._write(info)
+            if done:
+                self._finish()
+        return obs, reward, terminated, truncated, info
+
+    def close(self) -> None:
+        self._finish()
+        if self._renderer is not None:
+            self._renderer.close()
+        super().close()
+
+
+@dataclass(frozen=True)
+class VideoSpec:
+    """Where a run's video goes and how it is filmed (picklable, for worker processes)."""
+
+    path: str
+    frame_skip: int = DEFAULT_FRAME_SKIP
+
+    def wrap(self, env: gym.Env, policy: Any) -> VideoRecorder:
+        return VideoRecorder(env, self.path, frame_skip=self.frame_skip, policy=policy)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
+
+
+def add_video_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--video`` and ``--video-frame-skip``, for ``auv-safe paper`` and ``compare``."""
+    parser.add_argument(
+        "--video",
+        action="store_true",
+        help="film every run to OUT/videos/NAME_seedS.mp4 (and a grid per seed)",
+    )
+    parser.add_argument(
+        "--video-frame-skip",
+        type=_positive_int,
+        default=DEFAULT_FRAME_SKIP,
+        metavar="K",
+        help="film every K-th step; the video plays K times faster than real time "
+        "(default %(default)s: a 120 s run is 601 frames, 30 s of video)",
+    )
+
+
+def run_name(*parts: Any) -> str:
+    """A file name from a run's agent/method and seed, e.g. ``dcbf-0.05_seed0``."""
+    text = "_".join(str(p) for p in parts)
+    return "".join(c if c.isalnum() or c in "-_." else "-" for c in text)
+
+
+# -------------------------------------------------------------------------------------------
+# Several videos in one, and GIFs
+# -------------------------------------------------------------------------------------------
+
+
+def tile_videos(
+    paths: Sequence[str | os.PathLike], out: str | os.PathLike, columns: int | None = None
+) -> Path:
+    """Put videos side by side, frame by frame (``columns`` per row; all of them by
+    default), into ``out``. A shorter video holds its last frame; frames must share a size."""
+    import imageio.v2 as imageio
+
+    if not paths:
+        raise ValueError("tile_videos needs at least one video")
+    readers = [imageio.get_reader(p) for p in paths]
+    fps = readers[0].get_meta_data()["fps"]
+    columns = columns or len(readers)
+    rows = math.ceil(len(readers) / columns)
+    out = Path(out)
+    partial = out.with_name(out.stem + ".partial" + out.suffix)
+    writer = imageio.get_writer(
+        partial, fps=fps, codec="libx264", quality=7, pixelformat="yuv420p",
+        macro_block_size=16, ffmpeg_log_level="error",
+    )  # fmt: skip
+    iters = [iter(r) for r in readers]
+    last: list[np.ndarray | None] = [None] * len(readers)
+    try:
+        while True:
+            alive = False
+            for i, it in enumerate(iters):
+                frame = next(it, None)
+                if frame is not None:
+                    last[i], alive = frame, True
+            if not alive:
+                break
+            h, w = last[0].shape[:2]
+            grid = np.full((rows * h, columns * w, 3), 255, dtype=np.uint8)
+            for i, frame in enumerate(last):
+                if frame is None:
+                    continue
+                if frame.shape[:2] != (h, w):
+                    raise ValueError(f"{paths[i]}: frames of {frame.shape[:2]}, not {(h, w)}")
+                r, c = divmod(i, columns)
+                grid[r * h : (r + 1) * h, c * w : (c + 1) * w] = frame[..., :3]
+            writer.append_data(grid)
+    finally:
+        writer.close()
+        for r in readers:
+            r.close()
+    os.replace(partial, out)
+    return out
+
+
+def read_frames(path: str | os.PathLike, times: Sequence[float], fps: float | None = None):
+    """Frames of a video at the given playback times (s), nearest frame."""
+    import imageio.v2 as imageio
+
+    reader = imageio.get_reader(path)
+    fps = fps or reader.get_meta_data()["fps"]
+    wanted = {int(round(t * fps)): t for t in times}
+    out = {}
+    for k, frame in enumerate(reader):
+        if k in wanted:
+            out[wanted[k]] = frame
+        if len(out) == len(wanted):
+            break
+    reader.close()
+    return [out[t] for t in times if t in out]
+
+
+def make_gif(
+    video: str | os.PathLike,
+    out: str | os.PathLike,
+    start: int = 0,
+    stop: int | None = None,
+    every: int = 1,
+    scale: float = 1.0,
+    fps: float = 10.0,
+) -> Path:
+    """Frames ``start:stop:every`` of ``video`` as a looping GIF, scaled by ``scale``."""
+    import imageio.v2 as imageio
+    from PIL import Image
+
+    reader = imageio.get_reader(video)
+    frames = []
+    for k, frame in enumerate(reader):
+        if stop is not None and k >= stop:
+            break
+        if k >= start and (k - start) % every == 0:
+            img = Image.fromarray(frame)
+            if scale != 1.0:
+                size = (round(img.width * scale), round(img.height * scale))
+                img = img.resize(size, Image.LANCZOS)
+            frames.append(img.convert("P", palette=Image.ADAPTIVE, colors=128))
+    reader.close()
+    if not frames:
+        raise ValueError(f"{video}: no frames in {start}:{stop}:{every}")
+    out = Path(out)
+    frames[0].save(
+        out,
+        save_all=True,
+        append_images=frames[1:],
+        duration=round(1000 / fps),
+        loop=0,
+        optimize=True,
+    )
+    return out
+
+
+# -------------------------------------------------------------------------------------------
+# The README's sandwich video: python -m agents.video
+# -------------------------------------------------------------------------------------------
+
+
+def sandwich(out: str | os.PathLike = "docs/video", seed: int = 0, workers: int | None = None):
+    """Film the MPC planner with the nominal CBF and with the robust CBF on the default
+    scenario (seed ``seed``), tile the two, and cut stills and a GIF of the station
+    keeping at B, where the current presses the vehicle onto O1 and O4."""
+    from agents.paper import run_paper
+
+    out = Path(out)
+    videos = out / "videos"
+    run_paper(
+        ["cbf", "rcbf"],
+        [seed],
+        out=out / "run",
+        workers=workers,
+        progress=False,
+        video=str(videos),
+        video_frame_skip=DEFAULT_FRAME_SKIP,
+    )
+    grid = videos / f"seed{seed}_grid.mp4"
+    return grid
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="GIFs and stills from videos")
+    sub = parser.add_subparsers(dest="command", required=True)
+    g = sub.add_parser("gif", help="cut a GIF out of a video")
+    g.add_argument("video")
+    g.add_argument("out")
+    g.add_argument("--start", type=int, default=0, help="first frame")
+    g.add_argument("--stop", type=int, default=None, help="frame after the last")
+    g.add_argument("--every", type=int, default=1)
+    g.add_argument("--scale", type=float, default=1.0)
+    g.add_argument("--fps", type=float, default=10.0)
+    args = parser.parse_args(argv)
+    if args.command == "gif":
+        make_gif(args.video, args.out, args.start, args.stop, args.every, args.scale, args.fps)
+        print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,91 @@
+"""Filter step time against the number of obstacles in the map (4 to 100).
+
+The MPC holds a fixed number of obstacle slots (:mod:`safety.slots`), so its problem does
+not grow with the map; what grows is the MHE's bound for every obstacle and the slot
+selection, both vectorised NumPy. For each obstacle count, a random layout (seeded: the
+4 spheres of a random scenario near the path, and the rest scattered around it) is
+filtered: the rcbf ``SafetyFilter`` with its defaults, projecting the go-to-goal
+controller's proposals. The counts are run in interleaved blocks, so that the machine's
+load drifts over all of them alike. Printed: median and p99 of the filter's step
+(``info["filter"]["solve_time"]``: MHE + slots + MPC) and the ratio of medians to 4
+obstacles (target: 100 obstacles <= 1.3x), with the slot overflows and solver failures.
+
+    python benchmarks/bench_filter_scaling.py [--steps 600] [--counts 4 16 32 64 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import gymnasium as gym
+import numpy as np
+
+import auv_gym  # noqa: F401
+from agents.scripted import GoToGoalPolicy
+from auv_gym.scenario import Scenario, random_scenario
+from safety import SafetyFilter
+
+
+def layout(n: int, seed: int) -> Scenario:
+    """The seeded random layout of 4 spheres near the path A-B, plus n - 4 spheres
+    (radii 0.2-0.5 m) scattered uniformly within 6 m of the path's bounding box, none
+    overlapping another or within 0.5 m of A or B."""
+    rng = np.random.default_rng(seed)
+    scenario = random_scenario(rng, min(n, 4))
+    data = scenario.to_dict()
+    start, goal = np.asarray(scenario.start[:3]), np.asarray(scenario.goal)
+    lo, hi = np.minimum(start, goal) - 6.0, np.maximum(start, goal) + 6.0
+    spheres = [(np.asarray(o["center"]), o["radius"]) for o in data["obstacles"]]
+    while len(spheres) < n:
+        c, r = rng.uniform(lo, hi), rng.uniform(0.2, 0.5)
+        if all(np.linalg.norm(c - p) - r >= 0.5 for p in (start, goal)) and all(
+            np.linalg.norm(c - c2) >= r + r2 + 0.2 for c2, r2 in spheres
+        ):
+            spheres.append((c, r))
+    data["obstacles"] = [{"center": c.tolist(), "radius": r} for c, r in spheres]
+    return Scenario.from_dict(data)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=600, help="filtered steps per count")
+    ap.add_argument("--counts", type=int, nargs="+", default=[4, 16, 32, 64, 100])
+    ap.add_argument("--block", type=int, default=100, help="steps per interleaved block")
+    args = ap.parse_args()
+    runs = {}
+    for n in args.counts:
+        env = SafetyFilter(gym.make("AUVObstacle-v0", scenario=layout(n, seed=n)), method="rcbf")
+        obs, _ = env.reset(seed=0)
+        runs[n] = {
+            "env": env,
+            "obs": obs,
+            "policy": GoToGoalPolicy(env),
+            "t": [],
+            "fail": 0,
+            "overflow": 0,
+        }
+    for _ in range(0, args.steps, args.block):
+        for r in runs.values():
+            env, policy = r["env"], r["policy"]
+            for _ in range(args.block):
+                action, _ = policy.predict(r["obs"])
+                r["obs"], _, term, trunc, info = env.step(action)
+                f = info["filter"]
+                r["t"].append(f["solve_time"])
+                r["fail"] += not f["success"]
+                r["overflow"] += f["slot_overflow"]
+                if term or trunc:
+                    r["obs"], _ = env.reset(seed=len(r["t"]))
+    base = np.median(runs[args.counts[0]]["t"])
+    print(f"rcbf filter, {args.steps} steps per obstacle count, ms per step")
+    print(f"{'obstacles':>9s} | {'median':>7s} {'p99':>7s} | ratio | overflows | failures")
+    for n, r in runs.items():
+        t = 1e3 * np.asarray(r["t"])
+        print(
+            f"{n:9d} | {np.median(t):7.3f} {np.percentile(t, 99):7.3f} | "
+            f"{np.median(t) / (1e3 * base):5.2f} | {r['overflow']:9d} | {r['fail']:8d}"
+        )
+
+
+if __name__ == "__main__":
+    main()
