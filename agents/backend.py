@@ -157,7 +157,8 @@ class ProcessBackend:
 class RayBackend:
     """Ray actors, one per CPU given to the run (or ``workers``), each a long-lived process
     that keeps what the function builds. ``address``: join that cluster (``"auto"``: the one
-    this machine belongs to); by default a local Ray is started for the run."""
+    this machine belongs to); by default a local Ray is started for the run, its workers at
+    the driver's priority."""
 
     name = "ray"
 
@@ -184,6 +185,9 @@ class RayBackend:
                     num_cpus=workers or os.cpu_count() or 1,
                     include_dashboard=False,
                     job_config=JobConfig(code_search_path=paths),
+                    # workers at the driver's priority, as pool processes are (Ray's default
+                    # of +15 lets any other job on the machine starve a sweep)
+                    _system_config={"worker_niceness": 0},
                 )
             self._started = True
         cpus = int(ray.cluster_resources().get("CPU", 1))

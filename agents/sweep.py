@@ -19,8 +19,8 @@ A sweep is a grid (the product of each factor's values), optionally crossed with
 
 and the settings, one value each: ``duration`` (s, default the scenario's), ``hold_at_goal``
 (default true: the runs go on at B, as in ``paper``), ``filter_method`` (rcbf), ``model`` (a
-trained PPO model for ``ppo+filter``), ``compile``. The whole grid is validated before
-anything runs; an error names the key.
+trained PPO model for ``ppo+filter``), ``solver`` (rti or ipopt), ``compile`` (true). The
+whole grid is validated before anything runs; an error names the key.
 
 Each cell is one episode (:class:`agents.episode.Episode`), run on the backend of
 :mod:`agents.backend` (Ray when installed, else a process pool). Every finished cell is one
@@ -67,6 +67,7 @@ ROW_FORMAT = 1
 TIMING_KEYS = ("solve_ms_median", "solve_ms_p95", "wall_s")
 """Measured times: they vary from run to run, unlike everything else in a row."""
 PAPER_OMEGA = 0.08
+SOLVERS = ("rti", "ipopt")
 PAPER_YAW_NOISE = 0.1
 
 
@@ -190,8 +191,10 @@ class Settings:
     """CBF variant of ``mpc`` and of the ``+filter`` agents when the method names none."""
     model: str | None = None
     """Trained PPO model for the ``ppo`` agents."""
-    compile: bool = False
-    """Compile the solvers to C (``MPCConfig(compile=True)``; else MPCConfig's default)."""
+    solver: str = "rti"
+    """The safety layer's MPC solver: ``"rti"`` (real-time iteration) or ``"ipopt"``."""
+    compile: bool = True
+    """Compile the solvers to C (cached on disk)."""
 
 
 def _check_settings(data: Mapping[str, Any], base: Path) -> Settings:
@@ -205,6 +208,10 @@ def _check_settings(data: Mapping[str, Any], base: Path) -> Settings:
             if not isinstance(data[key], bool):
                 raise SweepError(f"{key}: {data[key]!r} is not true or false")
             kwargs[key] = data[key]
+    if "solver" in data:
+        if data["solver"] not in SOLVERS:
+            raise SweepError(f"solver: {data['solver']!r}; choose from {SOLVERS}")
+        kwargs["solver"] = data["solver"]
     if "filter_method" in data:
         try:
             kwargs["filter_method"] = CBFSpec.parse(str(data["filter_method"])).label
@@ -260,7 +267,6 @@ class Cell:
             else self.factors["period"],
             "omega": omega,
             **dataclasses.asdict(self.settings),
-            **solver_config(self.settings),
             "agent": agent,
             "cbf": cbf,
         }
@@ -453,20 +459,12 @@ def _make_cell(factors: dict[str, Any], settings: Settings) -> Cell:
         duration=settings.duration,
         hold_at_goal=settings.hold_at_goal,
         model=settings.model if agent.startswith("ppo") else None,
+        solver=settings.solver,
         compile=settings.compile,
     )
-    # the solver is part of what a cell is: a new default solver makes new cells
-    text = json.dumps([dataclasses.asdict(episode), solver_config(settings)], sort_keys=True)
+    text = json.dumps(dataclasses.asdict(episode), sort_keys=True)  # the solver included
     key = hashlib.sha256(text.encode()).hexdigest()[:16]
     return Cell(key, dict(factors), settings, episode)
-
-
-def solver_config(settings: Settings) -> dict[str, Any]:
-    """The safety layer's solver every cell of these settings runs (:class:`MPCConfig`)."""
-    from safety.mpc import MPCConfig
-
-    config = MPCConfig(compile=True) if settings.compile else MPCConfig()
-    return {"solver": config.solver, "compiled": bool(config.compile)}
 
 
 def load_spec(path: str | Path) -> dict[str, Any]:
@@ -687,11 +685,9 @@ def run_sweep(
         todo = [c for c in grid.cells if c.key not in done]
         failed: dict[str, str] = {}
         t0 = time.perf_counter()
-        engine = (
-            make_backend(backend, workers or (min(len(todo), os.cpu_count() or 1) or 1), address)
-            if todo
-            else None
-        )
+        # on a cluster (address) Ray counts its CPUs; here, one worker per core at most
+        n = workers or (None if address else min(len(todo), os.cpu_count() or 1))
+        engine = make_backend(backend, n, address) if todo else None
         name, n_workers = (engine.name, engine.workers) if engine else ("none", 0)
         try:
             with tqdm(total=len(todo), desc="cells", unit="cell", disable=not progress) as bar:
@@ -969,7 +965,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--filter-method", default=None, help="CBF of mpc and +filter agents (rcbf)")
     p.add_argument("--model", default=None, help="trained PPO model for ppo+filter")
-    p.add_argument("--compile", action="store_true", help="compile the solvers to C (cached)")
+    p.add_argument("--solver", choices=SOLVERS, default=None, help="the MPC's solver (rti)")
+    p.add_argument(
+        "--no-compile", action="store_true", help="do not compile the solvers to C (slower)"
+    )
     p.add_argument("--out", default="results/sweep", help="output folder (default %(default)s)")
     p.add_argument("--resume", action="store_true", help="skip the cells already in --out")
     p.add_argument("--workers", type=int, default=None, help="workers (default: CPU count)")
@@ -1013,8 +1012,10 @@ def spec_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], Path]:
         spec["filter_method"] = args.filter_method
     if args.model is not None:
         spec["model"] = args.model
-    if args.compile:
-        spec["compile"] = True
+    if args.solver is not None:
+        spec["solver"] = args.solver
+    if args.no_compile:
+        spec["compile"] = False
     return spec, base
 
 

@@ -129,6 +129,7 @@ BAD_SWEEPS = [
     ("scenario: [missing.json]\n", "scenario: 'missing.json': scenario file"),
     ("method: [cbf, cbf]\n", "method: 'cbf' is given twice"),
     ("hold_at_goal: maybe\n", "hold_at_goal: 'maybe' is not true or false"),
+    ("solver: acados\n", "solver: 'acados'; choose from ('rti', 'ipopt')"),
 ]
 
 
@@ -310,7 +311,7 @@ def test_load_results_is_a_dataframe_of_configuration_record_and_timing(tmp_path
     assert len(frame) == 1
     row = frame.iloc[0]
     assert row["method"] == "cbf" and row["agent"] == "mpc" and row["steps"] == 20
-    assert row["package_version"] == "0.1.0" and row["solver"] in ("rti", "ipopt")
+    assert row["package_version"] == "0.1.0" and row["solver"] == "rti" and row["compile"]
     columns = ("collided", "min_clearance", "reached_goal", "interventions", "wall_s",
                "solve_ms_median", "key", "worker", "finished_at", "amplitude_scale")  # fmt: skip
     for column in columns:
@@ -445,3 +446,15 @@ def test_episode_fields_are_what_the_rows_record():
     fields = {f.name for f in dataclasses.fields(Episode)}
     grid = build_grid({"method": ["cbf"]})
     assert set(dataclasses.asdict(grid.cells[0].episode)) == fields
+
+
+def test_the_example_sweep_file_is_valid():
+    from agents.sweep import load_spec
+
+    path = Path(__file__).parents[1] / "docs" / "sweep" / "example.yaml"
+    grid = build_grid(load_spec(path), path.parent)
+    assert len(grid.cells) == 5 * 4 * 2 * 2 * 3
+    nominal, heavy, buoyant = (c.episode for c in grid.cells[:3])
+    assert nominal.mismatch == () and nominal.map_center_error == 0.05
+    assert heavy.mismatch == (("damping", 0.8), ("inertia", 1.2))
+    assert buoyant.mismatch == (("buoyancy", 1.05),)
