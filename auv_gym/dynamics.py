@@ -44,6 +44,8 @@ def ssa(angle: float | np.ndarray) -> float | np.ndarray:
 
 
 def _cos_sin(psi: Any) -> tuple[Any, Any]:
+    if type(psi) is float:  # the env's per-step path first
+        return math.cos(psi), math.sin(psi)
     if isinstance(psi, (ca.SX, ca.MX, ca.DM)):
         return ca.cos(psi), ca.sin(psi)
     if isinstance(psi, (np.ndarray, np.generic)):
