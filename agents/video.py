@@ -311,103 +311,187 @@ def tile_videos(
     return out
 
 
-def read_frames(path: str | os.PathLike, times: Sequence[float], fps: float | None = None):
-    """Frames of a video at the given playback times (s), nearest frame."""
+def _frame_index(t: float, frame_skip: int, dt: float) -> int:
+    return int(round(t / (frame_skip * dt)))
+
+
+def _stacked(
+    videos: Sequence[str | os.PathLike],
+    indices: Sequence[int],
+    crop: tuple[int, int, int, int] | None,
+):
+    """(index, image) for each wanted frame index: the videos' frames, cropped to
+    ``crop = (left, top, right, bottom)`` pixels, one above the other."""
     import imageio.v2 as imageio
 
-    reader = imageio.get_reader(path)
-    fps = fps or reader.get_meta_data()["fps"]
-    wanted = {int(round(t * fps)): t for t in times}
-    out = {}
-    for k, frame in enumerate(reader):
-        if k in wanted:
-            out[wanted[k]] = frame
-        if len(out) == len(wanted):
-            break
-    reader.close()
-    return [out[t] for t in times if t in out]
+    wanted = sorted(set(indices))
+    readers = [imageio.get_reader(v) for v in videos]
+    try:
+        iters = [enumerate(r) for r in readers]
+        current = [None] * len(readers)
+        for k in wanted:
+            for i, it in enumerate(iters):
+                while current[i] is None or current[i][0] < k:
+                    nxt = next(it, None)
+                    if nxt is None:
+                        raise ValueError(f"{videos[i]} has no frame {k}")
+                    current[i] = nxt
+            parts = [c[1][..., :3] for c in current]
+            if crop is not None:
+                x0, y0, x1, y1 = crop
+                parts = [p[y0:y1, x0:x1] for p in parts]
+            yield k, np.concatenate(parts, axis=0)
+    finally:
+        for r in readers:
+            r.close()
 
 
 def make_gif(
-    video: str | os.PathLike,
+    videos: Sequence[str | os.PathLike],
     out: str | os.PathLike,
-    start: int = 0,
-    stop: int | None = None,
-    every: int = 1,
+    start: float,
+    stop: float,
+    step: float,
+    *,
+    crop: tuple[int, int, int, int] | None = None,
     scale: float = 1.0,
-    fps: float = 10.0,
+    fps: float = 8.0,
+    colors: int = 96,
+    frame_skip: int = DEFAULT_FRAME_SKIP,
+    dt: float = 0.05,
 ) -> Path:
-    """Frames ``start:stop:every`` of ``video`` as a looping GIF, scaled by ``scale``."""
-    import imageio.v2 as imageio
+    """A looping GIF of the videos one above the other, from simulated time ``start`` to
+    ``stop`` every ``step`` seconds (videos filmed every ``frame_skip`` steps of ``dt``)."""
     from PIL import Image
 
-    reader = imageio.get_reader(video)
+    times = np.arange(start, stop + 1e-9, step)
+    indices = [_frame_index(t, frame_skip, dt) for t in times]
     frames = []
-    for k, frame in enumerate(reader):
-        if stop is not None and k >= stop:
-            break
-        if k >= start and (k - start) % every == 0:
-            img = Image.fromarray(frame)
-            if scale != 1.0:
-                size = (round(img.width * scale), round(img.height * scale))
-                img = img.resize(size, Image.LANCZOS)
-            frames.append(img.convert("P", palette=Image.ADAPTIVE, colors=128))
-    reader.close()
-    if not frames:
-        raise ValueError(f"{video}: no frames in {start}:{stop}:{every}")
+    for _, image in _stacked(videos, indices, crop):
+        img = Image.fromarray(image)
+        if scale != 1.0:
+            img = img.resize((round(img.width * scale), round(img.height * scale)), Image.LANCZOS)
+        frames.append(img)
+    # one palette for every frame: no flicker, and unchanged pixels compress away
+    palette = frames[len(frames) // 2].quantize(colors=colors, method=Image.Quantize.MEDIANCUT)
+    frames = [f.quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
     out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
     frames[0].save(
-        out,
-        save_all=True,
-        append_images=frames[1:],
-        duration=round(1000 / fps),
-        loop=0,
+        out, save_all=True, append_images=frames[1:], duration=round(1000 / fps), loop=0,
         optimize=True,
-    )
+    )  # fmt: skip
     return out
 
 
-# -------------------------------------------------------------------------------------------
-# The README's sandwich video: python -m agents.video
-# -------------------------------------------------------------------------------------------
-
-
-def sandwich(out: str | os.PathLike = "docs/video", seed: int = 0, workers: int | None = None):
-    """Film the MPC planner with the nominal CBF and with the robust CBF on the default
-    scenario (seed ``seed``), tile the two, and cut stills and a GIF of the station
-    keeping at B, where the current presses the vehicle onto O1 and O4."""
-    from agents.paper import run_paper
+def make_stills(
+    videos: Sequence[str | os.PathLike],
+    out: str | os.PathLike,
+    times: Sequence[float],
+    *,
+    crop: tuple[int, int, int, int] | None = None,
+    frame_skip: int = DEFAULT_FRAME_SKIP,
+    dt: float = 0.05,
+    prefix: str = "still",
+) -> list[Path]:
+    """PNGs of the videos one above the other at simulated times ``times`` (s)."""
+    import imageio.v2 as imageio
 
     out = Path(out)
-    videos = out / "videos"
-    run_paper(
-        ["cbf", "rcbf"],
-        [seed],
-        out=out / "run",
-        workers=workers,
-        progress=False,
-        video=str(videos),
-        video_frame_skip=DEFAULT_FRAME_SKIP,
-    )
-    grid = videos / f"seed{seed}_grid.mp4"
-    return grid
+    out.mkdir(parents=True, exist_ok=True)
+    by_index = {_frame_index(t, frame_skip, dt): t for t in times}
+    paths = []
+    for k, image in _stacked(videos, list(by_index), crop):
+        path = out / f"{prefix}_t{by_index[k]:05.1f}s.png"
+        imageio.imwrite(path, image)
+        paths.append(path)
+    return paths
+
+
+# -------------------------------------------------------------------------------------------
+# The README's sandwich: python -m agents.video sandwich
+# -------------------------------------------------------------------------------------------
+
+SANDWICH_CROP = (410, 0, 1112, 448)
+"""The close-up, the side view and the panel of a frame (pixels: left, top, right, bottom)."""
+
+SANDWICH_STILLS = (55.0, 94.0)
+"""Seconds: the nominal CBF deepest in O1 (about 55 s) and in O4 (about 94 s), seed 0."""
+
+
+def sandwich(
+    out: str | os.PathLike = "docs/video",
+    runs: str | os.PathLike = "results/sandwich",
+    seed: int = 0,
+    rerun: bool = True,
+) -> list[Path]:
+    """The MPC planner with the nominal CBF above the one with the robust CBF on the default
+    scenario, while the current presses both onto O1 and O4 at B: a GIF of 46-102 s and
+    stills of the deepest moments. Runs ``auv-safe paper --methods cbf,rcbf --video`` into
+    ``runs`` first (unless ``rerun`` is False and the videos are there)."""
+    from agents.paper import run_paper
+
+    runs = Path(runs)
+    videos = [runs / "videos" / f"{m}_seed{seed}.mp4" for m in ("cbf", "rcbf")]
+    if rerun or not all(v.exists() for v in videos):
+        run_paper(["cbf", "rcbf"], [seed], out=runs, progress=False, video=runs / "videos")
+    out = Path(out)
+    gif = make_gif(videos, out / "sandwich.gif", 46.0, 102.0, 0.8, crop=SANDWICH_CROP, scale=0.8)
+    stills = make_stills(videos, out, SANDWICH_STILLS, prefix="sandwich")
+    return [gif, *stills]
+
+
+def _crop(text: str) -> tuple[int, int, int, int]:
+    parts = [int(v) for v in text.split(",")]
+    if len(parts) != 4:
+        raise argparse.ArgumentTypeError(f"crop is left,top,right,bottom pixels, got {text!r}")
+    return tuple(parts)  # type: ignore[return-value]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="GIFs and stills from videos")
+    parser = argparse.ArgumentParser(
+        prog="python -m agents.video", description="GIFs and stills from episode videos"
+    )
     sub = parser.add_subparsers(dest="command", required=True)
-    g = sub.add_parser("gif", help="cut a GIF out of a video")
-    g.add_argument("video")
-    g.add_argument("out")
-    g.add_argument("--start", type=int, default=0, help="first frame")
-    g.add_argument("--stop", type=int, default=None, help="frame after the last")
-    g.add_argument("--every", type=int, default=1)
+    g = sub.add_parser("gif", help="videos one above the other, as a GIF")
+    g.add_argument("videos", nargs="+")
+    g.add_argument("--out", required=True)
+    g.add_argument("--start", type=float, default=0.0, help="simulated seconds")
+    g.add_argument("--stop", type=float, required=True, help="simulated seconds")
+    g.add_argument("--step", type=float, default=0.8, help="simulated seconds per GIF frame")
+    g.add_argument("--crop", type=_crop, default=None, help="left,top,right,bottom (pixels)")
     g.add_argument("--scale", type=float, default=1.0)
-    g.add_argument("--fps", type=float, default=10.0)
+    g.add_argument("--fps", type=float, default=8.0, help="GIF frames per second")
+    st = sub.add_parser("stills", help="videos one above the other, as PNGs")
+    st.add_argument("videos", nargs="+")
+    st.add_argument("--out", required=True, help="folder")
+    st.add_argument("--at", type=lambda t: [float(v) for v in t.split(",")], required=True,
+                    help="simulated seconds, e.g. 55,94")  # fmt: skip
+    st.add_argument("--crop", type=_crop, default=None)
+    for p in (g, st):
+        p.add_argument("--frame-skip", type=_positive_int, default=DEFAULT_FRAME_SKIP,
+                       help="the videos' frame skip (default %(default)s)")  # fmt: skip
+    sw = sub.add_parser("sandwich", help="the README's GIF and stills (runs the paper first)")
+    sw.add_argument("--out", default="docs/video")
+    sw.add_argument("--runs", default="results/sandwich", help="where the runs' videos go")
+    sw.add_argument("--seed", type=int, default=0)
+    sw.add_argument("--no-rerun", action="store_true", help="reuse the runs' videos")
     args = parser.parse_args(argv)
     if args.command == "gif":
-        make_gif(args.video, args.out, args.start, args.stop, args.every, args.scale, args.fps)
-        print(f"wrote {args.out}")
+        paths = [
+            make_gif(
+                args.videos, args.out, args.start, args.stop, args.step, crop=args.crop,
+                scale=args.scale, fps=args.fps, frame_skip=args.frame_skip,
+            )
+        ]  # fmt: skip
+    elif args.command == "stills":
+        paths = make_stills(
+            args.videos, args.out, args.at, crop=args.crop, frame_skip=args.frame_skip
+        )
+    else:
+        paths = sandwich(args.out, args.runs, args.seed, rerun=not args.no_rerun)
+    for p in paths:
+        print(f"wrote {p}")
     return 0
 
 

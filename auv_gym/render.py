@@ -66,6 +66,7 @@ VIEW_RECTS: dict[str, tuple[float, ...]] = {
     "side": _px_rect(812, 250, 296, 138),
     "panel": _px_rect(812, 36, 296, 178),
     "compass": _px_rect(1018, 120, 84, 84),  # inside the panel, top right
+    "title": _px_rect(40, 414, 1068, 30),  # a band for text over the views
 }
 """Axes of a :class:`Renderer` frame, in figure fractions (left, bottom, width, height)."""
 
@@ -670,6 +671,7 @@ class Renderer:
         comp.plot([0, 0], [-COMPASS_RANGE, COMPASS_RANGE], color="0.85", lw=0.6)
         comp.text(0, -COMPASS_RANGE, "current, 25 N ring", fontsize=6.5, ha="center",
                   va="top", color="0.4")  # fmt: skip
+        self.axes["title"].set_axis_off()
 
     def _build_dynamic(self) -> None:
         ax = self.axes
@@ -706,6 +708,7 @@ class Renderer:
             self.text.add("panel", xy=(0.03, panel_line(k))) for k in range(ENV_PANEL_LINES)
         ]
         self._lines[3].color = DISTURBANCE_COLOR
+        self._scenario_name = self.text.add("title", xy=(1.0, 0.5), color="0.35", anchor="rm")
 
     def _setup(self, scenario: Scenario, hit: frozenset[int], g: FrameGeometry) -> None:
         for artist in self._static:
@@ -742,6 +745,7 @@ class Renderer:
         self.fig.canvas.draw()
         self._background = self.fig.canvas.copy_from_bbox(self.fig.bbox)
         self._key = (scenario, hit, g.scene_key)
+        self._scenario_name.text = f"AUVObstacle-v0, scenario {scenario.name!r}"
 
     def draw(
         self,
@@ -778,12 +782,14 @@ class Renderer:
             circle.set_center((c[0], c[1]))
             circle.set_radius(rs)
             circle.set_visible(rs > 0)
-            # the name inside the cut, near the edge that faces the vehicle
-            d = np.array([x - c[0], y - c[1]])
-            dist = float(np.hypot(*d))
-            u = d / dist if dist > 1e-9 else np.array([1.0, 0.0])
+            # the name inside the cut, near its edge, a little along it from the vehicle's
+            # nearest point (so that it stays in the window but off the vehicle)
+            angle = math.atan2(y - c[1], x - c[0]) + (0.3 * half / rs if rs > 0 else 0.0)
             inset = min(0.15 * half, 0.5 * rs)
-            label.xy = (c[0] + u[0] * (rs - inset), c[1] + u[1] * (rs - inset))
+            label.xy = (
+                c[0] + (rs - inset) * math.cos(angle),
+                c[1] + (rs - inset) * math.sin(angle),
+            )
             label.visible = rs > 0
         b = scenario.goal
         self._goal_close.set_data([b[0]], [b[1]])

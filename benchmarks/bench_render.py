@@ -32,7 +32,6 @@ import time
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from agents.scripted import GoToGoalPolicy

@@ -185,6 +185,7 @@ class SafetyOverlay:
             self.layer.text.add("panel", xy=(0.03, panel_line(ENV_PANEL_LINES + k)))
             for k in range(7)
         ]
+        self._title = self.layer.text.add("title", xy=(0.0, 0.5), size=18, bold=True, anchor="lm")
         # the map and the shell: one polyline of all circles per view
         self._outlines = {
             (v, kind): ax[v].plot([], [], ls, color=color, lw=1.2)[0]
@@ -284,6 +285,7 @@ class SafetyOverlay:
         if path is not None:
             legend += ", plan ·-·"
         lines.append((legend + ", estimate o", MAP_COLOR))
+        self._title.text, self._title.color = lines[0]
         blank = [("", "0.2")] * len(self._lines)
         for item, (text, color) in zip(self._lines, lines + blank, strict=False):
             item.text, item.color = text, color
