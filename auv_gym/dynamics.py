@@ -16,9 +16,10 @@ Three evaluations of the same equations are offered, and tests hold them togethe
   call costs tens of microseconds); a test holds it to :func:`rk4_step` over
   :func:`casadi_dynamics`.
 
-The rotation J(psi) of eq. (2) is :func:`rotation_J` (matrices) and :func:`earth_to_body`
-(J^T on a vector's horizontal part); RK4 is :func:`rk4_step`. Both take floats, NumPy arrays
-or CasADi symbols, so the symbolic model and the numeric helpers share them.
+The rotation J(psi) of eq. (2) is :func:`rotation_J` (matrices), :func:`earth_to_body` and
+:func:`body_to_earth` (J^T and J on a vector's horizontal part); RK4 is :func:`rk4_step`.
+They take floats, NumPy arrays or CasADi symbols, so the symbolic model and the numeric
+helpers share them.
 """
 
 from __future__ import annotations
@@ -73,6 +74,13 @@ def earth_to_body(psi: Any, x: Any, y: Any) -> tuple[Any, Any]:
     in the body frame. J is orthogonal, so this is also J^-1. Floats, arrays or symbols."""
     c, s = _cos_sin(psi)
     return c * x + s * y, -s * x + c * y
+
+
+def body_to_earth(psi: Any, x: Any, y: Any) -> tuple[Any, Any]:
+    """The horizontal part of J(psi) v (eq. 2): a body-frame vector's (x, y) components in
+    the earth frame; the inverse of :func:`earth_to_body`. Floats, arrays or symbols."""
+    c, s = _cos_sin(psi)
+    return c * x - s * y, s * x + c * y
 
 
 def body_velocity(x: Any) -> Any:

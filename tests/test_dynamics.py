@@ -18,6 +18,7 @@ from auv_gym.disturbances import (
 )
 from auv_gym.dynamics import (
     PlantConstants,
+    body_to_earth,
     body_velocity,
     casadi_control_affine,
     casadi_discrete_model,
@@ -78,6 +79,8 @@ def test_rotation_helpers_are_eq_2() -> None:
         c, s = math.cos(psi), math.sin(psi)
         np.testing.assert_allclose(J[:2, :2], [[c, -s], [s, c]], atol=0)
         np.testing.assert_allclose(earth_to_body(psi, x[4], x[5]), (J.T @ x[4:8])[:2], atol=1e-15)
+        np.testing.assert_allclose(body_to_earth(psi, x[4], x[5]), (J @ x[4:8])[:2], atol=1e-15)
+        np.testing.assert_allclose(body_to_earth(psi, *earth_to_body(psi, x[0], x[1])), x[:2])
         np.testing.assert_allclose(body_velocity(x), J.T @ x[4:8], atol=1e-15)
     # a batch, and the symbolic form
     np.testing.assert_allclose(body_velocity(X), [body_velocity(x) for x in X], atol=0)
