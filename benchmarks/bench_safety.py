@@ -8,6 +8,8 @@ solution, so all rows see identical closed-loop states:
 
 * ``rti``: the default (:mod:`safety.rti`): one Gauss-Newton step on the condensed QP, DAQP;
 * ``rti uncompiled``: the same in CasADi's virtual machine (``MPCConfig(compile=False)``);
+* ``rti 2 iter``, ``rti 3 iter``: at most 2 or 3 Gauss-Newton steps a step
+  (``MPCConfig(rti_iterations=...)``), what further convergence buys;
 * ``ipopt``: the exact reference, ``MPCConfig(solver="ipopt")``, compiled;
 * ``Opti+ipopt``: the same problem written plainly with ``casadi.Opti`` (MX, default ipopt
   options but printing, primal warm start with ``set_initial``), the map's 4 obstacles;
@@ -303,6 +305,13 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=1500)
     ap.add_argument("--no-opti", action="store_true", help="skip Opti+ipopt and do-mpc")
     ap.add_argument("--qp", action="store_true", help="add the QP solver candidates")
+    ap.add_argument(
+        "--iterations",
+        type=int,
+        nargs="*",
+        default=[2, 3],
+        help="also replay RTI with at most this many Gauss-Newton steps per step",
+    )
     args = ap.parse_args()
     print(
         f"default scenario, rcbf filter projecting the go-to-goal controller, casadi "
@@ -328,6 +337,9 @@ def main() -> None:
     rows = [rti]
     solve, build = _mpc_solver(base, MPCConfig(compile=False))
     rows.append(replay("rti uncompiled", solve, build, record, ref_u, tau_max))
+    for iterations in args.iterations:
+        solve, build = _mpc_solver(base, MPCConfig(rti_iterations=iterations))
+        rows.append(replay(f"rti {iterations} iter", solve, build, record, ref_u, tau_max))
     rows.append(ipopt_row)
     if not args.no_opti:
         opti = OptiFilter(base, len(base.map_radii))

@@ -78,6 +78,9 @@ class MPCConfig:
     Gauss-Newton iterations of a cold start."""
     cold_iterations: int = 10
     """RTI: Gauss-Newton iterations at most on a cold start (after a reset or a failure)."""
+    rti_iterations: int = 1
+    """RTI: Gauss-Newton iterations at most per warm step (1: the real-time iteration;
+    more converge further at more cost; ``benchmarks/bench_safety.py --iterations``)."""
     solver_options: dict = field(default_factory=dict)
     """Extra options passed to ``casadi.nlpsol`` (ipopt; merged over the defaults)."""
     compile: bool = True
@@ -253,6 +256,7 @@ class _RTI(_Solver):
             cbf_slack_weight=config.cbf_slack_weight,
             speed_slack_weight=config.speed_slack_weight,
             cold_iterations=config.cold_iterations,
+            warm_iterations=config.rti_iterations,
             tolerance=config.tolerance,
             compile=config.compile,
             compiler=config.compiler,

@@ -93,6 +93,10 @@ class Parameters:
         part = self.vector[self._slices[name]]
         return ca.reshape(part, 3, self.slots) if name == "centers" else part
 
+    def value(self, p: np.ndarray, name: str) -> np.ndarray:
+        """The entry ``name`` of a packed vector."""
+        return p[self._slices[name]]
+
     def pack(
         self,
         *,
@@ -136,6 +140,11 @@ def body_speed(x: ca.SX) -> ca.SX:
     return ca.vertcat(c * x[4] + s * x[5], -s * x[4] + c * x[5], x[6])
 
 
+def estimated_rate(F_c: ca.Function, par: Parameters, x: ca.SX, u: ca.SX) -> ca.SX:
+    """xi = f(x) + g(x) u + w_f: the estimated state derivative of the robust row (eq. 25)."""
+    return F_c(x, u, ca.SX.zeros(N_INPUTS)) + par["w_f"]
+
+
 def stage_rows(
     spec: CBFSpec,
     F_c: ca.Function,
@@ -149,7 +158,7 @@ def stage_rows(
     nu = body_speed(x_next)
     speed = ca.vertcat(speed_max - nu, speed_max + nu)
     C, R, active = par["centers"], par["radii"], par["active"]
-    e_h, e_grad, w_f = par["e_h"], par["e_grad"], par["w_f"]
+    e_h, e_grad = par["e_h"], par["e_grad"]
     zero_p = ca.SX.zeros(N_INPUTS)
     rows = []
     for n in range(par.slots):
@@ -158,7 +167,7 @@ def stage_rows(
         elif spec.method == "dcbf":
             row = dcbf_row(x, x_next, C[:, n], R[n], spec.gamma)
         else:
-            xi = F_c(x_next, u, zero_p) + w_f
+            xi = estimated_rate(F_c, par, x_next, u)
             row = rcbf_row(x_next, xi, C[:, n], R[n], e_h[n], e_grad[n], spec.alpha)
         rows.append(active[n] * row + (1 - active[n]))
     return speed, ca.vertcat(*rows)

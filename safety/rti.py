@@ -41,6 +41,7 @@ from safety.ocp import (
     N_SPEED_ROWS,
     CostWeights,
     Parameters,
+    estimated_rate,
     stage_residual,
     stage_rows,
     terminal_residual,
@@ -51,6 +52,9 @@ INF = 1e30
 
 TINY = 1e-200
 """Magnitudes below this are set to zero (subnormal numbers are slow to compute with)."""
+
+RATE_NORM_EPS = 1e-6
+"""The smoothing of ||xi|| in :func:`safety.cbf.rcbf_row` (its default ``norm_eps``)."""
 
 QP_SOLVED = 1
 QP_INFEASIBLE = -1
@@ -80,8 +84,9 @@ def condensed_functions(
     horizon: int,
     par: Parameters,
 ) -> tuple[ca.Function, ca.Function]:
-    """``(U, p) -> (H, f, g, J_g)``, the condensed Gauss-Newton QP data at inputs U, and
-    ``(U, p) -> X``, the predicted states (8 x N + 1)."""
+    """``(U, p) -> (H, f, g, J_g)``, the condensed Gauss-Newton QP data at inputs U (for
+    the robust variant also each stage's xi, 8 x N, and its Jacobian), and ``(U, p) -> X``,
+    the predicted states (8 x N + 1)."""
     N = horizon
     F_d = casadi_discrete_model(vehicle, dt)
     F_c = casadi_dynamics(vehicle)
@@ -89,13 +94,14 @@ def condensed_functions(
     U = ca.SX.sym("U", N_INPUTS, N)
     w_model = par["w_f"] if spec.robust else ca.SX.zeros(N_STATES)
     x = par["x0"]
-    states, residuals, speed_rows, cbf_rows = [x], [], [], []
+    states, residuals, speed_rows, cbf_rows, rates = [x], [], [], [], []
     for k in range(N):
         u = U[:, k]
         x_next = F_d(x, u, w_model)[0]
         speed, cbf = stage_rows(spec, F_c, par, x, x_next, u, bounds.speed_max)
         speed_rows.append(speed)
         cbf_rows.append(cbf)
+        rates.append(estimated_rate(F_c, par, x_next, u))
         residuals.append(stage_residual(cost, k, par, x, u, weights, tau_max))
         x = x_next
         states.append(x)
@@ -107,13 +113,13 @@ def condensed_functions(
     J_r = ca.jacobian(r, u_vec)
     H = 2.0 * ca.mtimes(J_r.T, J_r)
     f = 2.0 * ca.mtimes(J_r.T, r)
-    qp = ca.Function(
-        "rti_qp",
-        [U, par.vector],
-        [ca.densify(H), ca.densify(f), g, ca.densify(ca.jacobian(g, u_vec))],
-        ["U", "p"],
-        ["H", "f", "g", "J_g"],
-    )
+    outputs = [ca.densify(H), ca.densify(f), g, ca.densify(ca.jacobian(g, u_vec))]
+    names = ["H", "f", "g", "J_g"]
+    if spec.robust:  # for the curvature of ||xi|| (see RTISolver._norm_curvature)
+        xi = ca.horzcat(*rates)
+        outputs += [xi, ca.densify(ca.jacobian(ca.vec(xi), u_vec))]
+        names += ["xi", "J_xi"]
+    qp = ca.Function("rti_qp", [U, par.vector], outputs, ["U", "p"], names)
     rollout = ca.Function("rti_rollout", [U, par.vector], [ca.horzcat(*states)], ["U", "p"], ["X"])
     return qp, rollout
 
@@ -142,6 +148,7 @@ class RTISolver(RebuildsFunctions):
         cbf_slack_weight: float,
         speed_slack_weight: float,
         cold_iterations: int,
+        warm_iterations: int,
         tolerance: float,
         compile: bool,
         compiler: str,
@@ -153,6 +160,7 @@ class RTISolver(RebuildsFunctions):
         self._build()
         self._tau_max = bounds.tau_max_array
         self._cold_iterations = cold_iterations
+        self._warm_iterations = warm_iterations
         self._tolerance = tolerance
         self._rows_per_stage = N_SPEED_ROWS + slots
         n, m = N_INPUTS * horizon, self._rows_per_stage * horizon
@@ -215,9 +223,36 @@ class RTISolver(RebuildsFunctions):
             dst[-size:] = src[-size:]
         return out
 
+    def _norm_curvature(
+        self, xi: np.ndarray, J_xi: np.ndarray, e_grad: np.ndarray
+    ) -> np.ndarray | float:
+        """The convex part of the robust rows' curvature, sum_k w_k J_k^T (d^2 ||xi_k||) J_k.
+
+        The rcbf row subtracts e_grad ||xi||, and a norm is convex: with the row's
+        multiplier lambda >= 0 its curvature enters the Lagrangian's Hessian as the
+        positive semi-definite ``lambda e_grad d^2 ||xi||`` (a generalised Gauss-Newton
+        Hessian). Without it the full-step iteration cycles in the yaw input wherever a
+        robust row is active, since the Gauss-Newton Hessian of the cost does not see how
+        a yaw moment moves ||xi||. The multipliers are those of the last QP.
+        """
+        N = self.N
+        lam_rows = np.abs(self._lam[self._n :]).reshape(N, self._rows_per_stage)[:, N_SPEED_ROWS:]
+        w = lam_rows @ e_grad
+        active = np.flatnonzero(w > 0.0)
+        if active.size == 0:
+            return 0.0
+        J = J_xi.reshape(N_STATES, N, self._n, order="F")[:, active]  # (8, k, n)
+        x = xi[:, active]
+        norm = np.sqrt(np.einsum("ik,ik->k", x, x) + RATE_NORM_EPS**2)
+        Jx = np.einsum("ik,ikj->kj", x, J)
+        c = w[active] / norm
+        return np.einsum("k,ikj,ikl->jl", c, J, J) - np.einsum("k,kj,kl->jl", c / norm**2, Jx, Jx)
+
     def _qp_step(self, U: np.ndarray, p: np.ndarray, lam0: np.ndarray | None) -> QPResult:
         n = self._n
-        H, f, g, J_g = self._qp(U, p)
+        H, f, g, J_g, *rate = self._qp(U, p)
+        if rate and self._lam is not None:
+            H = H + self._norm_curvature(*rate, self.par.value(p, "e_grad"))
         g = g[:, 0]
         u_vec = U.ravel(order="F")
         lower, upper = self._lower, self._upper
@@ -264,7 +299,8 @@ class RTISolver(RebuildsFunctions):
     def solve(
         self, p: np.ndarray, u_guess: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, QPResult, int]:
-        """One RTI step (Gauss-Newton steps until the step is small, on a cold start).
+        """One RTI step: one Gauss-Newton step (``warm_iterations``), or on a cold start
+        up to ``cold_iterations`` until the step is small.
 
         Returns (U, X, last QP, Gauss-Newton iterations). ``u_guess`` (4,) seeds a cold
         start (the filter seeds it with the proposal); otherwise the plan of the last step,
@@ -281,7 +317,7 @@ class RTISolver(RebuildsFunctions):
             U[:, :-1] = self._U[:, 1:]
             U[:, -1] = self._U[:, -1]
             lam0 = None if self._lam is None else self._shift_duals(self._lam)
-            iterations = 1
+            iterations = self._warm_iterations
         for it in range(1, iterations + 1):
             qp = self._qp_step(U, p, lam0)
             if qp.exitflag != QP_SOLVED:

@@ -277,13 +277,16 @@ def test_rti_qp_failure_falls_back_to_the_shifted_plan(monkeypatch):
     assert recovered.success and recovered.fallback is None
 
 
-def test_rti_first_input_agrees_with_ipopt_on_a_closed_loop():
+@pytest.mark.parametrize(("iterations", "median", "p95"), [(1, 0.01, 0.10), (3, 1e-3, 5e-3)])
+def test_rti_first_input_agrees_with_ipopt_on_a_closed_loop(iterations, median, p95):
     # the filter on a replay of the default scenario: RTI's first input against ipopt's
-    # converged one, on the same estimates (ipopt drives the loop)
+    # converged one, on the same estimates (ipopt drives the loop). With more Gauss-Newton
+    # steps per step RTI converges to ipopt's solution (this needs the curvature of ||xi||
+    # in its Hessian: without it the iteration cycles)
     env = _scenario_env()
     _, info = env.reset(seed=0)
     ref = _controller(env, "rcbf", "filter", solver="ipopt")
-    rti = _controller(env, "rcbf", "filter")
+    rti = _controller(env, "rcbf", "filter", rti_iterations=iterations)
     for c in (ref, rti):
         c.reset(info["measurement"], **SafetyController.reset_arguments(info))
     tau_max = env.bounds.tau_max_array
@@ -296,8 +299,8 @@ def test_rti_first_input_agrees_with_ipopt_on_a_closed_loop():
         diffs.append(np.max(np.abs(a.tau - b.tau) / tau_max))
         _, _, _, _, info = env.step(a.tau / tau_max)
     diffs = np.array(diffs)
-    assert np.median(diffs) <= 0.01, np.median(diffs)
-    assert np.percentile(diffs, 90) <= 0.05, np.percentile(diffs, 90)
+    assert np.median(diffs) <= median, np.median(diffs)
+    assert np.percentile(diffs, 95) <= p95, np.percentile(diffs, 95)
 
 
 def test_start_inside_an_obstacle_pushes_the_vehicle_out():
