@@ -87,6 +87,18 @@ def parse_mismatch(text: str) -> dict[str, float]:
     return out
 
 
+def add_names_argument(
+    parser: argparse.ArgumentParser, flag: str, default: Sequence[str], what: str
+) -> None:
+    """Add ``flag`` taking a comma-separated list of names (:func:`parse_names`)."""
+    parser.add_argument(
+        flag,
+        type=parse_names,
+        default=list(default),
+        help=f"comma-separated {what} (default: {','.join(default)})",
+    )
+
+
 def parse_names(text: str) -> list[str]:
     """``"cbf, dcbf:0.1,rcbf"`` -> ["cbf", "dcbf:0.1", "rcbf"]."""
     names = [n.strip() for n in str(text).split(",") if n.strip()]
@@ -95,7 +107,14 @@ def parse_names(text: str) -> list[str]:
     return names
 
 
-__all__ = ["MISMATCH_KEYS", "add_seeds_argument", "parse_mismatch", "parse_names", "parse_seeds"]
+__all__ = [
+    "MISMATCH_KEYS",
+    "add_names_argument",
+    "add_seeds_argument",
+    "parse_mismatch",
+    "parse_names",
+    "parse_seeds",
+]
 
 
 def add_solver_arguments(parser: argparse.ArgumentParser) -> None:

@@ -11,19 +11,19 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from agents.arguments import add_seeds_argument, add_solver_arguments, parse_mismatch, parse_names
+from agents.arguments import (
+    add_names_argument,
+    add_seeds_argument,
+    add_solver_arguments,
+    parse_mismatch,
+)
 
 
 def _add_paper(sub: argparse._SubParsersAction) -> None:
     from agents.paper import DEFAULT_METHODS
 
     p = sub.add_parser("paper", help="the paper's comparison of CBF variants (Fig. 1-4)")
-    p.add_argument(
-        "--methods",
-        type=parse_names,
-        default=list(DEFAULT_METHODS),
-        help=f"comma-separated: cbf, dcbf:GAMMA, rcbf (default: {','.join(DEFAULT_METHODS)})",
-    )
+    add_names_argument(p, "--methods", DEFAULT_METHODS, "CBF variants: cbf, dcbf:GAMMA, rcbf")
     add_seeds_argument(p, help="seeds of the yaw noise")
     p.add_argument(
         "--scenario",

@@ -130,9 +130,7 @@ def run_compare(
         for a in agents
     ]
     runs += [
-        CompareRun(
-            a, k, f"random:{k}", method, model, disturbance_scale, compile, *film, solver
-        )
+        CompareRun(a, k, f"random:{k}", method, model, disturbance_scale, compile, *film, solver)
         for k in range(n_random)
         for a in agents
     ]
@@ -219,15 +217,10 @@ def plot_paths(path: Path, results: Sequence[dict[str, Any]]) -> None:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from agents.arguments import add_seeds_argument, add_solver_arguments, parse_names
+    from agents.arguments import add_names_argument, add_seeds_argument, add_solver_arguments
 
     p = sub.add_parser("compare", help="all agents, with and without the safety filter")
-    p.add_argument(
-        "--agents",
-        type=parse_names,
-        default=list(AGENTS),
-        help=f"comma-separated (default: {','.join(AGENTS)})",
-    )
+    add_names_argument(p, "--agents", AGENTS, "agents")
     add_seeds_argument(p, help="seeds on --scenario")
     p.add_argument("--scenario", default="paper")
     p.add_argument(
