@@ -804,55 +804,54 @@ def _figure(*args, **kwargs):
 
 def plot_heatmap(path: Path, frame, x: str, y: str) -> None:
     """Per method (columns): collision rate (top) and worst clearance (bottom) over x and y,
-    pooled over every other factor and the seeds."""
+    pooled over every other factor and the seeds. Grey: no cell run there. A categorical
+    factor (the scenario) goes on the vertical axis."""
+    import matplotlib
     from matplotlib.colors import TwoSlopeNorm
 
+    if not _numeric(list(frame[x].unique())) and _numeric(list(frame[y].unique())):
+        x, y = y, x
     methods = _methods(frame)
     xs = sorted(frame[x].unique(), key=_sort_key)
     ys = sorted(frame[y].unique(), key=_sort_key)
     rate = frame.pivot_table(index=[y, x], columns="method", values="collided", aggfunc="mean")
     worst = frame.pivot_table(index=[y, x], columns="method", values="min_clearance", aggfunc="min")
     bound = max(float(np.nanmax(np.abs(worst.to_numpy(dtype=float)))), 1e-3)
+    panels = (
+        (rate, "Reds", matplotlib.colors.Normalize(0.0, 1.0), "{:.0%}", "collision rate"),
+        (worst, "RdBu", TwoSlopeNorm(0.0, -bound, bound), "{:+.3f}", "worst clearance (m)"),
+    )
     fig = _figure(
-        figsize=(3.2 * len(methods) + 1.5, 2 * (0.45 * len(ys) + 1.4)), layout="constrained"
+        figsize=(3.4 * len(methods) + 1.6, 2 * (0.42 * len(ys) + 1.5)), layout="constrained"
     )
     axes = fig.subplots(2, len(methods), squeeze=False, sharex=True, sharey=True)
-    for j, method in enumerate(methods):
-        for i, (table, cmap, norm, fmt) in enumerate(
-            (
-                (rate, "Reds", None, "{:.0%}"),
-                (worst, "RdBu", TwoSlopeNorm(0.0, -bound, bound), "{:+.2f}"),
-            )
-        ):
+    for i, (table, cmap_name, norm, fmt, label) in enumerate(panels):
+        cmap = matplotlib.colormaps[cmap_name].with_extremes(bad="0.85")
+        for j, method in enumerate(methods):
             grid = np.full((len(ys), len(xs)), np.nan)
             for (yv, xv), value in table[method].items() if method in table else ():
                 grid[ys.index(yv), xs.index(xv)] = value
             ax = axes[i, j]
-            ax.imshow(
-                grid,
-                origin="lower",
-                aspect="auto",
-                cmap=cmap,
-                norm=norm,
-                vmin=0.0 if norm is None else None,
-                vmax=1.0 if norm is None else None,
+            image = ax.imshow(
+                np.ma.masked_invalid(grid), origin="lower", aspect="auto", cmap=cmap, norm=norm
             )
             for (r, c), value in np.ndenumerate(grid):
                 if np.isfinite(value):
-                    ax.text(c, r, fmt.format(value), ha="center", va="center", fontsize=7)
+                    dark = abs(norm(value) - (0.0 if i == 0 else 0.5)) > (0.6 if i == 0 else 0.3)
+                    ax.text(c, r, fmt.format(value), ha="center", va="center", fontsize=7,
+                            color="white" if dark else "black")  # fmt: skip
             ax.set_xticks(range(len(xs)), [_label(x, v) for v in xs], fontsize=8)
             ax.set_yticks(range(len(ys)), [_label(y, v) for v in ys], fontsize=8)
             if i == 0:
                 ax.set_title(method)
-            if i == 1:
+            else:
                 ax.set_xlabel(x)
             if j == 0:
                 ax.set_ylabel(y)
-    fig.colorbar(axes[0, -1].images[0], ax=axes[0, :].tolist(), label="collision rate")
-    fig.colorbar(axes[1, -1].images[0], ax=axes[1, :].tolist(), label="worst clearance (m)")
+        fig.colorbar(image, ax=axes[i, :].tolist(), label=label)
     fig.suptitle(
-        f"Collision rate and worst clearance over {x} and {y} "
-        f"(pooled over the other factors and {frame['seed'].nunique()} seeds)"
+        f"Collision rate and worst clearance over {x} and {y} (pooled over the other factors "
+        f"and {frame['seed'].nunique()} seeds; grey: not run)"
     )
     fig.savefig(path, dpi=110)
 
