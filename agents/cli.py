@@ -3,6 +3,7 @@
 auv-safe paper    the paper's comparison of CBF variants in the MPC planner (Fig. 1-4)
 auv-safe compare  scripted, PPO and MPC agents, with and without the safety filter
 auv-safe train    PPO with the safety filter in the loop
+auv-safe sweep    robustness sweeps over a grid of conditions (Ray or a process pool)
 """
 
 from __future__ import annotations
