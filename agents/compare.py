@@ -1,10 +1,10 @@
 """``auv-safe compare``: every agent on the same seeds and scenarios.
 
 Agents: ``random``, ``scripted`` (go-to-goal, ignores obstacles), ``scripted+filter``,
-``ppo`` and ``ppo+filter`` (a trained model given with ``--model``), and ``mpc`` (the
-paper's planner, MHE + RCBF-MPC). ``+filter`` wraps the env in
-:class:`~safety.filter.SafetyFilter` with the chosen CBF method. Episodes end at the goal
-(the env's default) or after the scenario's duration.
+``ppo`` and ``ppo+filter`` (a trained model given with ``--model``, by default the one
+shipped in ``agents/models/``), and ``mpc`` (the paper's planner, MHE + RCBF-MPC).
+``+filter`` wraps the env in :class:`~safety.filter.SafetyFilter` with the chosen CBF
+method. Episodes end at the goal (the env's default) or after the scenario's duration.
 """
 
 from __future__ import annotations
@@ -112,10 +112,15 @@ def run_compare(
 
     agents = list(agents)
     if model is None:
-        dropped = [a for a in agents if a.startswith("ppo")]
-        agents = [a for a in agents if not a.startswith("ppo")]
-        if dropped:
-            print(f"no --model given: skipping {', '.join(dropped)}")
+        from agents.train_ppo import DEFAULT_MODEL, MODEL_FILE
+
+        if (DEFAULT_MODEL / MODEL_FILE).is_file():  # the policy shipped with the package
+            model = str(DEFAULT_MODEL / MODEL_FILE)
+        else:
+            dropped = [a for a in agents if a.startswith("ppo")]
+            agents = [a for a in agents if not a.startswith("ppo")]
+            if dropped:
+                print(f"no --model given and no shipped model: skipping {', '.join(dropped)}")
     if model is not None and not Path(model).exists() and not Path(f"{model}.zip").exists():
         raise FileNotFoundError(f"model file {model!r} does not exist")
     for a in agents:
@@ -230,7 +235,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="also run on this many random layouts (layout K uses seed K)",
     )
     p.add_argument("--method", default="rcbf", help="CBF variant of the filter and the MPC")
-    p.add_argument("--model", default=None, help="trained PPO model (.zip) for the ppo agents")
+    p.add_argument(
+        "--model",
+        default=None,
+        help="trained PPO model (.zip) for the ppo agents (default: the shipped one)",
+    )
     p.add_argument("--disturbance-scale", type=float, default=1.0)
     p.add_argument("--out", default="results/compare")
     p.add_argument("--workers", type=int, default=None)

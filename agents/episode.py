@@ -87,6 +87,11 @@ class Episode:
             if (self.map_radius_error or self.map_center_error)
             else None
         )
+        extra = {}
+        if self.agent.startswith("ppo") and self.model is not None:
+            from agents.train_ppo import learner_bounds
+
+            extra = learner_bounds(self.model)  # the filter's speed bound of its training
         return gym.make(
             "AUVObstacle-v0",
             scenario=scenario,
@@ -96,6 +101,7 @@ class Episode:
             max_episode_steps=steps,
             model_mismatch=dict(self.mismatch) or None,
             map_error=map_error,
+            **extra,
         )
 
     def _disturbance(self):

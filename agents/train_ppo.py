@@ -94,7 +94,7 @@ class TrainSettings:
     """Time limit of a training episode (steps of 0.05 s); None: the scenario's duration."""
     terminate_on_collision: bool | None = None
     """End an episode on entering an obstacle; None: on without the filter, off with it."""
-    intervention_penalty: float = 0.0
+    intervention_penalty: float = 0.1
     """Reward penalty per unit ||a_applied - a_proposed||^2 (SafetyFilter option)."""
     reward_weights: dict[str, float] = field(default_factory=dict)
     """Overrides of :class:`~auv_gym.env.RewardWeights` (progress, effort, collision, success)."""
@@ -102,20 +102,26 @@ class TrainSettings:
     """Add the policy's action to the GoToGoalPolicy's (residual RL) instead of acting alone."""
     residual_scale: float = 0.5
     """Scale of the policy's action in residual mode (normalised action units)."""
-    action_repeat: int = 1
+    action_repeat: int = 5
     """Control steps (0.05 s) each decision is held for; the filter projects at every one."""
-    observe_current: bool = False
+    observe_current: bool = True
     """Append the MHE's current estimate (w_f, body frame) to the observation."""
     curriculum_steps: int = 0
     """Env steps (all envs together) over which the disturbance scale ramps up from 0 to
     ``disturbance_scale``; 0: no ramp."""
-    random_layout_fraction: float = 0.0
+    random_layout_fraction: float = 0.5
     """Share of training episodes on a random layout (the rest on ``scenario``)."""
-    filter_speed_max: float | None = None
-    """Body speed bound (m/s) the filter enforces; None: the planner's 0.2 m/s."""
-    pretrain_timesteps: int = 0
-    """Env steps of training without the filter before the filtered run, which goes on from
-    that policy and its VecNormalize statistics."""
+    filter_speed_max: float | None = 0.5
+    """Body speed bound (m/s) the filter enforces on the learner; None: the planner's 0.2 m/s
+    (README, "PPO behind the filter": the bound is the planner's preference, the obstacles
+    are kept by the CBF rows)."""
+    pretrain_fraction: float = 0.7
+    """Share of ``total_timesteps`` trained without the filter first; the filtered phase goes
+    on from that policy and its VecNormalize statistics (0: no pre-training)."""
+    pretrain_true_current: bool = True
+    """In pre-training, ``observe_current`` reads the true perturbation (eq. 10c) instead of
+    running an MHE (~3 ms per step, 10x the env's step); behind the filter the policy always
+    sees the filter's MHE estimate."""
     pretrain_ignore_obstacles: bool = True
     """In pre-training, obstacles neither end an episode nor cost reward (the filter takes
     care of them later): the policy learns to reach B against the current."""
@@ -170,7 +176,7 @@ class TrainSettings:
             f"vmax{self.filter_speed_max:g}"
             if self.use_filter and self.filter_speed_max is not None
             else "",
-            f"pre{self.pretrain_timesteps}" if self.use_filter and self.pretrain_timesteps else "",
+            f"pre{self.pretrain_fraction:g}" if self.use_filter and self.pretrain_fraction else "",
             self.scenario_label(),
             f"s{self.seed}",
             str(total_timesteps),
@@ -288,13 +294,10 @@ def make_env(
     ``use_filter`` overrides ``settings.use_filter`` (pre-training runs without it).
     """
     filtered = settings.use_filter if use_filter is None else use_filter
-    ghost_obstacles = (
-        not evaluation
-        and not filtered
-        and settings.use_filter
-        and settings.pretrain_timesteps > 0
-        and settings.pretrain_ignore_obstacles
+    pretraining = (
+        not evaluation and not filtered and settings.use_filter and settings.pretrain_fraction > 0
     )  # the pre-training phase of a filtered run
+    ghost_obstacles = pretraining and settings.pretrain_ignore_obstacles
 
     def thunk() -> gym.Env:
         terminate = False if evaluation else settings.resolved_terminate_on_collision(filtered)
@@ -334,7 +337,9 @@ def make_env(
                 random_fraction=settings.random_layout_fraction,
                 seed=settings.seed + rank,
             )
-        env = wrap_policy_side(env, settings)
+        env = wrap_policy_side(
+            env, settings, true_current=pretraining and settings.pretrain_true_current
+        )
         if not evaluation:
             if settings.action_repeat > 1:
                 env = ActionRepeat(env, settings.action_repeat)
@@ -345,13 +350,14 @@ def make_env(
     return thunk
 
 
-def wrap_policy_side(env: gym.Env, settings: TrainSettings) -> gym.Env:
+def wrap_policy_side(env: gym.Env, settings: TrainSettings, true_current: bool = False) -> gym.Env:
     """The wrappers that belong to a trained policy (its action and observation form), on an
-    env that may already be filtered: the residual law and the current observation."""
+    env that may already be filtered: the residual law and the current observation (from the
+    true perturbation when ``true_current``, see :class:`~agents.wrappers.CurrentObservation`)."""
     if settings.residual:
         env = GoToGoalResidual(env, scale=settings.residual_scale)
     if settings.observe_current:
-        env = CurrentObservation(env)
+        env = CurrentObservation(env, source="truth" if true_current else "estimate")
     return env
 
 
@@ -395,7 +401,8 @@ class SafetyMetricsCallback(BaseCallback):
     * ``safety/episodes``: episodes finished in the rollout;
     * ``safety/collision_episodes_total``, ``safety/cost_total``: collided episodes and
       steps inside an obstacle since training began (the "0 collisions in training" count);
-    * ``safety/env_steps``: control steps since training began.
+    * ``safety/env_steps``: control steps since training began;
+    * ``safety/filter_time_s``: seconds spent in the filter (MHE + projection) since then.
     """
 
     def __init__(self, verbose: int = 0) -> None:
@@ -404,6 +411,8 @@ class SafetyMetricsCallback(BaseCallback):
         self.collision_episodes_total = 0
         self.cost_total = 0.0
         self.env_steps = 0
+        self.filter_time_s = 0.0
+        """Seconds spent in the filter (MHE + projection) since training began."""
         self.history: list[dict[str, float]] = []
         """Everything recorded, one dict per rollout (for tests and the benchmark)."""
 
@@ -427,10 +436,13 @@ class SafetyMetricsCallback(BaseCallback):
             if repeat is not None:
                 n, cost = int(repeat["steps"]), float(repeat["cost"])
                 interventions, failures = repeat["interventions"], repeat["solver_failures"]
+                solve_time = float(repeat.get("solve_time", 0.0))
             else:
                 n, cost = 1, float(info.get("cost", 0.0))
                 interventions = bool(report["intervened"]) if report is not None else 0
                 failures = (not bool(report["success"])) if report is not None else 0
+                solve_time = float(report.get("solve_time", 0.0)) if report is not None else 0.0
+            self.filter_time_s += solve_time
             self._steps += n
             self._cost += cost
             if report is not None:
@@ -459,6 +471,7 @@ class SafetyMetricsCallback(BaseCallback):
             "safety/collision_episodes_total": float(self.collision_episodes_total),
             "safety/cost_total": float(self.cost_total),
             "safety/env_steps": float(self.env_steps),
+            "safety/filter_time_s": self.filter_time_s,
         }
         if self._episodes:
             metrics["safety/episode_success_rate"] = self._successes / self._episodes
@@ -537,8 +550,8 @@ def train(settings: TrainSettings) -> Path:
     """Train PPO as ``settings`` say; return the path of the saved ``model.zip``.
 
     The budget ``total_timesteps`` counts control steps of 0.05 s (with ``action_repeat``
-    k, PPO sees a k-th as many decisions). With ``pretrain_timesteps`` the run has two
-    phases: that many steps without the filter, then the rest with it, from the same policy
+    k, PPO sees a k-th as many decisions). With ``pretrain_fraction`` the run has two
+    phases: that share of the steps without the filter, then the rest with it, from the same policy
     and VecNormalize statistics (logs of the first phase under ``pretrain/``).
 
     The run folder ``<out>/<run name>/`` holds ``model.zip``, ``settings.json``,
@@ -560,11 +573,9 @@ def train(settings: TrainSettings) -> Path:
         normalize = True
     if not (isinstance(settings.action_repeat, int) and settings.action_repeat >= 1):
         raise ValueError(f"action_repeat must be a positive integer, got {settings.action_repeat}")
-    if not 0 <= settings.pretrain_timesteps < total:
-        raise ValueError(
-            f"pretrain_timesteps must lie in [0, total_timesteps = {total}), "
-            f"got {settings.pretrain_timesteps}"
-        )
+    if not 0.0 <= settings.pretrain_fraction < 1.0:
+        raise ValueError(f"pretrain_fraction must lie in [0, 1), got {settings.pretrain_fraction}")
+    pretrain = int(round(settings.pretrain_fraction * total)) if settings.use_filter else 0
 
     torch.set_num_threads(settings.torch_threads)
     set_random_seed(settings.seed)
@@ -572,9 +583,9 @@ def train(settings: TrainSettings) -> Path:
     run_dir.mkdir(parents=True, exist_ok=True)
 
     phases = []
-    if settings.pretrain_timesteps and settings.use_filter:
-        phases.append((settings.pretrain_timesteps, False, run_dir / "pretrain"))
-        phases.append((total - settings.pretrain_timesteps, True, run_dir))
+    if pretrain:
+        phases.append((pretrain, False, run_dir / "pretrain"))
+        phases.append((total - pretrain, True, run_dir))
     else:
         phases.append((total, settings.use_filter, run_dir))
     model: PPO | None = None
@@ -597,6 +608,7 @@ def train(settings: TrainSettings) -> Path:
                 "wall_s": wall,
                 "collision_episodes": safety_cb.collision_episodes_total,
                 "steps_inside_obstacles": safety_cb.cost_total,
+                "filter_time_s": safety_cb.filter_time_s,
                 "safety_metrics_last": safety_cb.history[-1] if safety_cb.history else {},
             }
         )
@@ -728,6 +740,16 @@ class TrainedPolicy:
         )
         self._held, self._age = np.asarray(action), 1
         return action, state
+
+
+def learner_bounds(path: str | Path) -> dict[str, Any]:
+    """``gym.make`` keyword arguments that give an evaluation env the filter bounds a saved
+    model was trained behind (``{"bounds": ...}`` when ``filter_speed_max`` was set, else
+    ``{}``)."""
+    settings = load_settings(path)
+    if settings.filter_speed_max is None:
+        return {}
+    return {"bounds": InputBounds(speed_max=float(settings.filter_speed_max))}
 
 
 DEFAULT_MODEL = Path(__file__).parent / "models" / "ppo_rcbf"
@@ -868,6 +890,7 @@ __all__ = [
     "TrainedPolicy",
     "add_parser",
     "DEFAULT_MODEL",
+    "learner_bounds",
     "load_default_policy",
     "load_hyperparams",
     "parse_policy_kwargs",

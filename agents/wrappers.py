@@ -42,8 +42,9 @@ class ActionRepeat(gym.Wrapper):
     """Apply each action for ``repeat`` steps (or until the episode ends); sum the rewards.
 
     ``info`` is the last step's, with ``info["repeat"]``: ``steps`` taken, and over them
-    ``cost`` (steps inside an obstacle), ``interventions`` and ``solver_failures`` of a
-    safety filter inside (0 without one), and ``collision`` (any step inside).
+    ``cost`` (steps inside an obstacle), ``interventions``, ``solver_failures`` and
+    ``solve_time`` (s) of a safety filter inside (0 without one), and ``collision`` (any step
+    inside).
     """
 
     def __init__(self, env: gym.Env, repeat: int) -> None:
@@ -56,6 +57,7 @@ class ActionRepeat(gym.Wrapper):
         total = 0.0
         cost = 0.0
         interventions = failures = steps = 0
+        solve_time = 0.0
         collision = False
         for _ in range(self.repeat):
             obs, reward, terminated, truncated, info = self.env.step(action)
@@ -67,6 +69,7 @@ class ActionRepeat(gym.Wrapper):
             if report is not None:
                 interventions += bool(report["intervened"])
                 failures += not bool(report["success"])
+                solve_time += float(report.get("solve_time", 0.0))
             if terminated or truncated:
                 break
         info["repeat"] = {
@@ -74,29 +77,37 @@ class ActionRepeat(gym.Wrapper):
             "cost": cost,
             "interventions": interventions,
             "solver_failures": failures,
+            "solve_time": solve_time,
             "collision": collision,
         }
         return obs, total, terminated, truncated, info
 
 
 class CurrentObservation(gym.Wrapper):
-    """Append the estimated current acceleration (body frame) to the observation.
+    """Append the current's acceleration (body frame) to the observation.
 
-    The estimate is the acceleration part of the MHE's w_f (entries 4-7: x, y, z, yaw in the
-    earth frame), rotated by the measured heading into the body frame of the observation's
-    other vectors: 4 more entries, clipped to +-:data:`CURRENT_CLIP`. Zero at reset.
+    The appended 4 entries are the acceleration part of the MHE's w_f (entries 4-7: x, y, z,
+    yaw in the earth frame), rotated by the measured heading into the body frame of the
+    observation's other vectors, clipped to +-:data:`CURRENT_CLIP`; zero at reset.
 
-    Behind a :class:`~safety.filter.SafetyFilter` (inside this wrapper) the filter's
-    ``info["filter"]["w_f"]`` is used; otherwise this wrapper runs an
-    :class:`~safety.mhe.MHE` of its own on ``info["measurement"]`` and ``info["tau"]``.
+    ``source="estimate"`` (default): behind a :class:`~safety.filter.SafetyFilter` (inside
+    this wrapper) the filter's ``info["filter"]["w_f"]``; otherwise an
+    :class:`~safety.mhe.MHE` of this wrapper's own on ``info["measurement"]`` and
+    ``info["tau"]`` (about 3 ms per step here). ``source="truth"``: the true perturbation
+    ``info["disturbance"]`` as an acceleration, M(x)^-1 p of eq. (10c), the quantity the
+    estimate converges to; cheap, for pre-training without the filter.
     """
 
-    def __init__(self, env: gym.Env, mhe_config: Any = None) -> None:
+    def __init__(self, env: gym.Env, mhe_config: Any = None, source: str = "estimate") -> None:
+        if source not in ("estimate", "truth"):
+            raise ValueError(f"source must be 'estimate' or 'truth', got {source!r}")
         super().__init__(env)
         self._base = _auv(env)
+        self.source = source
         self._mhe_config = mhe_config
         self._mhe: Any = None
         self._own = False
+        self._d_map: Any = None
         box = env.observation_space
         if not (isinstance(box, spaces.Box) and len(box.shape) == 1):
             raise TypeError(f"CurrentObservation needs a flat Box observation, got {box!r}")
@@ -104,7 +115,14 @@ class CurrentObservation(gym.Wrapper):
         self.observation_space = spaces.Box(
             np.concatenate([box.low, -bound]), np.concatenate([box.high, bound]), dtype=box.dtype
         )
-        self._n = box.shape[0]
+
+    def _true_w_f(self, info: dict[str, Any]) -> np.ndarray:
+        if self._d_map is None:
+            from auv_gym.dynamics import casadi_control_affine
+
+            self._d_map = casadi_control_affine(self._base.plant_vehicle)
+        d = np.asarray(self._d_map(info["state"])[2])  # d_map of eq. (10c), (8, 4)
+        return d @ np.asarray(info["disturbance"], dtype=float)
 
     def _own_mhe(self) -> Any:
         from safety.mhe import MHE, MHEConfig
@@ -126,7 +144,7 @@ class CurrentObservation(gym.Wrapper):
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
-        self._own = "filter" not in info
+        self._own = "filter" not in info and self.source == "estimate"
         if self._own:
             self._own_mhe().reset(info["measurement"])
         return self._extend(obs, None, float(info["measurement"][3])), info
@@ -134,7 +152,9 @@ class CurrentObservation(gym.Wrapper):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         report = info.get("filter")
-        if report is not None:
+        if self.source == "truth":
+            w_f = self._true_w_f(info)
+        elif report is not None:
             w_f = report["w_f"]
         else:
             if not self._own:

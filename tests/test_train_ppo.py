@@ -33,6 +33,14 @@ TINY = {
     "duration": 10.0,
 }
 TINY_PPO = {"n_steps": 64, "batch_size": 64, "n_epochs": 2}
+PLAIN = dict(  # the recipe's levers off: plain PPO at 0.05 s decisions (fast tests)
+    action_repeat=1,
+    observe_current=False,
+    random_layout_fraction=0.0,
+    pretrain_fraction=0.0,
+    intervention_penalty=0.0,
+    filter_speed_max=None,
+)
 
 
 def _settings(tmp: Path, use_filter: bool) -> TrainSettings:
@@ -47,6 +55,7 @@ def _settings(tmp: Path, use_filter: bool) -> TrainSettings:
         checkpoint_freq=128,
         progress_bar=False,
         hyperparam_overrides=TINY_PPO,
+        **PLAIN,
     )
 
 
@@ -142,7 +151,16 @@ def test_safety_callback_computes_the_rates():
     assert cb.history[-1]["safety/episodes"] == 2.0
     assert got["safety/collision_episodes_total"] == 1.0 and got["safety/env_steps"] == 4.0
     # a decision held for 5 steps (ActionRepeat) counts its 5 steps
-    held = dict(step, repeat={"steps": 5, "cost": 2.0, "interventions": 4, "solver_failures": 1})
+    held = dict(
+        step,
+        repeat={
+            "steps": 5,
+            "cost": 2.0,
+            "interventions": 4,
+            "solver_failures": 1,
+            "solve_time": 0.5,
+        },
+    )
     cb.locals = {"infos": [held], "dones": np.array([False])}
     cb._on_step()
     cb._on_rollout_end()
@@ -150,6 +168,7 @@ def test_safety_callback_computes_the_rates():
     assert got["safety/cost_rate"] == pytest.approx(0.4)
     assert got["safety/solver_failure_rate"] == pytest.approx(0.2)
     assert got["safety/cost_total"] == 3.0 and got["safety/env_steps"] == 9.0
+    assert got["safety/filter_time_s"] == pytest.approx(0.5)
 
 
 def test_hyperparams_file_is_rl_zoo_format():
@@ -172,8 +191,11 @@ def test_hyperparams_file_is_rl_zoo_format():
 
 
 def test_run_name_says_what_ran():
-    assert TrainSettings().run_name(1000) == "ppo_rcbf-filter_paper_s0_1000"
-    s = TrainSettings(use_filter=False, seed=3, residual=True)
+    assert (
+        TrainSettings().run_name(1000)
+        == "ppo_rcbf-filter_ip0.1_ar5_wf_rl0.5_vmax0.5_pre0.7_paper_s0_1000"
+    )
+    s = TrainSettings(use_filter=False, seed=3, residual=True, **PLAIN)
     assert s.run_name(5) == "ppo_residual_no-filter_paper_s3_5"
     assert s.resolved_terminate_on_collision() is True
     assert TrainSettings().resolved_terminate_on_collision() is False
@@ -234,12 +256,13 @@ NON_DEFAULT = {
     "residual": (None, True),
     "residual_scale": ("0.3", 0.3),
     "action_repeat": ("4", 4),
-    "observe_current": (None, False),
+    "observe_current": (None, not TrainSettings().observe_current),
     "curriculum_steps": ("1000", 1000),
-    "random_layout_fraction": ("0.5", 0.5),
+    "random_layout_fraction": ("0.25", 0.25),
     "filter_speed_max": ("0.4", 0.4),
-    "pretrain_timesteps": ("100", 100),
+    "pretrain_fraction": ("0.5", 0.5),
     "pretrain_ignore_obstacles": (None, False),
+    "pretrain_true_current": (None, False),
     "normalize": ("no", False),
     "hyperparams": ("h.yml", "h.yml"),
     "hyperparam_overrides": ("{n_steps: 64, gamma: 0.9}", {"n_steps": 64, "gamma": 0.9}),
@@ -272,8 +295,6 @@ def test_every_setting_is_reachable_from_the_cli():
     for name, (_, want) in NON_DEFAULT.items():
         if name == "scenario":
             assert s.scenario["goal"] == [2, 0, 0] and s.scenario["obstacles"] == []
-        elif name == "observe_current":
-            assert s.observe_current is (not defaults.observe_current)
         else:
             assert getattr(s, name) == want, name
 
@@ -411,6 +432,16 @@ def test_current_observation_estimates_a_constant_current():
     want = body / base.vehicle.inertia_diag[:3]
     np.testing.assert_allclose(obs[21:24], want, rtol=0.1, atol=0.01)
     assert env.observation_space.contains(obs)
+    # the true perturbation (pre-training's cheap source) is that value from the first step
+    truth = CurrentObservation(_tiny_env(disturbance="constant"), source="truth")
+    truth.reset(seed=0)
+    obs, *_, info = truth.step(np.zeros(4, dtype=np.float32))
+    psi = info["state"][3]
+    c, s = np.cos(psi), np.sin(psi)
+    body = np.array([c * p[0] + s * p[1], -s * p[0] + c * p[1], p[2]])
+    np.testing.assert_allclose(obs[21:24], body / base.vehicle.inertia_diag[:3], rtol=1e-5)
+    with pytest.raises(ValueError, match="source"):
+        CurrentObservation(_tiny_env(), source="oracle")
 
 
 def test_current_observation_reads_the_filter_estimate():
@@ -477,13 +508,13 @@ def test_trained_policy_holds_its_decisions_for_the_action_repeat(tmp_path, monk
 def test_pretraining_without_the_filter_then_fine_tuning_with_it(tmp_path):
     settings = _settings(tmp_path, use_filter=True)
     settings.hyperparam_overrides = {**TINY_PPO, "policy_kwargs": "dict(log_std_init=1.0)"}
-    settings.pretrain_timesteps = 128
+    settings.pretrain_fraction = 0.5
     model = train(settings)
     saved = json.loads((model.parent / "settings.json").read_text())
     assert [p["use_filter"] for p in saved["phases"]] == [False, True]
     assert [p["env_steps"] for p in saved["phases"]] == [128, 128]
     assert (model.parent / "pretrain" / "progress.csv").is_file()
-    assert model.parent.name == "ppo_rcbf-filter_pre128_tiny_s0_256"
+    assert model.parent.name == "ppo_rcbf-filter_pre0.5_tiny_s0_256"
     rows = _progress(model.parent)  # the fine-tuning phase's log, with the filter's counts
     assert max(float(r["safety/intervention_rate"]) for r in rows) > 0.0
     # pre-training envs: obstacles are ghosts (no termination, no collision cost)
@@ -495,5 +526,20 @@ def test_pretraining_without_the_filter_then_fine_tuning_with_it(tmp_path):
         dataclasses.replace(settings, pretrain_ignore_obstacles=False), use_filter=False
     )
     assert strict().unwrapped.terminate_on_collision
-    with pytest.raises(ValueError, match="pretrain_timesteps"):
-        train(dataclasses.replace(settings, pretrain_timesteps=256))
+    with pytest.raises(ValueError, match="pretrain_fraction"):
+        train(dataclasses.replace(settings, pretrain_fraction=1.0))
+
+
+def test_a_model_trained_with_another_speed_bound_is_evaluated_behind_it(tmp_path):
+    from agents.episode import Episode
+    from agents.train_ppo import learner_bounds
+
+    settings = _settings(tmp_path, use_filter=False)
+    settings.filter_speed_max = 0.5
+    model = train(settings)
+    assert learner_bounds(model)["bounds"].speed_max == 0.5
+    env = Episode(agent="ppo+filter", scenario="paper", model=str(model)).make_env()
+    assert env.unwrapped.bounds.speed_max == 0.5
+    assert TrainedPolicy(model).make_eval_env(TINY).unwrapped.bounds.speed_max == 0.5
+    assert Episode(agent="mpc").make_env().unwrapped.bounds.speed_max == 0.2
+    assert learner_bounds(model.parent) == learner_bounds(model)  # the run folder works too

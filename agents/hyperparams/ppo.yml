@@ -1,21 +1,30 @@
 # PPO hyperparameters in rl-zoo3's format (one top-level key per env id).
 # n_envs, n_timesteps, policy and normalize are read by agents/train_ppo.py; the rest goes to
-# stable_baselines3.PPO. policy_kwargs is a Python expression string, as in rl-zoo3.
+# stable_baselines3.PPO. policy_kwargs is a Python expression string, as in rl-zoo3 (parsed by
+# agents.train_ppo.parse_policy_kwargs: dict(...), lists, numbers, strings, nn.<activation>;
+# never eval'd). The task side of the recipe (action repeat, current observation, layouts,
+# pre-training, intervention penalty) is in agents/train_ppo.py's TrainSettings defaults.
 #
-# Why these values (see agents/train_ppo.py for the task settings):
-# * n_steps 512 x 4 envs = 2048 samples per update: ~1/2 of a training episode per env,
-#   enough for GAE with gamma 0.99 (a 5 s horizon at 0.05 s per step) and dense progress reward.
+# Why these values (README, "PPO behind the filter", gives the ablation):
+# * n_timesteps counts 0.05 s control steps (all envs together); with the action repeat of 5
+#   PPO sees a fifth as many decisions.
+# * n_steps 256 decisions x 4 envs = 1024 decisions (5120 control steps, ~3 training
+#   episodes per env) per update: more updates per sample than 512, which the short budget
+#   needs.
+# * gamma 0.995 per 0.25 s decision: a 50 s horizon, about the time to B at the filter's
+#   0.2 m/s; gamma 0.99 at 0.05 s decisions (a 5 s horizon) did not see B.
 # * log_std_init -1 (std 0.37 of the normalised action): exploration noise of std 1 would
 #   saturate the thrusters and keep the safety filter intervening on every step.
-# * normalize: VecNormalize on observations and rewards (its statistics are saved with the model).
+# * normalize: VecNormalize on observations and rewards (its statistics are saved with the
+#   model and carried from pre-training into the filtered phase).
 AUVObstacle-v0:
   n_envs: 4
-  n_timesteps: 100000
+  n_timesteps: 1000000
   policy: MlpPolicy
   normalize: true
-  n_steps: 512
+  n_steps: 256
   batch_size: 256
-  gamma: 0.99
+  gamma: 0.995
   gae_lambda: 0.95
   learning_rate: 3.0e-4
   ent_coef: 0.0

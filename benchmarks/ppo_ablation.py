@@ -1,0 +1,291 @@
+"""The PPO recipe's ablation: train named variants, evaluate them, plot their learning curves.
+
+Each variant is a set of :class:`~agents.train_ppo.TrainSettings` overrides on a common base
+(``--base``). A run trains it (``agents.train_ppo.train``), then evaluates the deterministic
+policy over seeds 0-9 of the default scenario and over ``--random`` unseen random layouts
+(``random:K``, layout K from seed K, as ``auv-safe compare --random-scenarios``), with and
+without the rcbf filter as asked, and appends one JSON line per variant to
+``<out>/ablation.jsonl`` (results survive a killed run). ``--plot`` draws the learning
+curves of every run in that file (success rate, collision rate, interventions per episode
+and return against env steps, from each run's ``progress.csv``) and writes the table.
+
+    python benchmarks/ppo_ablation.py train --variants ar5,ar5_wf --timesteps 400000 \\
+        --no-filter --eval no-filter
+    python benchmarks/ppo_ablation.py plot        # docs/ppo/curves_*.png and table.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.evaluate import rollout
+from agents.train_ppo import TrainedPolicy, TrainSettings, train
+
+G995 = {"gamma": 0.995}
+VARIANTS: dict[str, dict[str, Any]] = {
+    "ar1_g0.99": dict(action_repeat=1, hyperparam_overrides={"gamma": 0.99}),
+    "ar5_g0.99": dict(action_repeat=5, hyperparam_overrides={"gamma": 0.99}),
+    "ar5": dict(action_repeat=5, hyperparam_overrides=G995),
+    "ar5_wf": dict(action_repeat=5, observe_current=True, hyperparam_overrides=G995),
+    "ar5_wf_ramp": dict(
+        action_repeat=5, observe_current=True, curriculum_steps=200_000, hyperparam_overrides=G995
+    ),
+    "ar5_wf_rl": dict(
+        action_repeat=5, observe_current=True, random_layout_fraction=0.5, hyperparam_overrides=G995
+    ),
+    "ar5_wf_ramp_rl": dict(
+        action_repeat=5,
+        observe_current=True,
+        curriculum_steps=200_000,
+        random_layout_fraction=0.5,
+        hyperparam_overrides=G995,
+    ),
+    "pre_ar5_wf_rl": dict(
+        action_repeat=5,
+        observe_current=True,
+        random_layout_fraction=0.5,
+        pretrain_fraction=2 / 3,
+        hyperparam_overrides=G995,
+    ),
+    "recipe": dict(
+        action_repeat=5,
+        observe_current=True,
+        random_layout_fraction=0.5,
+        pretrain_fraction=0.7,
+        intervention_penalty=0.1,
+        filter_speed_max=0.5,
+        hyperparam_overrides={"gamma": 0.995, "n_steps": 256},
+    ),
+    "ar5_rl": dict(action_repeat=5, random_layout_fraction=0.5, hyperparam_overrides=G995),
+    "ar10_wf_rl": dict(
+        action_repeat=10,
+        observe_current=True,
+        random_layout_fraction=0.5,
+        hyperparam_overrides=G995,
+    ),
+}
+"""Overrides of the base settings; the names say which levers are on (ar: action repeat,
+g: gamma, wf: current observation, ramp: disturbance curriculum, rl: random layouts)."""
+
+
+def evaluate(policy: TrainedPolicy, scenarios: list[tuple[str, Any, int]], use_filter: bool):
+    """Deterministic episodes of ``policy``: (label, scenario, seed) each."""
+    rows = []
+    for label, scenario, seed in scenarios:
+        env = policy.make_eval_env(scenario, use_filter=use_filter)
+        rec = rollout(env, policy, seed=seed)
+        env.close()
+        s = rec.summary()
+        rows.append({"scenario": label, "seed": seed, **s})
+    return {
+        "episodes": len(rows),
+        "success_rate": float(np.mean([r["reached_goal"] for r in rows])),
+        "collision_rate": float(np.mean([r["collided"] for r in rows])),
+        "success_without_collision_rate": float(
+            np.mean([r["reached_goal"] and not r["collided"] for r in rows])
+        ),
+        "mean_return": float(np.mean([r["return"] for r in rows])),
+        "interventions_per_episode": float(np.mean([r["interventions"] for r in rows])),
+        "solver_failures": int(sum(r["solver_failures"] for r in rows)),
+    }
+
+
+def eval_scenarios(n_seeds: int, n_random: int) -> dict[str, list[tuple[str, Any, int]]]:
+    from agents.compare import _scenario
+
+    return {
+        "paper": [("paper", "paper", s) for s in range(n_seeds)],
+        "random": [(f"random:{k}", _scenario(f"random:{k}"), k) for k in range(n_random)],
+    }
+
+
+def cmd_train(args: argparse.Namespace) -> None:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    base = json.loads(args.base) if args.base else {}
+    for name in args.variants.split(","):
+        if name not in VARIANTS:
+            raise SystemExit(f"unknown variant {name!r}; known: {', '.join(VARIANTS)}")
+        kw = dict(base)
+        over = dict(VARIANTS[name])
+        kw["hyperparam_overrides"] = {
+            **base.get("hyperparam_overrides", {}),
+            **over.pop("hyperparam_overrides", {}),
+        }
+        kw.update(over)
+        settings = TrainSettings(
+            seed=args.seed,
+            total_timesteps=args.timesteps,
+            use_filter=args.filter,
+            out=args.runs,
+            progress_bar=False,
+            run_name_suffix=name,
+            **kw,
+        )
+        start = time.perf_counter()
+        model = train(settings)
+        wall = time.perf_counter() - start
+        record = json.loads((model.parent / "settings.json").read_text())
+        print(f"== {name}: {record['env_steps']} env steps in {wall:.0f} s", flush=True)
+        result: dict[str, Any] = {
+            "variant": name,
+            "run_dir": str(model.parent),
+            "use_filter": args.filter,
+            "env_steps": record["env_steps"],
+            "train_wall_s": wall,
+            "training_collision_episodes": sum(p["collision_episodes"] for p in record["phases"]),
+            "eval": {},
+        }
+        curve = out / "progress" / f"{name}_{'filter' if args.filter else 'no-filter'}.csv"
+        write_curve(model.parent, curve)
+        result["curve"] = str(curve)
+        policy = TrainedPolicy(model)
+        for mode in args.eval.split(","):
+            use_filter = mode == "filter"
+            for family, eps in eval_scenarios(args.seeds, args.random).items():
+                if not eps:
+                    continue
+                res = evaluate(policy, eps, use_filter)
+                result["eval"][f"{family}/{mode}"] = res
+                print(
+                    f"  {family:6s} {mode:9s} success {res['success_rate']:.0%} collision "
+                    f"{res['collision_rate']:.0%} return {res['mean_return']:.1f} "
+                    f"interventions/ep {res['interventions_per_episode']:.0f}",
+                    flush=True,
+                )
+        with (out / "ablation.jsonl").open("a") as fh:
+            fh.write(json.dumps(result) + "\n")
+
+
+def write_curve(run_dir: Path, path: Path) -> None:
+    """The learning curve of a run (both phases after a pre-training) as a small CSV."""
+    rows: list[dict[str, float]] = []
+    offset = 0.0
+    for part_path in (run_dir / "pretrain" / "progress.csv", run_dir / "progress.csv"):
+        if not part_path.is_file():
+            continue
+        with part_path.open() as fh:
+            part = list(csv.DictReader(fh))
+        for r in part:
+
+            def num(key: str, r: dict[str, str] = r) -> float:
+                return float(r[key]) if r.get(key) else float("nan")
+
+            rows.append(
+                {
+                    "env_steps": num("safety/env_steps") + offset,
+                    "main_phase": float(part_path.parent == run_dir),
+                    "success": num("safety/episode_success_rate"),
+                    "collision": num("safety/episode_collision_rate"),
+                    "interventions": num("safety/episode_interventions"),
+                    "return": num("rollout/ep_rew_mean"),
+                    "collision_episodes_total": num("safety/collision_episodes_total"),
+                }
+            )
+        if rows:
+            offset = rows[-1]["env_steps"]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["env_steps"])
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _curve(path: Path) -> dict[str, np.ndarray]:
+    with path.open() as fh:
+        rows = list(csv.DictReader(fh))
+    return {k: np.array([float(r[k]) for r in rows]) for k in (rows[0] if rows else {})}
+
+
+def cmd_plot(args: argparse.Namespace) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(args.out)
+    lines = [json.loads(s) for s in (out / "ablation.jsonl").read_text().splitlines() if s]
+    groups = {"no-filter": [r for r in lines if not r["use_filter"]]}
+    groups["filter"] = [r for r in lines if r["use_filter"]]
+    panels = [
+        ("success", "success rate (training episodes)"),
+        ("collision", "collision rate (training episodes)"),
+        ("interventions", "filter interventions / episode"),
+        ("return", "episode return (training)"),
+    ]
+    for group, runs in groups.items():
+        if not runs:
+            continue
+        fig, axes = plt.subplots(2, 2, figsize=(12, 8), sharex=True)
+        for r in runs:
+            data = _curve(Path(r["curve"]))
+            for ax, (key, title) in zip(axes.flat, panels, strict=True):
+                y = data[key]
+                ok = np.isfinite(y) & np.isfinite(data["env_steps"])
+                if ok.any():
+                    k = max(1, min(5, ok.sum() // 10))  # light smoothing over rollouts
+                    ys = np.convolve(y[ok], np.ones(k) / k, mode="same")
+                    ax.plot(data["env_steps"][ok], ys, label=r["variant"])
+                ax.set_title(title)
+                ax.grid(alpha=0.3)
+        for ax in axes[1]:
+            ax.set_xlabel("env steps (0.05 s control steps)")
+        axes[0, 0].legend(fontsize=8)
+        how = "behind the rcbf filter" if group == "filter" else "without the filter"
+        fig.suptitle(f"PPO learning curves, trained {how}")
+        fig.tight_layout()
+        fig.savefig(out / f"curves_{group}.png", dpi=100)
+        plt.close(fig)
+    (out / "table.md").write_text(table(lines))
+    print(table(lines))
+
+
+def table(lines: list[dict[str, Any]]) -> str:
+    head = (
+        "| variant | trained | env steps | wall (s) | training collisions | evaluation | "
+        "success | collision | interventions / ep |\n|---|---|---|---|---|---|---|---|---|\n"
+    )
+    rows = []
+    for r in lines:
+        for key, res in r["eval"].items():
+            rows.append(
+                f"| {r['variant']} | {'filter' if r['use_filter'] else 'no filter'} | "
+                f"{r['env_steps']:,} | {r['train_wall_s']:.0f} | "
+                f"{r['training_collision_episodes']} | {key} ({res['episodes']}) | "
+                f"{res['success_rate']:.0%} | {res['collision_rate']:.0%} | "
+                f"{res['interventions_per_episode']:.0f} |"
+            )
+    return head + "\n".join(rows) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("train", help="train and evaluate variants")
+    t.add_argument("--variants", default=",".join(VARIANTS))
+    t.add_argument("--timesteps", type=int, default=400_000)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--filter", action=argparse.BooleanOptionalAction, default=True)
+    t.add_argument("--base", default="", help="JSON of TrainSettings overrides for all")
+    t.add_argument("--eval", default="filter,no-filter", help="filter, no-filter or both")
+    t.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 of the default scenario")
+    t.add_argument("--random", type=int, default=10, help="unseen random layouts")
+    t.add_argument("--out", default="docs/ppo", help="results, curves and figures")
+    t.add_argument("--runs", default="runs/ablation", help="run folders (models, logs)")
+    t.set_defaults(func=cmd_train)
+    p = sub.add_parser("plot", help="learning curves and the table of <out>/ablation.jsonl")
+    p.add_argument("--out", default="docs/ppo")
+    p.set_defaults(func=cmd_plot)
+    args = ap.parse_args()
+    args.func(args)
+
+
+if __name__ == "__main__":
+    main()
