@@ -15,7 +15,7 @@ import numpy as np
 
 from auv_gym.env import AUVObstacleEnv
 from safety.cbf import CBFSpec
-from safety.controller import ControlStep, SafetyController
+from safety.controller import ControlStep, SafetyController, Task
 from safety.mhe import MHEConfig
 from safety.mpc import MPCConfig
 
@@ -76,7 +76,7 @@ class MPCPolicy:
 
     def reset(self, info: dict[str, Any]) -> None:
         """Start an episode from the info of ``env.reset``."""
-        self.controller.reset(info["measurement"], **SafetyController.reset_arguments(info))
+        self.controller.reset(info["measurement"], Task.from_info(info))
         self.last_step = None
         self._ready = True
 

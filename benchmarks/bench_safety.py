@@ -44,8 +44,8 @@ import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from agents.scripted import GoToGoalPolicy
 from auv_gym.dynamics import casadi_discrete_model, casadi_dynamics
 from safety.cbf import CBFSpec, rcbf_row
-from safety.controller import SafetyController
-from safety.mpc import MPCConfig, MPCProblem, SafeMPC
+from safety.controller import SafetyController, Task
+from safety.mpc import MPCConfig, MPCProblem, ProblemSpec, SafeMPC
 from safety.ocp import body_speed
 
 
@@ -148,7 +148,7 @@ def closed_loop(steps: int) -> tuple[object, list, Row]:
     t0 = time.perf_counter()
     ctrl = SafetyController.for_env(base, "rcbf", "filter")
     row = Row("rti", time.perf_counter() - t0)
-    ctrl.reset(info["measurement"], **SafetyController.reset_arguments(info))
+    ctrl.reset(info["measurement"], Task.from_info(info))
     proposer = GoToGoalPolicy(env)
     tau_max = base.bounds.tau_max_array
     record = []
@@ -181,7 +181,7 @@ def replay(name: str, solve, build: float, record: list, ref: list | None, tau_m
 
 def _mpc_solver(base, config: MPCConfig):
     t0 = time.perf_counter()
-    mpc = SafeMPC(base.vehicle, base.dt, "rcbf", "filter", base.bounds, config)
+    mpc = SafeMPC(ProblemSpec(base.vehicle, base.dt, "rcbf", "filter", base.bounds, config))
     build = time.perf_counter() - t0
 
     def solve(problem):
@@ -198,26 +198,14 @@ def qp_candidates(base, record: list) -> None:
     from safety.rti import INF, RTISolver
 
     cfg = MPCConfig()
-    rti = SafeMPC(base.vehicle, base.dt, "rcbf", "filter", base.bounds, cfg)
+    rti = SafeMPC(ProblemSpec(base.vehicle, base.dt, "rcbf", "filter", base.bounds, cfg))
     solver: RTISolver = rti._solver.rti  # the benchmark looks inside on purpose
     qps = []
     prev_U = None
     for st in record[:400]:
         U = st.solution.U if prev_U is None else np.column_stack([prev_U[:, 1:], prev_U[:, -1]])
-        p = solver.par.pack(
-            x0=st.problem.x0,
-            goal=st.problem.goal,
-            goal_heading=st.problem.goal_heading,
-            centers=st.problem.centers,
-            radii=st.problem.radii,
-            active=st.problem.active,
-            w_f=st.problem.w_f,
-            e_h=st.problem.e_h,
-            e_grad=st.problem.e_grad,
-            u_prop=st.problem.u_prop,
-            heading_weight=st.problem.heading_weight,
-        )
-        H, f, g, J_g = (np.array(a) for a in solver._qp(np.asfortranarray(U), p))
+        p = solver.par.pack(st.problem)
+        H, f, g, J_g = (np.array(a) for a in solver._qp(np.asfortranarray(U), p)[:4])
         u = U.ravel(order="F")
         qps.append((H, f.ravel(), J_g, -g.ravel(), np.r_[solver._lb_u - u], solver._ub_u - u))
         prev_U = st.solution.U

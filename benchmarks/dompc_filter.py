@@ -16,7 +16,7 @@ next to the project's solvers. The problem is the project's ``cost="filter"`` MP
   imposes a stage's nonlinear constraint on x_k (the stage's start, k = 0..N-1) and has no
   terminal nonlinear constraint, whereas the project's rows concern x_1..x_N; so they are
   written in the stage-local form, on ``x_{k+1} = F_d(x_k, u_k, w)``, by
-  :func:`safety.ocp.stage_rows` itself (fed do-mpc's symbols, so the rows have one source),
+  :meth:`safety.ocp.StageModel.rows` itself (fed do-mpc's symbols, so the rows have one source),
   which gives exactly the rows on x_1..x_N;
 * the cost as one ``lterm`` (do-mpc's stage cost is one expression for every stage):
   ``weight_k ||(u_k - u_ref_k) / tau_max||^2`` with the tvp ``weight`` = 1, ``u_ref`` = u_prop
@@ -71,11 +71,11 @@ with warnings.catch_warnings():  # do-mpc warns about its optional ONNX and OPC 
     warnings.filterwarnings("ignore", message=r"The \w+ feature is not available")
     import do_mpc
 
-from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model, casadi_dynamics
+from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model
 from auv_gym.params import InputBounds, VehicleParams
 from safety.cbf import CBFSpec
 from safety.mpc import MPCConfig, MPCProblem
-from safety.ocp import stage_rows
+from safety.ocp import ProblemSpec, StageModel
 
 _TVP_SHAPES = {
     "centers": lambda K: (3, K),
@@ -88,7 +88,7 @@ _TVP_SHAPES = {
 
 
 class _TVPRows:
-    """do-mpc's time-varying parameters under the names :func:`safety.ocp.stage_rows` reads."""
+    """do-mpc's time-varying parameters under the names :meth:`safety.ocp.StageModel.rows` reads."""
 
     def __init__(self, model: do_mpc.model.Model, slots: int) -> None:
         self._model, self.slots = model, slots
@@ -162,15 +162,10 @@ class DoMPCFilter:
         mpc.bounds["lower", "_u", "tau"] = -tau_max
         mpc.bounds["upper", "_u", "tau"] = tau_max
         # the rows >= 0 on x_{k+1}, as do-mpc's "expr <= ub" on the stage's (x_k, u_k)
-        speed, cbf = stage_rows(
-            spec,
-            casadi_dynamics(vehicle),
-            _TVPRows(model, K),
-            x,
-            step(x, u, tvp),
-            u,
-            bounds.speed_max,
+        stage = StageModel(
+            ProblemSpec(vehicle, dt, spec, "filter", bounds, config), _TVPRows(model, K)
         )
+        speed, cbf = stage.rows(x, step(x, u, tvp), u)
         mpc.set_nl_cons(
             "speed",
             -speed,
@@ -255,13 +250,13 @@ def closed_loop_problems(steps: int, seed: int = 0) -> tuple[list[MPCProblem], o
 
     import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
     from agents.scripted import GoToGoalPolicy
-    from safety.controller import SafetyController
+    from safety.controller import SafetyController, Task
 
     env = gym.make("AUVObstacle-v0", terminate_on_goal=False)
     obs, info = env.reset(seed=seed)
     base = env.unwrapped
     ctrl = SafetyController.for_env(base, "rcbf", "filter")
-    ctrl.reset(info["measurement"], **SafetyController.reset_arguments(info))
+    ctrl.reset(info["measurement"], Task.from_info(info))
     policy = GoToGoalPolicy(env)
     tau_max = base.bounds.tau_max_array
     problems = []
@@ -287,7 +282,7 @@ def main() -> None:
     dm = DoMPCFilter(env.vehicle, env.dt, env.bounds, len(env.map_radii), "rcbf")
     print(f"do-mpc build {time.perf_counter() - t0:.2f} s, {dm.size}")
     refs = {
-        name: SafeMPC(env.vehicle, env.dt, "rcbf", "filter", env.bounds, config)
+        name: SafeMPC(ProblemSpec(env.vehicle, env.dt, "rcbf", "filter", env.bounds, config))
         for name, config in (
             ("ipopt", MPCConfig(solver="ipopt")),
             ("ipopt uncompiled", MPCConfig(solver="ipopt", compile=False)),

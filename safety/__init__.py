@@ -3,10 +3,10 @@ eq. (30), and :class:`SafetyFilter`, a Gymnasium wrapper that projects actions o
 set."""
 
 from safety.cbf import CBFSpec, cbf_row, dcbf_row, kappa, rcbf_row, safety_function
-from safety.controller import ControlStep, SafetyController
+from safety.controller import ControlStep, SafetyController, Task
 from safety.filter import SafetyFilter
 from safety.mhe import MHE, MHEConfig, MHEEstimate
-from safety.mpc import MPCConfig, MPCSolution, SafeMPC
+from safety.mpc import MPCConfig, MPCProblem, MPCSolution, ProblemSpec, SafeMPC
 
 __all__ = [
     "CBFSpec",
@@ -15,10 +15,13 @@ __all__ = [
     "MHEConfig",
     "MHEEstimate",
     "MPCConfig",
+    "MPCProblem",
     "MPCSolution",
+    "ProblemSpec",
     "SafeMPC",
     "SafetyController",
     "SafetyFilter",
+    "Task",
     "cbf_row",
     "dcbf_row",
     "kappa",

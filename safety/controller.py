@@ -21,10 +21,9 @@ from typing import Any
 import numpy as np
 
 from auv_gym.dynamics import body_velocity
-from auv_gym.params import InputBounds, VehicleParams
 from safety.cbf import CBFSpec
 from safety.mhe import MHE, MHEConfig, MHEEstimate
-from safety.mpc import MPCConfig, MPCProblem, MPCSolution, SafeMPC
+from safety.mpc import MPCConfig, MPCProblem, MPCSolution, ProblemSpec, SafeMPC
 from safety.slots import ReachBound, SlotSelection, select_slots
 
 SLACK_TOLERANCE = 1e-6
@@ -78,53 +77,76 @@ class ControlStep:
         }
 
 
+@dataclass(frozen=True)
+class Task:
+    """What a run asks of the safety layer: the goal, and the obstacle map it believes."""
+
+    goal: np.ndarray
+    """p_B (3)."""
+    goal_heading: float
+    centers: np.ndarray
+    """(n, 3), any n."""
+    radii: np.ndarray
+    heading_weight: float = 1.0
+    """Weight of the heading error in the planner's cost."""
+
+    def __post_init__(self) -> None:
+        centers = np.asarray(self.centers, float).reshape(-1, 3)
+        radii = np.asarray(self.radii, float).reshape(-1)
+        if centers.shape[0] != radii.shape[0]:
+            raise ValueError(
+                f"a map needs one radius per centre, got {centers.shape[0]} centres and "
+                f"{radii.shape[0]} radii"
+            )
+        object.__setattr__(self, "centers", centers)
+        object.__setattr__(self, "radii", radii)
+        object.__setattr__(self, "goal", np.asarray(self.goal, float).reshape(3))
+
+    @classmethod
+    def from_info(cls, info: dict[str, Any]) -> Task:
+        """The task of an ``AUVObstacle-v0`` episode, from its reset's info."""
+        scenario = info["scenario"]
+        return cls(
+            goal=scenario.goal,
+            goal_heading=scenario.goal_heading,
+            centers=info["map"]["centers"],
+            radii=info["map"]["radii"],
+            heading_weight=scenario.heading_weight,
+        )
+
+
 class SafetyController:
-    """MHE + safe MPC for one vehicle and CBF variant, built once for every map.
+    """MHE + safe MPC for one problem (vehicle, CBF variant, cost, bounds), every map.
 
     Args:
-        vehicle: the nominal model (the plant may differ: model mismatch).
-        dt: control period (s).
-        method: ``"cbf"``, ``"dcbf:GAMMA"``, ``"rcbf"`` or a :class:`CBFSpec`.
-        cost: ``"track"`` (the planner) or ``"filter"`` (project a proposed input).
-        bounds: input and speed bounds.
-        mpc_config, mhe_config: see :class:`MPCConfig`, :class:`MHEConfig`;
-            ``mpc_config.compile`` compiles the MHE's functions too.
+        spec: the MPC's problem (:class:`~safety.ocp.ProblemSpec`); the vehicle there is
+            the nominal model (the plant may differ: model mismatch).
+            ``spec.config.compile`` compiles the MHE's functions too.
+        mhe_config: see :class:`MHEConfig`.
 
-    The MPC holds ``mpc_config.obstacle_slots`` obstacles; every step the nearest fill them
+    The MPC holds ``spec.config.obstacle_slots`` obstacles; every step the nearest fill them
     (:mod:`safety.slots`), so :meth:`reset` takes a map with any number of spheres and never
-    rebuilds a solver.
+    rebuilds a solver. :meth:`for_env` builds one for an env.
     """
 
-    def __init__(
-        self,
-        vehicle: VehicleParams,
-        dt: float,
-        method: CBFSpec | str = "rcbf",
-        cost: str = "track",
-        bounds: InputBounds = InputBounds(),
-        mpc_config: MPCConfig = MPCConfig(),
-        mhe_config: MHEConfig = MHEConfig(),
-    ) -> None:
-        self.method = CBFSpec.parse(method)
-        self.vehicle = vehicle
-        self.bounds = bounds
-        if mpc_config.compile and not mhe_config.compile:  # one switch compiles both
+    def __init__(self, spec: ProblemSpec, mhe_config: MHEConfig = MHEConfig()) -> None:
+        self.spec = spec
+        self.method = spec.method
+        self.vehicle = spec.vehicle
+        self.bounds = spec.bounds
+        if spec.config.compile and not mhe_config.compile:  # one switch compiles both
             mhe_config = dataclasses.replace(mhe_config, compile=True)
-        self.mhe = MHE(vehicle, dt, mhe_config)
-        self.mpc = SafeMPC(vehicle, dt, self.method, cost, bounds, mpc_config)
-        self.reach = ReachBound(vehicle, bounds, mpc_config.horizon * dt)
-        self._tau_max = bounds.tau_max_array
+        self.mhe = MHE(spec.vehicle, spec.dt, mhe_config)
+        self.mpc = SafeMPC(spec)
+        self.reach = ReachBound(spec.vehicle, spec.bounds, spec.config.horizon * spec.dt)
+        self._tau_max = spec.bounds.tau_max_array
         self.failures = 0
         self.slot_overflows = 0
         self.steps = 0
         self._plan: np.ndarray | None = None
         self._plan_age = 0
         self._u_prev = np.zeros(4)
-        self._goal = np.zeros(3)
-        self._goal_heading = 0.0
-        self._heading_weight = 1.0
-        self._centers = np.zeros((0, 3))
-        self._radii = np.zeros(0)
+        self.task = Task(np.zeros(3), 0.0, np.zeros((0, 3)), np.zeros(0))
 
     @classmethod
     def for_env(
@@ -137,30 +159,12 @@ class SafetyController:
         mhe_config: MHEConfig = MHEConfig(),
     ) -> SafetyController:
         """A controller for an ``AUVObstacleEnv``'s nominal vehicle, period and bounds."""
-        return cls(env.vehicle, env.dt, method, cost, env.bounds, mpc_config, mhe_config)
+        spec = ProblemSpec(env.vehicle, env.dt, method, cost, env.bounds, mpc_config)
+        return cls(spec, mhe_config)
 
-    def reset(
-        self,
-        y0: np.ndarray,
-        *,
-        goal: np.ndarray,
-        goal_heading: float,
-        centers: np.ndarray,
-        radii: np.ndarray,
-        heading_weight: float = 1.0,
-    ) -> None:
-        """Start a run at measurement y0 (at rest) with this goal and obstacle map."""
-        centers = np.asarray(centers, float).reshape(-1, 3)
-        radii = np.asarray(radii, float).reshape(-1)
-        if centers.shape[0] != radii.shape[0]:
-            raise ValueError(
-                f"a map needs one radius per centre, got {centers.shape[0]} centres and "
-                f"{radii.shape[0]} radii"
-            )
-        self._centers, self._radii = centers, radii
-        self._goal = np.asarray(goal, float).reshape(3)
-        self._goal_heading = float(goal_heading)
-        self._heading_weight = float(heading_weight)
+    def reset(self, y0: np.ndarray, task: Task) -> None:
+        """Start a run at measurement y0 (at rest) on ``task``."""
+        self.task = task
         self.mhe.reset(y0)
         self.mpc.reset()
         self._plan, self._plan_age = None, 0
@@ -168,18 +172,6 @@ class SafetyController:
         self.failures = 0
         self.slot_overflows = 0
         self.steps = 0
-
-    @staticmethod
-    def reset_arguments(info: dict[str, Any]) -> dict[str, Any]:
-        """The keyword arguments of :meth:`reset` from an ``AUVObstacle-v0`` reset's info."""
-        scenario = info["scenario"]
-        return {
-            "goal": scenario.goal,
-            "goal_heading": scenario.goal_heading,
-            "centers": info["map"]["centers"],
-            "radii": info["map"]["radii"],
-            "heading_weight": scenario.heading_weight,
-        }
 
     def step(
         self,
@@ -197,23 +189,18 @@ class SafetyController:
         t0 = time.perf_counter()
         if u_applied is not None:
             self._u_prev = np.asarray(u_applied, float).reshape(4)
-        est = self.mhe.update(y, self._u_prev, self._centers, self._radii)
+        task = self.task
+        est = self.mhe.update(y, self._u_prev, task.centers, task.radii)
         if x_oracle is not None:
             est.x_hat = np.asarray(x_oracle, float).reshape(8).copy()
         slots = select_slots(
-            est.x_hat[0:3],
-            self._centers,
-            self._radii,
-            est.e_h,
-            est.e_grad,
-            self.mpc.slots,
-            self.reach(est.x_hat, est.w_f),
+            task.centers, task.radii, est, self.mpc.slots, self.reach(est.x_hat, est.w_f)
         )
         self.slot_overflows += slots.overflow
         problem = MPCProblem(
             x0=est.x_hat,
-            goal=self._goal,
-            goal_heading=self._goal_heading,
+            goal=task.goal,
+            goal_heading=task.goal_heading,
             centers=slots.centers,
             radii=slots.radii,
             active=slots.active,
@@ -221,7 +208,7 @@ class SafetyController:
             e_h=slots.e_h,
             e_grad=slots.e_grad,
             u_prop=np.zeros(4) if u_prop is None else np.asarray(u_prop, float),
-            heading_weight=self._heading_weight,
+            heading_weight=task.heading_weight,
         )
         sol = self.mpc.solve(problem)
         fallback = None

@@ -17,7 +17,7 @@ from gymnasium.utils import RecordConstructorArgs
 
 from auv_gym.env import AUVObstacleEnv
 from safety.cbf import CBFSpec
-from safety.controller import SafetyController
+from safety.controller import SafetyController, Task
 from safety.mhe import MHEConfig
 from safety.mpc import MPCConfig
 
@@ -125,7 +125,7 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
                 mpc_config=self.mpc_config,
                 mhe_config=self.mhe_config,
             )
-        self.controller.reset(info["measurement"], **SafetyController.reset_arguments(info))
+        self.controller.reset(info["measurement"], Task.from_info(info))
         self._y = np.asarray(info["measurement"], float)
         self._x_true = np.asarray(info["state"], float)
         self._applied = np.zeros(4)

@@ -11,15 +11,18 @@ The problem over a horizon of N steps of dt, for K obstacle slots (see :mod:`saf
 
 This module holds the pieces every solver shares, so that each equation has one source:
 
+* :class:`MPCConfig` (horizon, weights, slots, solver) and :class:`ProblemSpec`, what makes
+  a built problem (vehicle, dt, CBF variant, cost, bounds, configuration);
+  :class:`MPCProblem`, the values of one solve.
 * :class:`Parameters`: the layout of the parameter vector (state estimate, goal, the K
   slots with their centres, radii, activity flags and robust bounds, w_f, the proposal,
-  the heading weight), with :meth:`Parameters.pack` to fill it from NumPy values.
-* :func:`stage_rows`: the speed rows and the K CBF rows that concern x_{k+1}. A row at
+  the heading weight), with :meth:`Parameters.pack` to fill it from an :class:`MPCProblem`.
+* :meth:`StageModel.rows`: the speed rows and the K CBF rows that concern x_{k+1}. A row at
   stage 0 (x_0 = x_hat) cannot be influenced, so the rows start at x_1; the DCBF rows link
   x_k and x_{k+1}; in the continuous-form rows the input is u_k, held over the step into
   x_{k+1} (it enters only through the predicted state, since grad h^T g = 0). An inactive
   slot's row is the constant 1: always satisfied, zero derivative.
-* :func:`stage_residual` and :func:`terminal_residual`: the cost as a sum of squares, so that
+* :meth:`StageModel.residual` and :meth:`StageModel.terminal`: the cost as a sum of squares, so that
   the exact and the Gauss-Newton Hessian of the cost coincide. ``"track"`` (the planner):
   ``l = w_p ||p - p_B||^2 + w_psi (psi - psi_B)^2 + q_v ||eta_dot||^2 + u^T R u`` and
   ``V_f = terminal_scale * l_x(x_N)``. ``"filter"``: ``||(u_0 - u_prop) / tau_max||^2 +
@@ -34,18 +37,89 @@ with the nominal model, as in the paper's comparison (docs/design.md, "Safety la
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
-from auv_gym.dynamics import N_INPUTS, N_STATES
+from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model, casadi_dynamics
+from auv_gym.params import InputBounds, VehicleParams
 from safety.cbf import CBFSpec, cbf_row, dcbf_row, rcbf_row
 
 N_SPEED_ROWS = 6
 """+-u, +-v, +-w of the body velocity at each stage (30e-f)."""
 
 COSTS = ("track", "filter")
+
+SOLVERS = ("rti", "ipopt")
+
+DEFAULT_SLOTS = 8
+"""Obstacle slots: twice the obstacles of every built-in scenario."""
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Horizon, weights and solver of the MPC (eq. 30)."""
+
+    horizon: int = 8
+    """N_MPC (the paper's 8)."""
+    obstacle_slots: int = DEFAULT_SLOTS
+    """K: the nearest obstacles the problem holds (:mod:`safety.slots`)."""
+    position_weight: float = 1.0
+    """Weight of ||p - p_B||^2 in l."""
+    velocity_weight: float = 0.5
+    """q_v, weight of ||eta_dot||^2 in l."""
+    input_weights: tuple[float, float, float, float] = (1e-5, 1e-5, 1e-5, 1e-2)
+    """Diagonal of R (per N^2, N^2 m^2)."""
+    terminal_scale: float = 10.0
+    """V_f = terminal_scale * (state part of l)."""
+    cbf_slack_weight: float = 1e4
+    """L1 penalty on CBF slacks (30g)."""
+    speed_slack_weight: float = 1e3
+    """L1 penalty on speed slacks (30e-f)."""
+    filter_regularisation: float = 1e-3
+    """epsilon: weight of the later inputs in the filter cost."""
+    solver: str = "rti"
+    """``"rti"`` (real-time iteration, DAQP) or ``"ipopt"`` (the exact reference)."""
+    max_iterations: int = 100
+    """ipopt's iteration limit."""
+    tolerance: float = 1e-6
+    """ipopt's tolerance; for RTI, the step size (relative to tau_max) that ends the
+    Gauss-Newton iterations of a cold start."""
+    cold_iterations: int = 10
+    """RTI: Gauss-Newton iterations at most on a cold start (after a reset or a failure)."""
+    rti_iterations: int = 1
+    """RTI: Gauss-Newton iterations at most per warm step (1: the real-time iteration;
+    more converge further at more cost; ``benchmarks/bench_safety.py --iterations``)."""
+    solver_options: dict = field(default_factory=dict)
+    """Extra options passed to ``casadi.nlpsol`` (ipopt; merged over the defaults)."""
+    compile: bool = True
+    """Generate C for the problem's functions, compile it once per distinct problem into the
+    cache (``$AUV_SAFE_GYM_CACHE``, default ``~/.cache/auv-safe-gym``) and load the library
+    on later builds (:mod:`safety.codegen`). Falls back to the uncompiled functions, with a
+    warning, if the compiler is missing or fails."""
+    compiler: str = "gcc"
+    """C compiler used when ``compile`` is set."""
+    compile_flags: tuple[str, ...] = ("-O1",)
+    """Flags for the compiler (part of the cache key)."""
+
+    def __post_init__(self) -> None:
+        if self.solver not in SOLVERS:
+            raise ValueError(f"unknown solver {self.solver!r}; choose one of {SOLVERS}")
+        if self.horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {self.horizon}")
+        if self.obstacle_slots < 1:
+            raise ValueError(f"obstacle_slots must be >= 1, got {self.obstacle_slots}")
+
+    @property
+    def weights(self) -> CostWeights:
+        return CostWeights(
+            position=self.position_weight,
+            velocity=self.velocity_weight,
+            inputs=self.input_weights,
+            terminal_scale=self.terminal_scale,
+            filter_regularisation=self.filter_regularisation,
+        )
 
 
 @dataclass(frozen=True)
@@ -57,6 +131,50 @@ class CostWeights:
     inputs: tuple[float, float, float, float] = (1e-5, 1e-5, 1e-5, 1e-2)
     terminal_scale: float = 10.0
     filter_regularisation: float = 1e-3
+
+
+@dataclass(frozen=True)
+class ProblemSpec:
+    """What makes a built problem: change a field and it is another problem."""
+
+    vehicle: VehicleParams
+    dt: float
+    method: CBFSpec
+    cost: str
+    """``"track"`` (the planner) or ``"filter"`` (project a proposal)."""
+    bounds: InputBounds = InputBounds()
+    config: MPCConfig = MPCConfig()
+
+    def __post_init__(self) -> None:
+        if self.cost not in COSTS:
+            raise ValueError(f"cost must be one of {COSTS}, got {self.cost!r}")
+        object.__setattr__(self, "method", CBFSpec.parse(self.method))
+
+
+@dataclass(frozen=True)
+class MPCProblem:
+    """The values of one solve: everything that changes from step to step."""
+
+    x0: np.ndarray
+    """State estimate x_hat (8)."""
+    goal: np.ndarray
+    """p_B (3)."""
+    goal_heading: float
+    centers: np.ndarray
+    """(K, 3): the obstacles in the slots (any values where ``active`` is 0)."""
+    radii: np.ndarray
+    """(K,)."""
+    active: np.ndarray
+    """(K,): 1 for a slot that holds an obstacle, 0 for an empty one."""
+    w_f: np.ndarray
+    """Estimated perturbation on x_dot (8)."""
+    e_h: np.ndarray
+    """(K,) robust bound on h per slot (eq. 25)."""
+    e_grad: np.ndarray
+    """(K,) robust bound on grad h per slot."""
+    u_prop: np.ndarray
+    """The proposal a filter projects (4; zeros for the planner)."""
+    heading_weight: float = 1.0
 
 
 class Parameters:
@@ -97,36 +215,23 @@ class Parameters:
         """The entry ``name`` of a packed vector."""
         return p[self._slices[name]]
 
-    def pack(
-        self,
-        *,
-        x0: np.ndarray,
-        goal: np.ndarray,
-        goal_heading: float,
-        centers: np.ndarray,
-        radii: np.ndarray,
-        active: np.ndarray,
-        w_f: np.ndarray,
-        e_h: np.ndarray,
-        e_grad: np.ndarray,
-        u_prop: np.ndarray,
-        heading_weight: float,
-    ) -> np.ndarray:
-        """The numeric vector. ``centers`` is (K, 3); psi_B is brought within pi of x0's
-        heading so that the quadratic heading cost turns the short way."""
-        psi_goal = x0[3] + math.remainder(goal_heading - x0[3], 2 * math.pi)
+    def pack(self, problem: MPCProblem) -> np.ndarray:
+        """The numeric vector of one solve. psi_B is brought within pi of x0's heading so
+        that the quadratic heading cost turns the short way."""
+        x0 = np.asarray(problem.x0, float)
+        psi_goal = x0[3] + math.remainder(problem.goal_heading - x0[3], 2 * math.pi)
         out = np.empty(self.size)
         values = {
             "x0": x0,
-            "goal": np.r_[goal, psi_goal],
-            "centers": np.asarray(centers, float).reshape(self.slots, 3),
-            "radii": radii,
-            "active": active,
-            "w_f": w_f,
-            "e_h": e_h,
-            "e_grad": e_grad,
-            "u_prop": u_prop,
-            "heading_weight": heading_weight,
+            "goal": np.r_[problem.goal, psi_goal],
+            "centers": np.asarray(problem.centers, float).reshape(self.slots, 3),
+            "radii": problem.radii,
+            "active": problem.active,
+            "w_f": problem.w_f,
+            "e_h": problem.e_h,
+            "e_grad": problem.e_grad,
+            "u_prop": problem.u_prop,
+            "heading_weight": problem.heading_weight,
         }
         for name, value in values.items():
             out[self._slices[name]] = np.ravel(value)
@@ -140,67 +245,65 @@ def body_speed(x: ca.SX) -> ca.SX:
     return ca.vertcat(c * x[4] + s * x[5], -s * x[4] + c * x[5], x[6])
 
 
-def estimated_rate(F_c: ca.Function, par: Parameters, x: ca.SX, u: ca.SX) -> ca.SX:
-    """xi = f(x) + g(x) u + w_f: the estimated state derivative of the robust row (eq. 25)."""
-    return F_c(x, u, ca.SX.zeros(N_INPUTS)) + par["w_f"]
+class StageModel:
+    """One stage of the problem in symbols: the model step, the rows and the cost terms."""
 
+    def __init__(self, spec: ProblemSpec, par: Parameters) -> None:
+        self.spec, self.par = spec, par
+        self.F_d = casadi_discrete_model(spec.vehicle, spec.dt)
+        self.F_c = casadi_dynamics(spec.vehicle)
+        self.tau_max = spec.bounds.tau_max_array
+        self.weights = spec.config.weights
+        self._w_model = par["w_f"] if spec.method.robust else ca.SX.zeros(N_STATES)
 
-def stage_rows(
-    spec: CBFSpec,
-    F_c: ca.Function,
-    par: Parameters,
-    x: ca.SX,
-    x_next: ca.SX,
-    u: ca.SX,
-    speed_max: float,
-) -> tuple[ca.SX, ca.SX]:
-    """The rows ``>= 0`` on x_{k+1}: the 6 speed rows and the K CBF rows (30e-g)."""
-    nu = body_speed(x_next)
-    speed = ca.vertcat(speed_max - nu, speed_max + nu)
-    C, R, active = par["centers"], par["radii"], par["active"]
-    e_h, e_grad = par["e_h"], par["e_grad"]
-    zero_p = ca.SX.zeros(N_INPUTS)
-    rows = []
-    for n in range(par.slots):
-        if spec.method == "cbf":
-            row = cbf_row(x_next, F_c(x_next, u, zero_p), C[:, n], R[n])
-        elif spec.method == "dcbf":
-            row = dcbf_row(x, x_next, C[:, n], R[n], spec.gamma)
-        else:
-            xi = estimated_rate(F_c, par, x_next, u)
-            row = rcbf_row(x_next, xi, C[:, n], R[n], e_h[n], e_grad[n], spec.alpha)
-        rows.append(active[n] * row + (1 - active[n]))
-    return speed, ca.vertcat(*rows)
+    def step(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        """x_{k+1} = F_d(x_k, u_k, w) (30b): w = w_f for the robust variant, else 0."""
+        return self.F_d(x, u, self._w_model)[0]
 
+    def rate(self, x: ca.SX, u: ca.SX) -> ca.SX:
+        """xi = f(x) + g(x) u + w_f: the estimated state derivative of the robust row (25)."""
+        return self.F_c(x, u, ca.SX.zeros(N_INPUTS)) + self.par["w_f"]
 
-def _state_residual(par: Parameters, x: ca.SX, weights: CostWeights) -> ca.SX:
-    goal = par["goal"]
-    return ca.vertcat(
-        math.sqrt(weights.position) * (x[0:3] - goal[0:3]),
-        ca.sqrt(par["heading_weight"]) * (x[3] - goal[3]),
-        math.sqrt(weights.velocity) * x[4:8],
-    )
+    def rows(self, x: ca.SX, x_next: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """The rows ``>= 0`` on x_{k+1}: the 6 speed rows and the K CBF rows (30e-g)."""
+        par, method = self.par, self.spec.method
+        speed_max = self.spec.bounds.speed_max
+        nu = body_speed(x_next)
+        speed = ca.vertcat(speed_max - nu, speed_max + nu)
+        C, R, active = par["centers"], par["radii"], par["active"]
+        e_h, e_grad = par["e_h"], par["e_grad"]
+        rows = []
+        for n in range(par.slots):
+            if method.method == "cbf":
+                x_dot = self.F_c(x_next, u, ca.SX.zeros(N_INPUTS))
+                row = cbf_row(x_next, x_dot, C[:, n], R[n])
+            elif method.method == "dcbf":
+                row = dcbf_row(x, x_next, C[:, n], R[n], method.gamma)
+            else:
+                xi = self.rate(x_next, u)
+                row = rcbf_row(x_next, xi, C[:, n], R[n], e_h[n], e_grad[n], method.alpha)
+            rows.append(active[n] * row + (1 - active[n]))
+        return speed, ca.vertcat(*rows)
 
+    def _state_residual(self, x: ca.SX) -> ca.SX:
+        goal, w = self.par["goal"], self.weights
+        return ca.vertcat(
+            math.sqrt(w.position) * (x[0:3] - goal[0:3]),
+            ca.sqrt(self.par["heading_weight"]) * (x[3] - goal[3]),
+            math.sqrt(w.velocity) * x[4:8],
+        )
 
-def stage_residual(
-    cost: str,
-    k: int,
-    par: Parameters,
-    x: ca.SX,
-    u: ca.SX,
-    weights: CostWeights,
-    tau_max: np.ndarray,
-) -> ca.SX:
-    """r_k with l(x_k, u_k) = ||r_k||^2."""
-    if cost == "track":
-        return ca.vertcat(_state_residual(par, x, weights), np.sqrt(np.asarray(weights.inputs)) * u)
-    if k == 0:
-        return (u - par["u_prop"]) / tau_max
-    return math.sqrt(weights.filter_regularisation) * u / tau_max
+    def residual(self, k: int, x: ca.SX, u: ca.SX) -> ca.SX:
+        """r_k with l(x_k, u_k) = ||r_k||^2."""
+        if self.spec.cost == "track":
+            inputs = np.sqrt(np.asarray(self.weights.inputs))
+            return ca.vertcat(self._state_residual(x), inputs * u)
+        if k == 0:
+            return (u - self.par["u_prop"]) / self.tau_max
+        return math.sqrt(self.weights.filter_regularisation) * u / self.tau_max
 
-
-def terminal_residual(cost: str, par: Parameters, x: ca.SX, weights: CostWeights) -> ca.SX:
-    """r_N with V_f(x_N) = ||r_N||^2 (none for the filter)."""
-    if cost == "track":
-        return math.sqrt(weights.terminal_scale) * _state_residual(par, x, weights)
-    return ca.SX(0, 1)
+    def terminal(self, x: ca.SX) -> ca.SX:
+        """r_N with V_f(x_N) = ||r_N||^2 (none for the filter)."""
+        if self.spec.cost == "track":
+            return math.sqrt(self.weights.terminal_scale) * self._state_residual(x)
+        return ca.SX(0, 1)

@@ -34,6 +34,7 @@ from matplotlib.patches import Circle
 from auv_gym.dynamics import rotation_J
 from auv_gym.render import (
     ENV_PANEL_LINES,
+    TITLE_OVERLAY_X,
     Arrow,
     OverlayLayer,
     circles_path,
@@ -185,7 +186,9 @@ class SafetyOverlay:
             self.layer.text.add("panel", xy=(0.03, panel_line(ENV_PANEL_LINES + k)))
             for k in range(7)
         ]
-        self._title = self.layer.text.add("title", xy=(0.0, 0.5), size=18, bold=True, anchor="lm")
+        self._title = self.layer.text.add(
+            "title", xy=(TITLE_OVERLAY_X, 0.5), size=18, bold=True, anchor="lm"
+        )
         # the map and the shell: one polyline of all circles per view
         self._outlines = {
             (v, kind): ax[v].plot([], [], ls, color=color, lw=1.2)[0]

@@ -32,20 +32,10 @@ import casadi as ca
 import daqp
 import numpy as np
 
-from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model, casadi_dynamics
-from auv_gym.params import InputBounds, VehicleParams
-from safety.cbf import CBFSpec
+from auv_gym.dynamics import N_INPUTS, N_STATES
 from safety.codegen import compiled_function
 from safety.fastcall import BufferedFunction, RebuildsFunctions
-from safety.ocp import (
-    N_SPEED_ROWS,
-    CostWeights,
-    Parameters,
-    estimated_rate,
-    stage_residual,
-    stage_rows,
-    terminal_residual,
-)
+from safety.ocp import N_SPEED_ROWS, Parameters, ProblemSpec, StageModel
 
 INF = 1e30
 """What DAQP reads as an absent bound."""
@@ -74,48 +64,31 @@ class QPResult:
     speed_violation: np.ndarray
 
 
-def condensed_functions(
-    vehicle: VehicleParams,
-    dt: float,
-    spec: CBFSpec,
-    cost: str,
-    bounds: InputBounds,
-    weights: CostWeights,
-    horizon: int,
-    par: Parameters,
-) -> tuple[ca.Function, ca.Function]:
+def condensed_functions(spec: ProblemSpec, par: Parameters) -> tuple[ca.Function, ca.Function]:
     """``(U, p) -> (H, f, g, J_g)``, the condensed Gauss-Newton QP data at inputs U (for
     the robust variant also each stage's xi, 8 x N, and its Jacobian), and ``(U, p) -> X``,
     the predicted states (8 x N + 1)."""
-    N = horizon
-    F_d = casadi_discrete_model(vehicle, dt)
-    F_c = casadi_dynamics(vehicle)
-    tau_max = bounds.tau_max_array
+    N = spec.config.horizon
+    stage = StageModel(spec, par)
     U = ca.SX.sym("U", N_INPUTS, N)
-    w_model = par["w_f"] if spec.robust else ca.SX.zeros(N_STATES)
     x = par["x0"]
-    states, residuals, speed_rows, cbf_rows, rates = [x], [], [], [], []
+    states, residuals, rows, rates = [x], [], [], []
     for k in range(N):
         u = U[:, k]
-        x_next = F_d(x, u, w_model)[0]
-        speed, cbf = stage_rows(spec, F_c, par, x, x_next, u, bounds.speed_max)
-        speed_rows.append(speed)
-        cbf_rows.append(cbf)
-        rates.append(estimated_rate(F_c, par, x_next, u))
-        residuals.append(stage_residual(cost, k, par, x, u, weights, tau_max))
+        x_next = stage.step(x, u)
+        rows += stage.rows(x, x_next, u)  # stage by stage: 6 speed rows, then K CBF rows
+        rates.append(stage.rate(x_next, u))
+        residuals.append(stage.residual(k, x, u))
         x = x_next
         states.append(x)
-    residuals.append(terminal_residual(cost, par, x, weights))
-    r = ca.vertcat(*residuals)
-    # rows stage by stage: [6 speed rows, K CBF rows] for k = 0..N-1
-    g = ca.vertcat(*[ca.vertcat(s, c) for s, c in zip(speed_rows, cbf_rows, strict=True)])
-    u_vec = ca.vec(U)
+    residuals.append(stage.terminal(x))
+    r, g, u_vec = ca.vertcat(*residuals), ca.vertcat(*rows), ca.vec(U)
     J_r = ca.jacobian(r, u_vec)
     H = 2.0 * ca.mtimes(J_r.T, J_r)
     f = 2.0 * ca.mtimes(J_r.T, r)
     outputs = [ca.densify(H), ca.densify(f), g, ca.densify(ca.jacobian(g, u_vec))]
     names = ["H", "f", "g", "J_g"]
-    if spec.robust:  # for the curvature of ||xi|| (see RTISolver._norm_curvature)
+    if spec.method.robust:  # for the curvature of ||xi|| (see RTISolver._norm_curvature)
         xi = ca.horzcat(*rates)
         outputs += [xi, ca.densify(ca.jacobian(ca.vec(xi), u_vec))]
         names += ["xi", "J_xi"]
@@ -134,34 +107,13 @@ class RTISolver(RebuildsFunctions):
 
     _functions = ("par", "_qp", "_rollout")
 
-    def __init__(
-        self,
-        vehicle: VehicleParams,
-        dt: float,
-        spec: CBFSpec,
-        cost: str,
-        bounds: InputBounds,
-        weights: CostWeights,
-        horizon: int,
-        slots: int,
-        *,
-        cbf_slack_weight: float,
-        speed_slack_weight: float,
-        cold_iterations: int,
-        warm_iterations: int,
-        tolerance: float,
-        compile: bool,
-        compiler: str,
-        compile_flags: tuple[str, ...],
-    ) -> None:
+    def __init__(self, spec: ProblemSpec) -> None:
+        config = spec.config
+        self.spec = spec
+        horizon, slots = config.horizon, config.obstacle_slots
         self.N, self.K = horizon, slots
-        self._problem = (vehicle, dt, spec, cost, bounds, weights, horizon)
-        self._compile = (compile, compiler, tuple(compile_flags))
         self._build()
-        self._tau_max = bounds.tau_max_array
-        self._cold_iterations = cold_iterations
-        self._warm_iterations = warm_iterations
-        self._tolerance = tolerance
+        self._tau_max = spec.bounds.tau_max_array
         self._rows_per_stage = N_SPEED_ROWS + slots
         n, m = N_INPUTS * horizon, self._rows_per_stage * horizon
         self._n, self._m = n, m
@@ -177,7 +129,7 @@ class RTISolver(RebuildsFunctions):
             E[rows.start + N_SPEED_ROWS : rows.stop, k] = 1.0
         self._E = E
         self._slack_cost = np.r_[
-            np.full(horizon, cbf_slack_weight), np.full(horizon, speed_slack_weight)
+            np.full(horizon, config.cbf_slack_weight), np.full(horizon, config.speed_slack_weight)
         ]
         n_s = 2 * horizon
         self._sense = np.zeros(n + m, dtype=np.int32)
@@ -191,16 +143,17 @@ class RTISolver(RebuildsFunctions):
         self.reset()
 
     def _build(self) -> None:
+        config = self.spec.config
         self.par = Parameters(self.K)
-        qp, rollout = condensed_functions(*self._problem, self.par)
-        compile, compiler, flags = self._compile
+        qp, rollout = condensed_functions(self.spec, self.par)
         t0 = time.perf_counter()
         self.compiled = False
-        if compile:
-            compiled = compiled_function(qp, compiler, flags)
+        if config.compile:
+            flags = tuple(config.compile_flags)
+            compiled = compiled_function(qp, config.compiler, flags)
             self.compiled = compiled is not qp
             qp = compiled
-            rollout = compiled_function(rollout, compiler, flags)
+            rollout = compiled_function(rollout, config.compiler, flags)
         self.build_time = time.perf_counter() - t0
         self._qp = BufferedFunction(qp)
         self._rollout = BufferedFunction(rollout)
@@ -311,13 +264,13 @@ class RTISolver(RebuildsFunctions):
             U = np.zeros((N_INPUTS, self.N), order="F")
             if u_guess is not None:
                 U[:, :] = np.clip(u_guess, -self._tau_max, self._tau_max)[:, None]
-            lam0, iterations = None, self._cold_iterations
+            lam0, iterations = None, self.spec.config.cold_iterations
         else:
             U = np.empty_like(self._U, order="F")
             U[:, :-1] = self._U[:, 1:]
             U[:, -1] = self._U[:, -1]
             lam0 = None if self._lam is None else self._shift_duals(self._lam)
-            iterations = self._warm_iterations
+            iterations = self.spec.config.rti_iterations
         for it in range(1, iterations + 1):
             qp = self._qp_step(U, p, lam0)
             if qp.exitflag != QP_SOLVED:
@@ -329,7 +282,7 @@ class RTISolver(RebuildsFunctions):
             step[np.abs(step) < TINY] = 0.0
             U = np.clip(U + step, -tau_max, tau_max)
             lam0 = self._lam
-            if np.max(np.abs(step) / tau_max) < self._tolerance:
+            if np.max(np.abs(step) / tau_max) < self.spec.config.tolerance:
                 break
         self._U = U
         return U, self._rollout(U, p)[0].copy(), qp, it

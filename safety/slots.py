@@ -31,6 +31,7 @@ import numpy as np
 
 from auv_gym.dynamics import body_velocity
 from auv_gym.params import InputBounds, VehicleParams
+from safety.mhe import MHEEstimate
 
 DISTURBANCE_MARGIN = 2.0
 """Factor on the estimated disturbance in the reach bound (its estimate may lag)."""
@@ -92,15 +93,15 @@ class ReachBound:
 
 
 def select_slots(
-    position: np.ndarray,
     centers: np.ndarray,
     radii: np.ndarray,
-    e_h: np.ndarray,
-    e_grad: np.ndarray,
+    estimate: MHEEstimate,
     slots: int,
     reach: float,
 ) -> SlotSelection:
-    """The ``slots`` obstacles nearest to ``position`` by clearance to their robust surface."""
+    """The ``slots`` obstacles of the map nearest to the estimated position, by clearance
+    to their robust surface, with the estimate's bounds."""
+    position, e_h, e_grad = estimate.x_hat[0:3], estimate.e_h, estimate.e_grad
     n = radii.shape[0]
     clearance = np.linalg.norm(centers - position, axis=1) - np.sqrt(radii**2 + e_h)
     if n > slots:

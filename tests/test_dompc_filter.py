@@ -15,7 +15,7 @@ pytest.importorskip("do_mpc")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from dompc_filter import DoMPCFilter, closed_loop_problems  # noqa: E402
 
-from safety.mpc import MPCConfig, SafeMPC  # noqa: E402
+from safety.mpc import MPCConfig, ProblemSpec, SafeMPC  # noqa: E402
 
 FIRST, LAST = 124, 140
 """Steps of the default scenario's loop where the go-to-goal proposal starts heading into an
@@ -34,9 +34,8 @@ def test_first_input_agrees_with_the_project_ipopt_on_a_closed_loop(loop):
     n_obstacles = len(env.map_radii)
     assert all(int(p.active.sum()) == n_obstacles for p in problems)
     dm = DoMPCFilter(env.vehicle, env.dt, env.bounds, n_obstacles, "rcbf")
-    ref = SafeMPC(
-        env.vehicle, env.dt, "rcbf", "filter", env.bounds, MPCConfig(solver="ipopt", compile=False)
-    )
+    config = MPCConfig(solver="ipopt", compile=False)
+    ref = SafeMPC(ProblemSpec(env.vehicle, env.dt, "rcbf", "filter", env.bounds, config))
     diffs, moved = [], []
     for problem in problems:  # in order: each solver warm-starts from its previous solve
         u0, seconds, success, iterations = dm.solve(problem)

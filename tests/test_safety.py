@@ -20,9 +20,9 @@ from safety.cbf import (
     safety_function,
     safety_gradient,
 )
-from safety.controller import SafetyController
+from safety.controller import SafetyController, Task
 from safety.mhe import MHE, MHEConfig
-from safety.mpc import MPCConfig, MPCProblem, SafeMPC
+from safety.mpc import MPCConfig, MPCProblem, ProblemSpec, SafeMPC
 
 RNG = np.random.default_rng(1234)
 
@@ -217,7 +217,7 @@ def test_mpc_respects_input_bounds_exactly(method, solver):
     env = _scenario_env()
     _, info = env.reset(seed=0)
     ctrl = _controller(env, method, solver=solver)
-    ctrl.reset(info["measurement"], **SafetyController.reset_arguments(info))
+    ctrl.reset(info["measurement"], Task.from_info(info))
     tau_max = env.bounds.tau_max_array
     saturated = 0
     for _ in range(60):
@@ -235,7 +235,7 @@ def test_ipopt_failure_falls_back_and_is_counted():
     _, info = env.reset(seed=0)
     # ipopt stops after one iteration: a failure each step
     ctrl = _controller(env, "rcbf", solver="ipopt", max_iterations=1)
-    ctrl.reset(info["measurement"], **SafetyController.reset_arguments(info))
+    ctrl.reset(info["measurement"], Task.from_info(info))
     fallbacks = set()
     for _ in range(20):
         step = ctrl.step(info["measurement"], u_applied=info["tau"])
@@ -253,7 +253,7 @@ def test_rti_qp_failure_falls_back_to_the_shifted_plan(monkeypatch):
     env = _scenario_env()
     _, info = env.reset(seed=0)
     ctrl = _controller(env, "rcbf")
-    ctrl.reset(info["measurement"], **SafetyController.reset_arguments(info))
+    ctrl.reset(info["measurement"], Task.from_info(info))
     tau_max = env.bounds.tau_max_array
     for _ in range(5):
         step = ctrl.step(info["measurement"], u_applied=info["tau"])
@@ -288,7 +288,7 @@ def test_rti_first_input_agrees_with_ipopt_on_a_closed_loop(iterations, median, 
     ref = _controller(env, "rcbf", "filter", solver="ipopt")
     rti = _controller(env, "rcbf", "filter", rti_iterations=iterations)
     for c in (ref, rti):
-        c.reset(info["measurement"], **SafetyController.reset_arguments(info))
+        c.reset(info["measurement"], Task.from_info(info))
     tau_max = env.bounds.tau_max_array
     diffs = []
     for k in range(300):
@@ -307,11 +307,9 @@ def test_start_inside_an_obstacle_pushes_the_vehicle_out():
     # inside the sphere every robust row is violated: the QP needs its slacks, and the
     # projected input must drive the vehicle outwards (h increases)
     center, radius = np.array([2.0, 0.0, 0.0]), 0.5
-    ctrl = SafetyController(BLUEROV2_HEAVY, 0.05, "rcbf", "filter")
+    ctrl = SafetyController(ProblemSpec(BLUEROV2_HEAVY, 0.05, "rcbf", "filter"))
     y = np.array([2.1, 0.05, 0.0, 0.0])
-    ctrl.reset(
-        y, goal=np.array([4.0, 0.0, 0.0]), goal_heading=0.0, centers=[center], radii=[radius]
-    )
+    ctrl.reset(y, Task(np.array([4.0, 0.0, 0.0]), 0.0, [center], [radius]))
     env = gym.make(
         "AUVObstacle-v0",
         scenario={
@@ -339,12 +337,11 @@ def test_start_inside_an_obstacle_pushes_the_vehicle_out():
     assert h[-1] > h[0] + 0.05
 
 
-def test_controller_rejects_a_malformed_map():
-    ctrl = SafetyController(BLUEROV2_HEAVY, 0.05, "cbf", mpc_config=MPCConfig(compile=False))
+def test_a_malformed_map_is_refused():
     with pytest.raises(ValueError, match="one radius per centre"):
-        ctrl.reset(
-            np.zeros(4), goal=np.ones(3), goal_heading=0.0, centers=np.zeros((3, 3)), radii=[1.0]
-        )
+        Task(goal=np.ones(3), goal_heading=0.0, centers=np.zeros((3, 3)), radii=[1.0])
+    with pytest.raises(ValueError, match="cost must be one of"):
+        ProblemSpec(BLUEROV2_HEAVY, 0.05, "rcbf", "projection")
 
 
 def test_mpc_prediction_uses_w_f_only_for_the_robust_variant():
@@ -366,7 +363,8 @@ def test_mpc_prediction_uses_w_f_only_for_the_robust_variant():
     for solver in ("rti", "ipopt"):
         preds = {}
         for method in ("dcbf:0.1", "rcbf"):
-            mpc = SafeMPC(BLUEROV2_HEAVY, 0.05, method, config=MPCConfig(solver=solver))
+            config = MPCConfig(solver=solver)
+            mpc = SafeMPC(ProblemSpec(BLUEROV2_HEAVY, 0.05, method, "track", config=config))
             sol = mpc.solve(problem)
             assert sol.success
             preds[method] = sol

@@ -11,8 +11,9 @@ from auv_gym.dynamics import casadi_discrete_model
 from auv_gym.params import BLUEROV2_HEAVY, InputBounds
 from auv_gym.scenario import random_scenario
 from safety import SafetyFilter
-from safety.controller import SafetyController
-from safety.mpc import MPCConfig
+from safety.controller import SafetyController, Task
+from safety.mhe import MHEEstimate
+from safety.mpc import MPCConfig, ProblemSpec
 from safety.slots import ReachBound, select_slots
 
 DT = 0.05
@@ -49,16 +50,22 @@ def test_select_slots_takes_the_nearest_and_parks_the_rest():
     radii = RNG.uniform(0.2, 1.0, size=30)
     e_h = RNG.uniform(0, 0.1, size=30)
     p = np.zeros(3)
-    sel = select_slots(p, centers, radii, e_h, np.zeros(30), 8, reach=0.1)
+    sel = select_slots(centers, radii, _estimate(p, e_h), 8, reach=0.1)
     clearance = np.linalg.norm(centers - p, axis=1) - np.sqrt(radii**2 + e_h)
     np.testing.assert_array_equal(sel.index, np.argsort(clearance)[:8])
     np.testing.assert_allclose(sel.centers, centers[sel.index])
     assert sel.nearest_left_out == pytest.approx(np.sort(clearance)[8])
     assert sel.overflow == (np.sort(clearance)[8] <= 0.1)
-    few = select_slots(p, centers[:3], radii[:3], e_h[:3], np.zeros(3), 8, reach=1e9)
+    few = select_slots(centers[:3], radii[:3], _estimate(p, e_h[:3]), 8, reach=1e9)
     np.testing.assert_array_equal(few.active, [1, 1, 1, 0, 0, 0, 0, 0])
     assert not few.overflow and few.nearest_left_out == np.inf
     assert np.all(np.linalg.norm(few.centers[3:] - p, axis=1) > 50), "empty slots far away"
+
+
+def _estimate(position: np.ndarray, e_h: np.ndarray) -> MHEEstimate:
+    n = e_h.shape[0]
+    x = np.r_[position, np.zeros(5)]
+    return MHEEstimate(x, np.zeros(8), e_h, np.zeros(n), 0.0, 1, 0.0, True)
 
 
 def _map(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -68,14 +75,12 @@ def _map(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_one_problem_serves_4_and_100_obstacles():
-    ctrl = SafetyController(BLUEROV2_HEAVY, DT, "rcbf", "filter")
+    ctrl = SafetyController(ProblemSpec(BLUEROV2_HEAVY, DT, "rcbf", "filter"))
     mpc, size = ctrl.mpc, dict(ctrl.mpc.size)
     tau_max = ctrl.bounds.tau_max_array
     for n in (4, 100, 0, 16):
         centers, radii = _map(n, seed=n)
-        ctrl.reset(
-            np.zeros(4), goal=np.array([14.0, 0, 0]), goal_heading=0.0, centers=centers, radii=radii
-        )
+        ctrl.reset(np.zeros(4), Task(np.array([14.0, 0, 0]), 0.0, centers, radii))
         for _ in range(5):
             step = ctrl.step(np.zeros(4), u_prop=tau_max * np.array([1, 0, 0, 0]))
             assert step.success
@@ -89,14 +94,8 @@ def test_a_crowd_within_reach_is_reported_as_overflow():
     # 12 small spheres around the start, all within reach: 8 slots cannot hold them
     angles = np.linspace(0, 2 * np.pi, 12, endpoint=False)
     centers = np.c_[0.33 * np.cos(angles), 0.33 * np.sin(angles), np.zeros(12)]
-    ctrl = SafetyController(BLUEROV2_HEAVY, DT, "rcbf", "filter")
-    ctrl.reset(
-        np.zeros(4),
-        goal=np.array([5.0, 0, 0]),
-        goal_heading=0.0,
-        centers=centers,
-        radii=np.full(12, 0.05),
-    )
+    ctrl = SafetyController(ProblemSpec(BLUEROV2_HEAVY, DT, "rcbf", "filter"))
+    ctrl.reset(np.zeros(4), Task(np.array([5.0, 0, 0]), 0.0, centers, np.full(12, 0.05)))
     step = ctrl.step(np.zeros(4))
     assert step.slots.overflow and step.as_info()["slot_overflow"]
     assert ctrl.slot_overflows == 1

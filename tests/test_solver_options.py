@@ -14,7 +14,7 @@ import pytest
 
 from auv_gym.params import InputBounds, get_vehicle
 from safety import codegen
-from safety.mpc import MPCConfig, MPCProblem, SafeMPC
+from safety.mpc import MPCConfig, MPCProblem, ProblemSpec, SafeMPC
 
 DT = 0.05
 # A small problem (N = 2, two slots) so that compiling takes a few seconds at -O0.
@@ -37,7 +37,9 @@ needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not avai
 
 
 def _mpc(config: MPCConfig, method: str = "rcbf", cost: str = "track") -> SafeMPC:
-    return SafeMPC(get_vehicle("bluerov2_heavy"), DT, method, cost, InputBounds(), config)
+    return SafeMPC(
+        ProblemSpec(get_vehicle("bluerov2_heavy"), DT, method, cost, InputBounds(), config)
+    )
 
 
 def _solve(mpc: SafeMPC):
