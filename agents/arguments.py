@@ -107,16 +107,6 @@ def parse_names(text: str) -> list[str]:
     return names
 
 
-__all__ = [
-    "MISMATCH_KEYS",
-    "add_names_argument",
-    "add_seeds_argument",
-    "parse_mismatch",
-    "parse_names",
-    "parse_seeds",
-]
-
-
 def add_solver_arguments(parser: argparse.ArgumentParser) -> None:
     """``--solver rti|ipopt`` and ``--no-compile``: how the safety layer's MPC is solved."""
     from safety.mpc import SOLVERS
@@ -135,3 +125,14 @@ def add_solver_arguments(parser: argparse.ArgumentParser) -> None:
         help="run the solvers in CasADi's virtual machine instead of compiled C (compiled "
         "libraries are cached; the first build of a problem takes ~20 s)",
     )
+
+
+__all__ = [
+    "MISMATCH_KEYS",
+    "add_names_argument",
+    "add_seeds_argument",
+    "add_solver_arguments",
+    "parse_mismatch",
+    "parse_names",
+    "parse_seeds",
+]

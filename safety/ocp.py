@@ -42,7 +42,13 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model, casadi_dynamics
+from auv_gym.dynamics import (
+    N_INPUTS,
+    N_STATES,
+    casadi_discrete_model,
+    casadi_dynamics,
+    earth_to_body,
+)
 from auv_gym.params import InputBounds, VehicleParams
 from safety.cbf import CBFSpec, cbf_row, dcbf_row, rcbf_row
 
@@ -240,9 +246,8 @@ class Parameters:
 
 def body_speed(x: ca.SX) -> ca.SX:
     """[u, v, w]: the body-frame translational velocity of a state."""
-    psi = x[3]
-    c, s = ca.cos(psi), ca.sin(psi)
-    return ca.vertcat(c * x[4] + s * x[5], -s * x[4] + c * x[5], x[6])
+    u, v = earth_to_body(x[3], x[4], x[5])
+    return ca.vertcat(u, v, x[6])
 
 
 class StageModel:

@@ -170,7 +170,8 @@ def test_paper_defaults():
     args = build_parser().parse_args(["paper"])
     assert args.seeds == [0]
     assert args.methods == ["cbf", "dcbf:0.01", "dcbf:0.05", "dcbf:0.1", "rcbf"]
-    assert args.scenario == "paper" and args.duration is None and not args.compile
+    assert args.scenario == "paper" and args.duration is None
+    assert args.compile and args.solver == "rti"  # the compiled real-time solver
 
 
 def test_paper_unknown_method_is_exit_code_2(tmp_path, capsys):

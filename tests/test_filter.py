@@ -89,10 +89,19 @@ def test_step_before_reset_raises():
         env.step(np.zeros(4))
 
 
-def test_solver_failure_inside_the_filter_falls_back_and_counts():
-    env = SafetyFilter(
-        gym.make("AUVObstacle-v0", scenario=WALL), mpc_config=MPCConfig(max_iterations=1)
-    )
+@pytest.mark.parametrize("solver", ["rti", "ipopt"])
+def test_solver_failure_inside_the_filter_falls_back_and_counts(solver, monkeypatch):
+    if solver == "rti":  # DAQP reports its iteration limit at every QP
+        import safety.rti
+
+        real = safety.rti.daqp.solve
+        monkeypatch.setattr(
+            safety.rti.daqp, "solve", lambda *a, **k: (*real(*a, **k)[:2], -4, real(*a, **k)[3])
+        )
+        config = MPCConfig()
+    else:  # ipopt stops after one iteration
+        config = MPCConfig(solver="ipopt", max_iterations=1)
+    env = SafetyFilter(gym.make("AUVObstacle-v0", scenario=WALL), mpc_config=config)
     env.reset(seed=0)
     for _ in range(5):
         _, _, _, _, info = env.step(np.ones(4, dtype=np.float32))
