@@ -50,8 +50,18 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
     ``info["filter"]`` on every step: ``proposed`` and ``applied`` (normalised actions),
     ``intervened`` (bool), ``status``, ``success``, ``fallback`` (``None``,
     ``"shifted_plan"`` or ``"brake"`` after a solver failure), ``solve_time`` (s, MHE +
-    projection), ``failures`` and ``interventions`` (counts this episode), ``cbf_slack``,
-    and the estimates ``x_hat``, ``w_f``, ``e_h``, ``e_grad``.
+    projection; ``mhe_time``, ``mpc_time``), ``failures``, ``interventions`` and
+    ``slot_overflows`` (counts this episode), ``cbf_slack``, ``soft`` (the QP needed its
+    slacks), the estimates ``x_hat``, ``w_f``, ``e_h``, ``e_grad`` (per obstacle of the
+    map), ``slots`` (the map indices the MPC held), ``reach`` (m the vehicle can move
+    within the horizon), ``slot_overflow`` (an obstacle outside the slots was within
+    reach) and ``predicted_path`` ((N + 1, 3) positions of the plan).
+
+    ## Copies
+
+    A filtered env pickles and deep-copies at any time (for process pools, cloudpickle,
+    ``copy.deepcopy``): the copy keeps the estimator's window and bounds and the solver's
+    warm start, and rebuilds its CasADi functions (from the compile cache).
 
     ## Example
 
