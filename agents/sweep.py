@@ -64,7 +64,7 @@ from agents.episode import AGENTS, Episode
 STORE_NAME = "results.jsonl"
 ROW_FORMAT = 1
 """Version of the row layout (``row_format`` in every row)."""
-TIMING_KEYS = ("solve_ms_median", "solve_ms_p95", "wall_s")
+TIMING_KEYS = ("solve_ms_median", "solve_ms_p95", "wall_s", "cpu_s")
 """Measured times: they vary from run to run, unlike everything else in a row."""
 PAPER_OMEGA = 0.08
 SOLVERS = ("rti", "ipopt")
@@ -618,10 +618,11 @@ def run_cell(cell: Cell) -> dict[str, Any]:
     """Run one cell where the backend put it; the row to store."""
     from agents.episode import run_episode
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     summary = run_episode(cell.episode).summary()
     timing = {k: summary.pop(k) for k in TIMING_KEYS if k in summary}
     timing["wall_s"] = time.perf_counter() - t0
+    timing["cpu_s"] = time.process_time() - cpu0  # what the cell costs on an idle core
     return {
         "key": cell.key,
         "row_format": ROW_FORMAT,
@@ -858,34 +859,45 @@ def plot_heatmap(path: Path, frame, x: str, y: str) -> None:
 
 def plot_curves(path: Path, frame, x: str) -> None:
     """Per method: collision rate and worst clearance along x, the mean across seeds (each
-    seed pooled over the other factors) with the seeds' range shaded."""
+    seed pooled over the other factors) with the seeds' range: a band along a numeric
+    factor, bars at each value of a categorical one (the scenario)."""
     from agents.paper import METHOD_COLORS
 
     xs = sorted(frame[x].unique(), key=_sort_key)
-    pos = np.arange(len(xs)) if not _numeric(xs) else np.asarray(xs, float)
+    numeric = _numeric(xs)
+    methods = _methods(frame)
     fig = _figure(figsize=(9, 6), layout="constrained")
     ax_rate, ax_clear = fig.subplots(2, 1, sharex=True)
-    for method in _methods(frame):
+    for k, method in enumerate(methods):
         rs = frame[frame["method"] == method]
-        color = METHOD_COLORS.get(method)
+        color = METHOD_COLORS.get(method, f"C{k}")
+        pos = (
+            np.asarray(xs, float)
+            if numeric
+            else np.arange(len(xs)) + 0.12 * (k - (len(methods) - 1) / 2)
+        )
         for ax, column, agg in ((ax_rate, "collided", "mean"), (ax_clear, "min_clearance", "min")):
             per_seed = rs.pivot_table(index=x, columns="seed", values=column, aggfunc=agg)
             per_seed = per_seed.reindex(xs).astype(float)
             mean = per_seed.mean(axis=1).to_numpy()
             lo, hi = per_seed.min(axis=1).to_numpy(), per_seed.max(axis=1).to_numpy()
-            ax.plot(pos, mean, "o-", color=color, label=method, lw=1.5, ms=4)
-            ax.fill_between(pos, lo, hi, color=color or ax.lines[-1].get_color(), alpha=0.2)
+            if numeric:
+                ax.plot(pos, mean, "o-", color=color, label=method, lw=1.5, ms=4)
+                ax.fill_between(pos, lo, hi, color=color, alpha=0.2)
+            else:
+                ax.errorbar(pos, mean, yerr=[mean - lo, hi - mean], fmt="o", color=color,
+                            label=method, capsize=3, ms=5)  # fmt: skip
     ax_clear.axhline(0.0, color="r", ls="--", lw=0.8)
     ax_rate.set_ylabel("collision rate")
     ax_rate.set_ylim(-0.05, 1.05)
     ax_clear.set_ylabel("worst clearance (m)")
     ax_clear.set_xlabel(x)
-    if not _numeric(xs):
-        ax_clear.set_xticks(pos, [_label(x, v) for v in xs])
-    ax_rate.legend(fontsize=8, ncol=min(len(_methods(frame)), 4))
+    if not numeric:
+        ax_clear.set_xticks(range(len(xs)), [_label(x, v) for v in xs])
+    ax_rate.legend(fontsize=8, ncol=min(len(methods), 4))
     fig.suptitle(
         f"Along {x}: mean across {frame['seed'].nunique()} seeds (each pooled over the "
-        "other factors), shaded: the seeds' range"
+        f"other factors), {'shaded' if numeric else 'bars'}: the seeds' range"
     )
     fig.savefig(path, dpi=110)
 
