@@ -159,24 +159,34 @@ class TrainSettings:
         return Path(str(self.scenario)).stem
 
     def run_name(self, total_timesteps: int) -> str:
-        """E.g. ``ppo_rcbf-filter_paper_s0_100000``: algorithm, safety layer, scenario, seed,
-        budget."""
+        """E.g. ``ppo_rcbf-filter_paper_s0_1000000`` (the recipe): algorithm, safety layer,
+        the levers that differ from the recipe's defaults (``ar1``: action repeat 1,
+        ``no-wf``: no current observation, ``rl0``: layout share, ``pre0``: pre-training
+        share, ``ip0``: intervention penalty, ``vmax0.2``: the filter's speed bound,
+        ``ramp...``: disturbance curriculum), scenario, seed, budget."""
+        d = TrainSettings()
         layer = f"{self.filter_method.replace(':', '')}-filter" if self.use_filter else "no-filter"
+        filtered = self.use_filter
+        vmax = "planner" if self.filter_speed_max is None else f"{self.filter_speed_max:g}"
         parts = [
             "ppo",
             "residual" if self.residual else "",
             layer,
             f"ip{self.intervention_penalty:g}"
-            if self.use_filter and self.intervention_penalty
+            if filtered and self.intervention_penalty != d.intervention_penalty
             else "",
-            f"ar{self.action_repeat}" if self.action_repeat > 1 else "",
-            "wf" if self.observe_current else "",
+            f"ar{self.action_repeat}" if self.action_repeat != d.action_repeat else "",
+            ("wf" if self.observe_current else "no-wf")
+            if self.observe_current != d.observe_current
+            else "",
             f"ramp{self.curriculum_steps}" if self.curriculum_steps else "",
-            f"rl{self.random_layout_fraction:g}" if self.random_layout_fraction else "",
-            f"vmax{self.filter_speed_max:g}"
-            if self.use_filter and self.filter_speed_max is not None
+            f"rl{self.random_layout_fraction:g}"
+            if self.random_layout_fraction != d.random_layout_fraction
             else "",
-            f"pre{self.pretrain_fraction:g}" if self.use_filter and self.pretrain_fraction else "",
+            f"vmax{vmax}" if filtered and self.filter_speed_max != d.filter_speed_max else "",
+            f"pre{self.pretrain_fraction:g}"
+            if filtered and self.pretrain_fraction != d.pretrain_fraction
+            else "",
             self.scenario_label(),
             f"s{self.seed}",
             str(total_timesteps),

@@ -12,6 +12,7 @@ and return against env steps, from each run's ``progress.csv``) and writes the t
     python benchmarks/ppo_ablation.py train --variants ar5,ar5_wf --timesteps 400000 \\
         --no-filter --eval no-filter
     python benchmarks/ppo_ablation.py plot        # docs/ppo/curves_*.png and table.md
+    python benchmarks/ppo_ablation.py speed-bound # the filter's speed bound, scripted proposer
 """
 
 from __future__ import annotations
@@ -98,7 +99,7 @@ def evaluate(policy: TrainedPolicy, scenarios: list[tuple[str, Any, int]], use_f
 
 
 def eval_scenarios(n_seeds: int, n_random: int) -> dict[str, list[tuple[str, Any, int]]]:
-    from agents.compare import _scenario
+    from agents.episode import load_scenario as _scenario
 
     return {
         "paper": [("paper", "paper", s) for s in range(n_seeds)],
@@ -265,6 +266,34 @@ def table(lines: list[dict[str, Any]]) -> str:
     return head + "\n".join(rows) + "\n"
 
 
+def cmd_speed_bound(args: argparse.Namespace) -> None:
+    """What the filter's speed bound costs a proposer that wants to go faster: the go-to-goal
+    controller with a 0.5 m/s reference behind the rcbf filter at several bounds."""
+    import gymnasium as gym
+
+    import auv_gym  # noqa: F401
+    from agents.scripted import GoToGoalGains, GoToGoalPolicy
+    from auv_gym.params import InputBounds
+    from safety import SafetyFilter
+
+    print("| filter speed bound (m/s) | seed | reached B | time to B (s) | collided | "
+          "interventions | min clearance (m) |\n|---|---|---|---|---|---|---|")  # fmt: skip
+    for bound in args.bounds:
+        for seed in range(args.seeds):
+            env = SafetyFilter(
+                gym.make("AUVObstacle-v0", bounds=InputBounds(speed_max=bound)), method="rcbf"
+            )
+            policy = GoToGoalPolicy(env, GoToGoalGains(v_max=args.v_ref))
+            s = rollout(env, policy, seed=seed).summary()
+            env.close()
+            ttg = f"{s['time_to_goal']:.1f}" if s["time_to_goal"] is not None else "-"
+            print(
+                f"| {bound:g} | {seed} | {s['reached_goal']} | {ttg} | {s['collided']} | "
+                f"{s['interventions']} | {s['min_clearance']:.3f} |",
+                flush=True,
+            )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -283,6 +312,11 @@ def main() -> None:
     p = sub.add_parser("plot", help="learning curves and the table of <out>/ablation.jsonl")
     p.add_argument("--out", default="docs/ppo")
     p.set_defaults(func=cmd_plot)
+    b = sub.add_parser("speed-bound", help="the go-to-goal law behind filters of several bounds")
+    b.add_argument("--bounds", type=float, nargs="+", default=[0.2, 0.5])
+    b.add_argument("--v-ref", type=float, default=0.5, help="the controller's reference speed")
+    b.add_argument("--seeds", type=int, default=3)
+    b.set_defaults(func=cmd_speed_bound)
     args = ap.parse_args()
     args.func(args)
 

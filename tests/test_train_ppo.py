@@ -72,7 +72,7 @@ def no_filter_run(tmp_path_factory) -> Path:
 def test_training_without_filter_writes_model_settings_and_logs(no_filter_run):
     run_dir = no_filter_run.parent
     assert no_filter_run.name == "model.zip" and no_filter_run.is_file()
-    assert run_dir.name == "ppo_no-filter_tiny_s0_256"
+    assert run_dir.name == "ppo_no-filter_ar1_no-wf_rl0_tiny_s0_256"
     saved = json.loads((run_dir / "settings.json").read_text())
     assert saved["use_filter"] is False and saved["seed"] == 0 and saved["env_steps"] == 256
     assert saved["scenario"] == TINY
@@ -112,7 +112,10 @@ def test_training_with_the_filter_records_interventions(tmp_path):
     settings = _settings(tmp_path, use_filter=True)
     settings.hyperparam_overrides = {**TINY_PPO, "policy_kwargs": "dict(log_std_init=1.0)"}
     path = train(settings)
-    assert path.is_file() and path.parent.name == "ppo_rcbf-filter_tiny_s0_256"
+    assert (
+        path.is_file()
+        and path.parent.name == "ppo_rcbf-filter_ip0_ar1_no-wf_rl0_vmaxplanner_pre0_tiny_s0_256"
+    )
     saved = json.loads((path.parent / "settings.json").read_text())
     assert saved["use_filter"] is True and saved["filter_method"] == "rcbf"
     rows = _progress(path.parent)
@@ -191,12 +194,11 @@ def test_hyperparams_file_is_rl_zoo_format():
 
 
 def test_run_name_says_what_ran():
-    assert (
-        TrainSettings().run_name(1000)
-        == "ppo_rcbf-filter_ip0.1_ar5_wf_rl0.5_vmax0.5_pre0.7_paper_s0_1000"
-    )
+    assert TrainSettings().run_name(1000) == "ppo_rcbf-filter_paper_s0_1000"  # the recipe
+    plain = TrainSettings(**PLAIN)
+    assert plain.run_name(9) == "ppo_rcbf-filter_ip0_ar1_no-wf_rl0_vmaxplanner_pre0_paper_s0_9"
     s = TrainSettings(use_filter=False, seed=3, residual=True, **PLAIN)
-    assert s.run_name(5) == "ppo_residual_no-filter_paper_s3_5"
+    assert s.run_name(5) == "ppo_residual_no-filter_ar1_no-wf_rl0_paper_s3_5"
     assert s.resolved_terminate_on_collision() is True
     assert TrainSettings().resolved_terminate_on_collision() is False
 
@@ -514,7 +516,7 @@ def test_pretraining_without_the_filter_then_fine_tuning_with_it(tmp_path):
     assert [p["use_filter"] for p in saved["phases"]] == [False, True]
     assert [p["env_steps"] for p in saved["phases"]] == [128, 128]
     assert (model.parent / "pretrain" / "progress.csv").is_file()
-    assert model.parent.name == "ppo_rcbf-filter_pre0.5_tiny_s0_256"
+    assert model.parent.name.endswith("_pre0.5_tiny_s0_256")
     rows = _progress(model.parent)  # the fine-tuning phase's log, with the filter's counts
     assert max(float(r["safety/intervention_rate"]) for r in rows) > 0.0
     # pre-training envs: obstacles are ghosts (no termination, no collision cost)
