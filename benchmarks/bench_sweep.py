@@ -12,8 +12,9 @@ process pool, measured in the same run.
 
     nice -n 10 python benchmarks/bench_sweep.py [--cells 12] [--duration 20] [--items 300]
 
-Prints a Markdown table; the machine's load average is printed with it, since other work
-on the cores shows in the speed-up.
+Prints a Markdown table; the machine's load average is printed with it, and the share of
+their cores the workers got (their CPU seconds over workers x wall time; near 100% on an
+idle machine), since other work on the cores shows in the speed-up.
 """
 
 from __future__ import annotations
@@ -33,14 +34,19 @@ def trivial(i: int) -> dict:
     return {**ROW, "i": i}
 
 
-def batch_wall(backend, fn, items) -> float:
+def batch(backend, fn, items) -> tuple[float, list]:
+    """Wall time of ``fn`` over ``items`` on ``backend``, and the results."""
     t0 = time.perf_counter()
     outcomes = list(backend.imap(fn, items))
     wall = time.perf_counter() - t0
     failed = [o.error for o in outcomes if o.error]
     if failed:
         raise RuntimeError(failed[0])
-    return wall
+    return wall, [o.result for o in outcomes]
+
+
+def batch_wall(backend, fn, items) -> float:
+    return batch(backend, fn, items)[0]
 
 
 def main() -> None:
@@ -60,6 +66,7 @@ def main() -> None:
 
     overhead: dict[tuple[str, int], float] = {}
     speed: dict[tuple[str, int], float] = {}
+    share: dict[tuple[str, int], float] = {}
     for kind in kinds:
         for workers in (1, 2):
             backend = make_backend(kind, workers)
@@ -69,19 +76,24 @@ def main() -> None:
                     batch_wall(backend, trivial, list(range(args.items))) / args.items
                     for _ in range(args.repeats)
                 )
-                speed[kind, workers] = batch_wall(backend, run_cell, cells)
+                wall, rows = batch(backend, run_cell, cells)
+                speed[kind, workers] = wall
+                share[kind, workers] = sum(r["timing"]["cpu_s"] for r in rows) / (workers * wall)
             finally:
                 backend.close()
 
     print(f"load average: {', '.join(f'{v:.2f}' for v in os.getloadavg())}; "
           f"{os.cpu_count()} CPUs; {len(cells)} cells of {args.duration:g} s")  # fmt: skip
     print()
-    print("| backend | workers | overhead per item (ms) | batch of cells (s) | per cell (s) |")
-    print("|---|---|---|---|---|")
+    print(
+        "| backend | workers | overhead per item (ms) | batch of cells (s) | per cell (s) | "
+        "CPU the workers got (share of their cores) |"
+    )
+    print("|---|---|---|---|---|---|")
     for (kind, workers), wall in speed.items():
         print(
             f"| {kind} | {workers} | {overhead[kind, workers] * 1e3:.2f} | {wall:.1f} | "
-            f"{wall / len(cells):.2f} |"
+            f"{wall / len(cells):.2f} | {share[kind, workers]:.0%} |"
         )
     print()
     for kind in kinds:
