@@ -81,9 +81,9 @@ class TrainSettings:
     """Put the :class:`~safety.filter.SafetyFilter` between the policy and the env."""
     filter_method: str = "rcbf"
     """CBF variant of the filter: ``rcbf`` (the paper's), ``cbf`` or ``dcbf:GAMMA``."""
-    compile: bool = False
-    """Compile the filter's solvers to C (cached; about 25 s the first time, then ~1.5x
-    faster per step)."""
+    compile: bool = True
+    """Compile the filter's solvers to C (the default; cached, about 20 s the first time per
+    problem, then ~1.3-1.5x faster per step; a warned fallback where no compiler exists)."""
     scenario: str | dict[str, Any] = "paper"
     """Training scenario: a name (``paper``, ``diagonal``, ``random``), a file or a dict."""
     disturbance: str = "paper"
