@@ -247,7 +247,7 @@ NON_DEFAULT = {
     "vec_env": ("subproc", "subproc"),
     "use_filter": (None, False),
     "filter_method": ("dcbf:0.05", "dcbf:0.05"),
-    "compile": (None, True),
+    "compile": (None, False),
     "scenario": ("{name: t, start: [0, 0, 0, 0], goal: [2, 0, 0], obstacles: []}", None),
     "disturbance": ("none", "none"),
     "disturbance_scale": ("0.5", 0.5),
@@ -545,3 +545,39 @@ def test_a_model_trained_with_another_speed_bound_is_evaluated_behind_it(tmp_pat
     assert TrainedPolicy(model).make_eval_env(TINY).unwrapped.bounds.speed_max == 0.5
     assert Episode(agent="mpc").make_env().unwrapped.bounds.speed_max == 0.2
     assert learner_bounds(model.parent) == learner_bounds(model)  # the run folder works too
+
+
+# ---------------------------------------------------------------------------------------------
+# the policy that ships with the package
+# ---------------------------------------------------------------------------------------------
+def test_the_shipped_policy_loads_with_one_call_and_was_trained_by_the_recipe():
+    from agents.train_ppo import DEFAULT_MODEL, load_default_policy
+
+    policy = load_default_policy()
+    assert policy.path == DEFAULT_MODEL / "model.zip" and policy.obs_rms is not None
+    saved = json.loads((DEFAULT_MODEL / "settings.json").read_text())
+    recipe = dataclasses.asdict(TrainSettings())
+    for key in ("action_repeat", "observe_current", "random_layout_fraction", "pretrain_fraction",
+                "intervention_penalty", "filter_speed_max", "use_filter", "filter_method",
+                "residual", "scenario"):  # fmt: skip
+        assert saved[key] == recipe[key], key
+    assert saved["env_steps"] <= 1_050_000 and saved["seed"] == 100
+    assert sum(p["collision_episodes"] for p in saved["phases"] if p["use_filter"]) == 0
+    env = policy.make_eval_env("paper")
+    obs, _ = env.reset(seed=0)
+    action, _ = policy.predict(obs)
+    assert action.shape == (4,) and env.action_space.contains(action)
+    assert env.unwrapped.bounds.speed_max == saved["filter_speed_max"]
+    size = sum(p.stat().st_size for p in DEFAULT_MODEL.iterdir())
+    assert size < 1_000_000, f"the shipped model takes {size} bytes"
+
+
+def test_compare_uses_the_shipped_policy_without_model(tmp_path):
+    from agents.compare import run_compare
+
+    scenario = tmp_path / "short.json"
+    scenario.write_text(json.dumps(dict(TINY, duration=1.0)))
+    records = run_compare(
+        agents=["ppo"], seeds=[0], scenario=str(scenario), out=tmp_path, workers=1, progress=False
+    )
+    assert [r["agent"] for r in records] == ["ppo"] and records[0]["steps"] == 20
