@@ -294,6 +294,9 @@ def main() -> None:
     ap.add_argument("--no-opti", action="store_true", help="skip Opti+ipopt and do-mpc")
     ap.add_argument("--qp", action="store_true", help="add the QP solver candidates")
     ap.add_argument(
+        "--dompc-steps", type=int, default=300, help="replay do-mpc on the first N steps"
+    )
+    ap.add_argument(
         "--iterations",
         type=int,
         nargs="*",
@@ -350,7 +353,8 @@ def main() -> None:
                 u0, _, ok, _ = dm.solve(problem)
                 return u0, ok
 
-            rows.append(replay("do-mpc", dompc_solve, build, record, ref_u, tau_max))
+            n = min(args.dompc_steps, len(record))  # ~0.25 s a solve: the first n steps
+            rows.append(replay(f"do-mpc ({n})", dompc_solve, build, record[:n], ref_u, tau_max))
     print(
         f"\n{'solver':16s} {'build s':>7s} | {'solve':>7s} {'p99':>7s} | {'MHE+MPC':>7s} "
         f"{'p99':>7s} | fails | |du0|/tau_max vs ipopt, %: median p95 worst"
@@ -362,8 +366,8 @@ def main() -> None:
     soft = sum(st.solution.soft for st in record)
     print(f"RTI steps that needed the slack form: {soft}/{len(record)}")
     by = {r.name: r for r in rows}
-    for other in ("rti uncompiled", "ipopt", "Opti+ipopt", "do-mpc"):
-        if other in by:
+    for other in by:
+        if other != "rti":
             print(
                 f"ratio of MHE+MPC medians, {other} / rti: "
                 f"{np.median(by[other].step) / np.median(rti.step):.1f}x"
