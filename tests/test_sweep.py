@@ -246,8 +246,32 @@ def test_backends_report_errors_per_item_and_survive_a_dying_worker():
         make_backend("process", address="auto")
 
 
+@pytest.fixture(scope="module")
+def local_ray():
+    """One local Ray with 2 CPUs for this module's Ray tests (the backend joins it)."""
+    ray = pytest.importorskip("ray")
+    from ray.job_config import JobConfig
+
+    paths = [p for p in sys.path if p and os.path.isdir(p)]
+    ray.init(num_cpus=2, include_dashboard=False, job_config=JobConfig(code_search_path=paths))
+    yield ray
+    ray.shutdown()
+
+
 @needs_ray
-def test_ray_and_the_process_pool_give_identical_records(tmp_path):
+def test_ray_backend_survives_a_dying_worker(local_ray):
+    from agents.backend import RayBackend
+
+    backend = RayBackend(2, retries=1)
+    outcomes = sorted(backend.imap(_die_on_two, range(6)), key=lambda o: o.index)
+    backend.close()
+    assert [o.result for o in outcomes] == [0, 1, None, 3, 4, 5]
+    assert outcomes[2].error.startswith("Ray worker lost")
+    assert local_ray.is_initialized()  # a Ray the backend joined is left running
+
+
+@needs_ray
+def test_ray_and_the_process_pool_give_identical_records(tmp_path, local_ray):
     grid = build_grid(TINY)
     run_sweep(grid, tmp_path / "pool", backend="process", workers=2, progress=False)
     report = run_sweep(grid, tmp_path / "ray", backend="ray", workers=2, progress=False)
