@@ -149,8 +149,8 @@ class ProcessBackend:
                 todo.sort(reverse=True)
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown()
+        if self._pool is not None:  # items not started yet are dropped (an interrupt)
+            self._pool.shutdown(cancel_futures=True)
             self._pool = None
 
 
