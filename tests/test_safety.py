@@ -391,7 +391,7 @@ def _min_clearance(method: str, disturbance: str, steps: int, solver: str) -> np
     return worst
 
 
-@pytest.mark.parametrize("solver", ["rti", "ipopt"])
+@pytest.mark.parametrize("solver", ["rti", pytest.param("ipopt", marks=pytest.mark.slow)])
 def test_nominal_cbf_grazes_o2_and_robust_cbf_does_not(solver):
     # passing O2 (index 1) in the first 20 s under the paper's disturbance
     assert _min_clearance("cbf", "paper", 400, solver)[1] < 0.0
