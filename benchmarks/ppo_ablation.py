@@ -255,6 +255,13 @@ def table(lines: list[dict[str, Any]]) -> str:
     )
     rows = []
     for r in lines:
+        if not r["eval"]:  # a run stopped before its evaluation: its curve only
+            rows.append(
+                f"| {r['variant']} | {'filter' if r['use_filter'] else 'no filter'} | "
+                f"{r['env_steps']:,} | {r['train_wall_s']:.0f} | "
+                f"{r['training_collision_episodes']} | {r.get('note', 'not evaluated')} | "
+                "- | - | - |"
+            )
         for key, res in r["eval"].items():
             rows.append(
                 f"| {r['variant']} | {'filter' if r['use_filter'] else 'no filter'} | "
