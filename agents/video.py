@@ -34,6 +34,11 @@ DEFAULT_FRAME_SKIP = 4
 """Film every 4th step: 5 frames per simulated second, a 120 s episode in 601 frames."""
 
 
+_X264_SPEED = ("-preset", "veryfast")
+"""x264's encoding speed: flat drawings compress well even at a fast preset, and the
+encoder shares the CPU with the simulation."""
+
+
 def frame_count(steps: int, frame_skip: int) -> int:
     """Frames a :class:`VideoRecorder` writes for an episode of ``steps`` steps: the reset,
     every ``frame_skip``-th step, and the last step when it falls between."""
@@ -172,6 +177,7 @@ class VideoRecorder(gym.Wrapper):
             pixelformat="yuv420p",
             macro_block_size=16,
             ffmpeg_log_level="error",
+            output_params=list(_X264_SPEED),
         )
         self.frames_written = 0
         self._episode += 1
@@ -280,7 +286,7 @@ def tile_videos(
     partial = out.with_name(out.stem + ".partial" + out.suffix)
     writer = imageio.get_writer(
         partial, fps=fps, codec="libx264", quality=7, pixelformat="yuv420p",
-        macro_block_size=16, ffmpeg_log_level="error",
+        macro_block_size=16, ffmpeg_log_level="error", output_params=list(_X264_SPEED),
     )  # fmt: skip
     iters = [iter(r) for r in readers]
     last: list[np.ndarray | None] = [None] * len(readers)
@@ -356,7 +362,7 @@ def make_gif(
     crop: tuple[int, int, int, int] | None = None,
     scale: float = 1.0,
     fps: float = 8.0,
-    colors: int = 96,
+    colors: int = 192,
     frame_skip: int = DEFAULT_FRAME_SKIP,
     dt: float = 0.05,
 ) -> Path:
@@ -372,8 +378,12 @@ def make_gif(
         if scale != 1.0:
             img = img.resize((round(img.width * scale), round(img.height * scale)), Image.LANCZOS)
         frames.append(img)
-    # one palette for every frame: no flicker, and unchanged pixels compress away
-    palette = frames[len(frames) // 2].quantize(colors=colors, method=Image.Quantize.MEDIANCUT)
+    # one palette for every frame (from the first, middle and last side by side): no
+    # flicker, and unchanged pixels compress away
+    sample = Image.new("RGB", (3 * frames[0].width, frames[0].height))
+    for i, f in enumerate((frames[0], frames[len(frames) // 2], frames[-1])):
+        sample.paste(f, (i * f.width, 0))
+    palette = sample.quantize(colors=colors, method=Image.Quantize.MEDIANCUT)
     frames = [f.quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -68,6 +68,10 @@ VIEW_RECTS: dict[str, tuple[float, ...]] = {
     "compass": _px_rect(1018, 120, 84, 84),  # inside the panel, top right
     "title": _px_rect(40, 414, 1068, 30),  # a band for text over the views
 }
+
+TITLE_OVERLAY_X = (420 - 40) / 1068
+"""Where an overlay's title starts in the title band (over the close-up; the env writes the
+scenario's name over the top view)."""
 """Axes of a :class:`Renderer` frame, in figure fractions (left, bottom, width, height)."""
 
 CLOSE_UP_HALF_WIDTH = 0.6
@@ -583,22 +587,52 @@ class _Window:
             self.fps = _default_fps()
 
     def show(self, frame: np.ndarray) -> None:
-        """Put a finished frame on screen, then wait for its slot (``fps`` frames a second)."""
+        """Put a finished frame on screen, then wait for its slot (``fps`` frames a second).
+
+        The frame is copied into the window canvas's pixel buffer and blitted (a copy and
+        the toolkit's image update, ~10 ms); a resized window, or a backend without Agg
+        buffers, gets a full redraw of the image instead."""
         if not self.open:
             return
+        canvas = self.screen.canvas
         if self._image is None:
             ax = self.screen.add_axes((0, 0, 1, 1))
             ax.set_axis_off()
             self._image = ax.imshow(frame, interpolation="nearest")
-            self.screen.canvas.draw()
+            if canvas.manager is not None:
+                canvas.manager.set_window_title("AUVObstacle-v0")
+            canvas.draw()
+        # (the image artist keeps the first frame: updating it would mark the figure stale
+        # and make pyplot redraw all of it, ~90 ms; a resize redraws it, and the next frame
+        # is blitted over it)
+        buffer = np.asarray(canvas.buffer_rgba()) if hasattr(canvas, "buffer_rgba") else None
+        if canvas.supports_blit and buffer is not None and buffer.flags.writeable:
+            if buffer.shape[:2] == frame.shape[:2]:
+                buffer[..., :3] = frame
+            else:  # a resized window, or a screen scaling: nearest pixels, letterboxed
+                r0, c0, rows, cols = self._fit(buffer.shape[:2], frame.shape[:2])
+                buffer[..., :3] = 255
+                buffer[r0 : r0 + len(rows), c0 : c0 + len(cols), :3] = frame[rows][:, cols]
+            canvas.blit()
         else:
             self._image.set_data(frame)
-            self.screen.canvas.draw_idle()
-        self.screen.canvas.flush_events()
+            canvas.draw_idle()
+        canvas.flush_events()
         now = time.perf_counter()
         if self._next_time is not None and now < self._next_time:
             time.sleep(self._next_time - now)
         self._next_time = max(now, self._next_time or now) + 1.0 / float(self.fps or 20.0)
+
+    def _fit(self, buffer: tuple[int, int], frame: tuple[int, int]):
+        key = (buffer, frame)
+        if getattr(self, "_fit_key", None) != key:
+            (bh, bw), (fh, fw) = buffer, frame
+            scale = min(bh / fh, bw / fw)
+            th, tw = max(1, int(fh * scale)), max(1, int(fw * scale))
+            rows = np.minimum((np.arange(th) / scale).astype(int), fh - 1)
+            cols = np.minimum((np.arange(tw) / scale).astype(int), fw - 1)
+            self._fit_key, self._fit_value = key, ((bh - th) // 2, (bw - tw) // 2, rows, cols)
+        return self._fit_value
 
     def close(self) -> None:
         if self.open:
@@ -708,7 +742,7 @@ class Renderer:
             self.text.add("panel", xy=(0.03, panel_line(k))) for k in range(ENV_PANEL_LINES)
         ]
         self._lines[3].color = DISTURBANCE_COLOR
-        self._scenario_name = self.text.add("title", xy=(1.0, 0.5), color="0.35", anchor="rm")
+        self._scenario_name = self.text.add("title", xy=(0.0, 0.5), color="0.35", anchor="lm")
 
     def _setup(self, scenario: Scenario, hit: frozenset[int], g: FrameGeometry) -> None:
         for artist in self._static:
@@ -1191,4 +1225,5 @@ __all__ = [
     "panel_line",
     "sphere_slice",
     "TextLayer",
+    "TITLE_OVERLAY_X",
 ]

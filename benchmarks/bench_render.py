@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -84,19 +85,30 @@ def _episode(n: int):
     return base.scenario, snaps
 
 
-def frames_per_second(renderer, scenario, snaps, repeats: int) -> float:
-    """Median over ``repeats`` of frames / second drawing every snapshot once."""
-    renderer.draw(scenario=scenario, **snaps[0])  # the figure is built outside the timing
-    rates = []
+def _rates(draw, n: int, repeats: int) -> tuple[float, float]:
+    """Median over ``repeats`` of frames / second of ``n`` calls to ``draw``: by the wall
+    clock and by this process's CPU time (what a busy shared machine does not distort)."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
+        draw()
+        wall.append(n / (time.perf_counter() - t0))
+        cpu.append(n / max(time.process_time() - c0, 1e-9))
+    return statistics.median(wall), statistics.median(cpu)
+
+
+def frames_per_second(renderer, scenario, snaps, repeats: int) -> tuple[float, float]:
+    """Frames / second (wall, CPU) drawing every snapshot once."""
+    renderer.draw(scenario=scenario, **snaps[0])  # the figure is built outside the timing
+
+    def draw() -> None:
         for s in snaps:
             renderer.draw(scenario=scenario, **s)
-        rates.append(len(snaps) / (time.perf_counter() - start))
-    return statistics.median(rates)
+
+    return _rates(draw, len(snaps), repeats)
 
 
-def overlay_fps(n: int, repeats: int) -> float:
+def overlay_fps(n: int, repeats: int) -> tuple[float, float]:
     """Frames / second of SafetyFilter.render() (env frame + overlay), stepping excluded."""
     from safety.filter import SafetyFilter
 
@@ -106,18 +118,19 @@ def overlay_fps(n: int, repeats: int) -> float:
     for _ in range(60):  # into the approach of O2, where the filter acts
         obs, *_ = env.step(policy.predict(obs)[0])
     env.render()
-    rates = []
-    for _ in range(repeats):
-        start = time.perf_counter()
+
+    def draw() -> None:
         for _ in range(n):
             env.render()
-        rates.append(n / (time.perf_counter() - start))
+
+    rates = _rates(draw, n, repeats)
     env.close()
-    return statistics.median(rates)
+    return rates
 
 
-def film_episode(frame_skip: int | None) -> tuple[float, int]:
-    """Wall seconds of a 120 s filtered go-to-goal episode, filmed or not; frames written."""
+def film_episode(frame_skip: int | None) -> tuple[float, float, int]:
+    """Wall and CPU seconds (this process and its ffmpeg) of a 120 s filtered go-to-goal
+    episode, filmed or not; frames written."""
     from agents.video import DEFAULT_FRAME_SKIP, VideoRecorder
     from safety.filter import SafetyFilter
 
@@ -133,7 +146,7 @@ def film_episode(frame_skip: int | None) -> tuple[float, int]:
                 env, Path(tmp) / "episode.mp4", frame_skip=frame_skip or DEFAULT_FRAME_SKIP
             )
         policy = GoToGoalPolicy(env)
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), _cpu()
         obs, _ = env.reset(seed=0)
         steps = 0
         while True:
@@ -141,26 +154,37 @@ def film_episode(frame_skip: int | None) -> tuple[float, int]:
             steps += 1
             if terminated or truncated:
                 break
-        env.close()
-        wall = time.perf_counter() - start
+        env.close()  # waits for ffmpeg to finish the file
+        wall, cpu = time.perf_counter() - start, _cpu() - cpu
     assert steps == 2400, steps
-    return wall, (recorder.frames_written if recorder else 0)
+    return wall, cpu, (recorder.frames_written if recorder else 0)
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and of its finished children (the ffmpeg encoders)."""
+    me, kids = (
+        resource.getrusage(resource.RUSAGE_SELF),
+        resource.getrusage(resource.RUSAGE_CHILDREN),
+    )
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def human_fps(n: int) -> tuple[float, bool]:
-    """Achieved frames / second of render_mode="human" stepping a scripted policy."""
+    """Achieved frames / second of render_mode="human" stepping a scripted policy, and
+    the CPU time per frame of this process (the X server's is not counted)."""
     env = gym.make("AUVObstacle-v0", render_mode="human")
     obs, _ = env.reset(seed=0)
     policy = GoToGoalPolicy(env)
     for _ in range(5):
         obs, *_ = env.step(policy.predict(obs)[0])
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for _ in range(n):
         obs, *_ = env.step(policy.predict(obs)[0])
     rate = n / (time.perf_counter() - start)
+    cpu_ms = 1e3 * (time.process_time() - cpu) / n
     window = env.unwrapped._renderer.window_open
     env.close()
-    return rate, window
+    return rate, cpu_ms, window
 
 
 def main() -> None:
@@ -176,7 +200,8 @@ def main() -> None:
 
     scenario, snaps = _episode(args.frames)
     print(f"default scenario, {len(snaps)} frames per run, median of {args.repeats} runs")
-    print(f"{'renderer':<28} {'frames/s':>9} {'ms/frame':>9}")
+    print(f"load average at the start: {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs)")
+    print(f"{'renderer':<28} {'frames/s':>9} {'ms/frame':>9} {'CPU frames/s':>13}")
     rows = {}
     old = _old_renderer(args.before)
     if old is not None:
@@ -188,32 +213,35 @@ def main() -> None:
     rows["3-D view (Renderer3D)"] = frames_per_second(Renderer3D(), scenario, snaps, args.repeats)
     rows["default (Renderer)"] = frames_per_second(Renderer(), scenario, snaps, args.repeats)
     rows["default + filter overlay"] = overlay_fps(args.frames, args.repeats)
-    for name, fps in rows.items():
-        print(f"{name:<28} {fps:9.1f} {1e3 / fps:9.2f}")
+    for name, (fps, cpu) in rows.items():
+        print(f"{name:<28} {fps:9.1f} {1e3 / fps:9.2f} {cpu:13.1f}")
     if "before (3-D + top)" in rows:
-        ratio = rows["default (Renderer)"] / rows["before (3-D + top)"]
-        print(f"default / before: {ratio:.1f}x")
+        wall = rows["default (Renderer)"][0] / rows["before (3-D + top)"][0]
+        cpu = rows["default (Renderer)"][1] / rows["before (3-D + top)"][1]
+        print(f"default / before: {wall:.1f}x (wall clock), {cpu:.1f}x (CPU time)")
 
     if not args.skip_episode:
         from agents.video import DEFAULT_FRAME_SKIP
 
-        plain, _ = film_episode(None)
-        filmed, frames = film_episode(DEFAULT_FRAME_SKIP)
+        plain, plain_cpu, _ = film_episode(None)
+        filmed, filmed_cpu, frames = film_episode(DEFAULT_FRAME_SKIP)
         print(
-            f"120 s filtered episode (2400 steps, rcbf, go-to-goal): {plain:.1f} s without video, "
-            f"{filmed:.1f} s filmed with frame skip {DEFAULT_FRAME_SKIP} ({frames} frames, "
-            f"{filmed - plain:+.1f} s for the video)"
+            f"120 s filtered episode (2400 steps, rcbf, go-to-goal), frame skip "
+            f"{DEFAULT_FRAME_SKIP} ({frames} frames):\n"
+            f"  without video {plain:5.1f} s wall, {plain_cpu:5.1f} s CPU\n"
+            f"  filmed        {filmed:5.1f} s wall, {filmed_cpu:5.1f} s CPU (ffmpeg included)"
         )
 
     if not args.skip_human:
-        rate, window = human_fps(60)
+        rate, cpu_ms, window = human_fps(60)
         fps = gym.make("AUVObstacle-v0").metadata["render_fps"]
         where = "in a window" if window else "no display: drawn, not shown, not paced"
         display = os.environ.get("DISPLAY", "none")
         print(
             f'render_mode="human": {rate:.1f} frames/s ({where}, DISPLAY={display}), '
-            f"render_fps = {fps}"
+            f"{cpu_ms:.1f} ms CPU per frame; render_fps = {fps}"
         )
+    print(f"load average at the end: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
