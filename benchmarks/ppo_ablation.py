@@ -142,6 +142,9 @@ def cmd_train(args: argparse.Namespace) -> None:
             "env_steps": record["env_steps"],
             "train_wall_s": wall,
             "training_collision_episodes": sum(p["collision_episodes"] for p in record["phases"]),
+            "filtered_collision_episodes": sum(
+                p["collision_episodes"] for p in record["phases"] if p["use_filter"]
+            ),
             "eval": {},
         }
         curve = out / "progress" / f"{name}_{'filter' if args.filter else 'no-filter'}.csv"
@@ -205,6 +208,14 @@ def _curve(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in (rows[0] if rows else {})}
 
 
+def _trailing_mean(y: np.ndarray, k: int) -> np.ndarray:
+    """Mean of each value and the k - 1 before it (fewer at the start)."""
+    c = np.concatenate([[0.0], np.cumsum(y)])
+    i = np.arange(1, y.size + 1)
+    lo = np.maximum(i - k, 0)
+    return (c[i] - c[lo]) / (i - lo)
+
+
 def cmd_plot(args: argparse.Namespace) -> None:
     import matplotlib
 
@@ -227,20 +238,31 @@ def cmd_plot(args: argparse.Namespace) -> None:
         fig, axes = plt.subplots(2, 2, figsize=(12, 8), sharex=True)
         for r in runs:
             data = _curve(Path(r["curve"]))
+            pre = data["env_steps"][data.get("main_phase", np.ones(1)) == 0.0]
             for ax, (key, title) in zip(axes.flat, panels, strict=True):
                 y = data[key]
                 ok = np.isfinite(y) & np.isfinite(data["env_steps"])
                 if ok.any():
-                    k = max(1, min(5, ok.sum() // 10))  # light smoothing over rollouts
-                    ys = np.convolve(y[ok], np.ones(k) / k, mode="same")
-                    ax.plot(data["env_steps"][ok], ys, label=r["variant"])
+                    line = ax.plot(data["env_steps"][ok], _trailing_mean(y[ok], 5))[0]
+                    line.set_label(r["variant"])
+                    if pre.size:  # the pre-training phase: no filter, obstacles as ghosts
+                        ax.axvline(pre.max(), color=line.get_color(), ls=":", lw=1)
                 ax.set_title(title)
                 ax.grid(alpha=0.3)
         for ax in axes[1]:
             ax.set_xlabel("env steps (0.05 s control steps)")
         axes[0, 0].legend(fontsize=8)
         how = "behind the rcbf filter" if group == "filter" else "without the filter"
-        fig.suptitle(f"PPO learning curves, trained {how}")
+        note = (
+            "\ndotted: end of the pre-training without the filter (obstacles as ghosts: its "
+            "collisions are driven through)"
+            if group == "filter"
+            else ""
+        )
+        fig.suptitle(
+            f"PPO learning curves, trained {how} (trailing mean of 5 rollouts){note}",
+            fontsize=10,
+        )
         fig.tight_layout()
         fig.savefig(out / f"curves_{group}.png", dpi=100)
         plt.close(fig)
@@ -248,9 +270,18 @@ def cmd_plot(args: argparse.Namespace) -> None:
     print(table(lines))
 
 
+def _collisions(r: dict[str, Any]) -> str:
+    """Collided training episodes; for a filtered run, those of its filtered phase (the
+    pre-training's ghost obstacles are meant to be driven through)."""
+    if r["use_filter"]:
+        return str(r.get("filtered_collision_episodes", r["training_collision_episodes"]))
+    return str(r["training_collision_episodes"])
+
+
 def table(lines: list[dict[str, Any]]) -> str:
     head = (
-        "| variant | trained | env steps | wall (s) | training collisions | evaluation | "
+        "| variant | trained | env steps | wall (s) | collided training episodes (behind the "
+        "filter) | evaluation | "
         "success | collision | interventions / ep |\n|---|---|---|---|---|---|---|---|---|\n"
     )
     rows = []
@@ -259,14 +290,14 @@ def table(lines: list[dict[str, Any]]) -> str:
             rows.append(
                 f"| {r['variant']} | {'filter' if r['use_filter'] else 'no filter'} | "
                 f"{r['env_steps']:,} | {r['train_wall_s']:.0f} | "
-                f"{r['training_collision_episodes']} | {r.get('note', 'not evaluated')} | "
+                f"{_collisions(r)} | {r.get('note', 'not evaluated')} | "
                 "- | - | - |"
             )
         for key, res in r["eval"].items():
             rows.append(
                 f"| {r['variant']} | {'filter' if r['use_filter'] else 'no filter'} | "
                 f"{r['env_steps']:,} | {r['train_wall_s']:.0f} | "
-                f"{r['training_collision_episodes']} | {key} ({res['episodes']}) | "
+                f"{_collisions(r)} | {key} ({res['episodes']}) | "
                 f"{res['success_rate']:.0%} | {res['collision_rate']:.0%} | "
                 f"{res['interventions_per_episode']:.0f} |"
             )
