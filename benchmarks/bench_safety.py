@@ -123,20 +123,26 @@ class OptiFilter:
         return vals[1][:, 0], success, int(opti.stats().get("iter_count", -1))
 
 
+MHE_CPU = [0.0]
+"""Median CPU seconds of the closed loop's MHE and slot selection, added to replayed rows."""
+
+
 class Row:
     def __init__(self, name: str, build: float) -> None:
         self.name, self.build = name, build
         self.solve, self.step, self.du = [], [], []
+        self.cpu = []  # process CPU seconds of the whole filter step (load-independent)
         self.fails = 0
 
     def report(self) -> str:
         ms = 1e3 * np.asarray(self.solve)
         st = 1e3 * np.asarray(self.step)
         du = np.asarray(self.du) if self.du else np.array([np.nan])
+        cpu = 1e3 * np.median(self.cpu) if self.cpu else np.nan
         return (
             f"{self.name:16s} {self.build:7.2f} | {np.median(ms):7.3f} {np.percentile(ms, 99):7.3f}"
-            f" | {np.median(st):7.3f} {np.percentile(st, 99):7.3f} | {self.fails:5d} | "
-            f"{100 * np.median(du):6.3f} {100 * np.percentile(du, 95):6.3f} {100 * du.max():6.2f}"
+            f" | {np.median(st):7.3f} {np.percentile(st, 99):7.3f} | {cpu:7.3f} | {self.fails:5d} |"
+            f" {100 * np.median(du):6.3f} {100 * np.percentile(du, 95):6.3f} {100 * du.max():6.2f}"
         )
 
 
@@ -151,10 +157,14 @@ def closed_loop(steps: int) -> tuple[object, list, Row]:
     ctrl.reset(info["measurement"], Task.from_info(info))
     proposer = GoToGoalPolicy(env)
     tau_max = base.bounds.tau_max_array
-    record = []
+    record, mhe_cpu = [], []
     for _ in range(steps):
         action, _ = proposer.predict(obs)
+        c0 = time.process_time()
         st = ctrl.step(info["measurement"], u_prop=action * tau_max, u_applied=info["tau"])
+        row.cpu.append(time.process_time() - c0)
+        # the MHE and slot share of the step's CPU time, for the replayed rows
+        mhe_cpu.append(row.cpu[-1] * (1.0 - st.solution.solve_time / st.solve_time))
         row.solve.append(st.solution.solve_time)
         row.step.append(st.solve_time)
         row.fails += not st.success
@@ -162,15 +172,18 @@ def closed_loop(steps: int) -> tuple[object, list, Row]:
         obs, _, term, trunc, info = env.step(st.tau / tau_max)
         if term or trunc:
             break
+    MHE_CPU[0] = float(np.median(mhe_cpu))
     return base, record, row
 
 
 def replay(name: str, solve, build: float, record: list, ref: list | None, tau_max) -> Row:
     row = Row(name, build)
+    mhe_cpu = MHE_CPU[0]
     for k, st in enumerate(record):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         u0, ok = solve(st.problem)
         dt = time.perf_counter() - t0
+        row.cpu.append(mhe_cpu + time.process_time() - c0)
         row.solve.append(dt)
         row.step.append(st.solve_time - st.solution.solve_time + dt)  # recorded MHE + slots
         row.fails += not ok
@@ -313,10 +326,12 @@ def main() -> None:
     print(f"{len(record)} closed-loop steps (RTI drives; the other rows replay its problems)")
     ipopt_solve, build = _mpc_solver(base, MPCConfig(solver="ipopt"))
     ref_u, ipopt_row = [], Row("ipopt", build)
+    mhe_cpu = MHE_CPU[0]
     for st in record:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         u0, ok = ipopt_solve(st.problem)
         dt = time.perf_counter() - t0
+        ipopt_row.cpu.append(mhe_cpu + time.process_time() - c0)
         ipopt_row.solve.append(dt)
         ipopt_row.step.append(st.solve_time - st.solution.solve_time + dt)
         ipopt_row.fails += not ok
@@ -357,7 +372,7 @@ def main() -> None:
             rows.append(replay(f"do-mpc ({n})", dompc_solve, build, record[:n], ref_u, tau_max))
     print(
         f"\n{'solver':16s} {'build s':>7s} | {'solve':>7s} {'p99':>7s} | {'MHE+MPC':>7s} "
-        f"{'p99':>7s} | fails | |du0|/tau_max vs ipopt, %: median p95 worst"
+        f"{'p99':>7s} | {'CPU':>7s} | fails | |du0|/tau_max vs ipopt, %: median p95 worst"
     )
     for row in rows:
         print(row.report())
@@ -370,7 +385,8 @@ def main() -> None:
         if other != "rti":
             print(
                 f"ratio of MHE+MPC medians, {other} / rti: "
-                f"{np.median(by[other].step) / np.median(rti.step):.1f}x"
+                f"{np.median(by[other].step) / np.median(rti.step):.1f}x wall, "
+                f"{np.median(by[other].cpu) / np.median(rti.cpu):.1f}x CPU"
             )
     if args.qp:
         qp_candidates(base, record)
