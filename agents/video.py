@@ -448,7 +448,9 @@ def sandwich(
     out = Path(out)
     gif = make_gif(videos, out / "sandwich.gif", 46.0, 102.0, 0.8, crop=SANDWICH_CROP, scale=0.8)
     stills = make_stills(videos, out, SANDWICH_STILLS, prefix="sandwich")
-    return [gif, *stills]
+    table = out / "table.md"  # what the two filmed runs gave
+    table.write_text((runs / "table.md").read_text())
+    return [gif, *stills, table]
 
 
 def _crop(text: str) -> tuple[int, int, int, int]:
