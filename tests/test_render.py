@@ -110,6 +110,15 @@ def test_labels_do_not_overlap(spec: str) -> None:
         assert names == sorted(["A", "B", *(f"O{i + 1}" for i in range(len(scenario.radii)))])
         for (a, box_a), (b, box_b) in itertools.combinations(boxes, 2):
             assert not box_a.overlaps(box_b), f"{view} view of {spec}: {a} overlaps {b}"
+        # nor does any label cover the markers of A and B
+        i, j = (0, 1) if view == "top" else (0, 2)
+        to_px = renderer.axes[view].transData.transform
+        for name, point in (("A", scenario.start), ("B", scenario.goal)):
+            px, py = to_px((point[i], point[j]))
+            for label, box in boxes:
+                assert not (box.x0 < px < box.x1 and box.y0 < py < box.y1), (
+                    f"{view} view of {spec}: {label} covers {name}"
+                )
 
 
 def test_sphere_cut_and_equal_scales() -> None:
@@ -206,6 +215,19 @@ def test_filter_overlay_shows_an_intervention() -> None:
     assert (intervened != plain).any(axis=2).sum() > 500
     assert _red(intervened) > 100 and _red(plain) == 0  # the marker and the "INTERVENED" line
     env.close()
+
+
+def test_overlay_draws_the_filters_map_not_the_truth() -> None:
+    from auv_gym.env import MapError
+
+    frames = {}
+    for name, error in (("exact", None), ("shifted", MapError(0.0, 0.3))):
+        env = SafetyFilter(gym.make(ENV_ID, render_mode="rgb_array", map_error=error))
+        env.reset(seed=0)
+        frames[name] = (env.env.render(), env.render())
+    (plain_a, over_a), (plain_b, over_b) = frames["exact"], frames["shifted"]
+    assert np.array_equal(plain_a, plain_b)  # the env draws the true spheres either way
+    assert (over_a != over_b).any(axis=2).sum() > 500  # the filter's map moved
 
 
 def test_a_rendered_filtered_env_pickles_and_copies() -> None:
