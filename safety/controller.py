@@ -26,9 +26,6 @@ from safety.mhe import MHE, MHEConfig, MHEEstimate
 from safety.mpc import MPCConfig, MPCProblem, MPCSolution, ProblemSpec, SafeMPC
 from safety.slots import ReachBound, SlotSelection, select_slots
 
-SLACK_TOLERANCE = 1e-6
-"""A CBF slack above this (h units) means the solver could not keep the row."""
-
 BRAKE_TIME_CONSTANT = 0.5
 """Seconds: the braking fallback applies tau = -M nu / T, clipped to the bounds."""
 
