@@ -123,6 +123,10 @@ class OptiFilter:
         return vals[1][:, 0], success, int(opti.stats().get("iter_count", -1))
 
 
+QP_COUNT = 120
+"""QPs of the loop that ``--qp`` solves with every candidate (a run of 400 did not finish in
+45 min on a loaded machine: some CasADi plugin took very long on one of them)."""
+
 MHE_CPU = [0.0]
 """Median CPU seconds of the closed loop's MHE and slot selection, added to replayed rows."""
 
@@ -215,7 +219,7 @@ def qp_candidates(base, record: list) -> None:
     solver: RTISolver = rti._solver.rti  # the benchmark looks inside on purpose
     qps = []
     prev_U = None
-    for st in record[:400]:
+    for st in record[:QP_COUNT]:
         U = st.solution.U if prev_U is None else np.column_stack([prev_U[:, 1:], prev_U[:, -1]])
         p = solver.par.pack(st.problem)
         H, f, g, J_g = (np.array(a) for a in solver._qp(np.asfortranarray(U), p)[:4])
@@ -260,13 +264,17 @@ def qp_candidates(base, record: list) -> None:
         print("  proxsuite not installed: skipped")
     H0, _, A0, *_ = qps[0]
     for plugin, opts in (
-        ("qrqp", {"print_iter": False, "print_header": False, "error_on_fail": False}),
+        (
+            "qrqp",
+            {"print_iter": False, "print_header": False, "error_on_fail": False, "max_iter": 1000},
+        ),
         (
             "osqp",
             {
                 "osqp.verbose": False,
                 "osqp.eps_abs": 1e-9,
                 "osqp.eps_rel": 1e-9,
+                "osqp.max_iter": 10000,
                 "error_on_fail": False,
             },
         ),
