@@ -433,3 +433,27 @@ def test_installed_console_script_runs_the_paper_comparison(tmp_path):
     assert "| rcbf | 2 |" in done.stdout
     for name in PAPER_FIGURES:
         assert_png(out / name)
+
+
+def test_installed_console_script_runs_compare_with_its_default_flags(tmp_path):
+    """``auv-safe compare`` with every default (all agents, the shipped PPO model, the
+    compiled real-time filter, the progress bar) through the installed script; only --out."""
+    import os
+    import shutil
+    import subprocess
+
+    from agents.episode import AGENTS
+
+    exe = shutil.which("auv-safe")
+    assert exe is not None, "the auv-safe console script is not installed"
+    out = tmp_path / "compare"
+    env = dict(os.environ, MPLBACKEND="Agg")
+    done = subprocess.run(
+        [exe, "compare", "--out", str(out)], capture_output=True, text=True, timeout=900, env=env
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    runs = json.loads((out / "results.json").read_text())["runs"]
+    assert sorted(r["agent"] for r in runs) == sorted(AGENTS)
+    for r in runs:
+        if r["agent"].endswith("+filter") or r["agent"] == "mpc":
+            assert not r["collided"], r
