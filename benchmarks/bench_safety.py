@@ -222,7 +222,7 @@ def qp_candidates(base, record: list) -> None:
     for st in record[:QP_COUNT]:
         U = st.solution.U if prev_U is None else np.column_stack([prev_U[:, 1:], prev_U[:, -1]])
         p = solver.par.pack(st.problem)
-        H, f, g, J_g = (np.array(a) for a in solver._qp(np.asfortranarray(U), p)[:4])
+        H, f, g, J_g = solver.qp_data(np.asfortranarray(U), p)
         u = U.ravel(order="F")
         qps.append((H, f.ravel(), J_g, -g.ravel(), np.r_[solver._lb_u - u], solver._ub_u - u))
         prev_U = st.solution.U

@@ -49,6 +49,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from scipy.linalg.lapack import dposv
 
 from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model, ssa
 from auv_gym.geometry import safety_function
@@ -175,11 +176,11 @@ class MHE(RebuildsFunctions):
         self._residual = ca.Function(
             "mhe_normal_equations",
             [z, Y, U, x_tilde, w_tilde],
-            [ca.sumsqr(r), ca.mtimes(J.T, r), ca.densify(ca.mtimes(J.T, J))],
+            ca.cse([ca.sumsqr(r), ca.mtimes(J.T, r), ca.densify(ca.mtimes(J.T, J))]),
         )
         # the window's states and the RK4 stage states of every interval (8 x 3N)
         self._trajectory = ca.Function(
-            "mhe_trajectory", [z, U], [ca.horzcat(*states), ca.horzcat(*stages)]
+            "mhe_trajectory", [z, U], ca.cse([ca.horzcat(*states), ca.horzcat(*stages)])
         )
         if config.compile:
             from safety.codegen import compiled_function
@@ -198,11 +199,12 @@ class MHE(RebuildsFunctions):
         sphere, since grad h = 2 (p - c))."""
         N = self._N
         starts = np.repeat(X[0:3, :N].T, 3, axis=0)  # (3N, 3), matching S's columns
-        a = np.vstack([S[0:3].T, self._Y[0:3].T])[:, None, :]
-        b = np.vstack([starts, X[0:3].T])[:, None, :]
-        dev = np.abs(safety_function(a, centers, radii) - safety_function(b, centers, radii))
-        e_h = dev.max(axis=0) if centers.shape[0] else np.zeros(0)
-        e_grad = 2.0 * float(np.linalg.norm(S[0:3].T - starts, axis=1).max())
+        pairs = np.empty((2, 4 * N + 1, 1, 3))  # [a; b] in one evaluation of h
+        pairs[0, : 3 * N, 0], pairs[0, 3 * N :, 0] = S[0:3].T, self._Y[0:3].T
+        pairs[1, : 3 * N, 0], pairs[1, 3 * N :, 0] = starts, X[0:3].T
+        h = safety_function(pairs, centers, radii)
+        e_h = np.abs(h[0] - h[1]).max(axis=0) if centers.shape[0] else np.zeros(0)
+        e_grad = 2.0 * float(np.sqrt(np.square(pairs[0, : 3 * N, 0] - starts).sum(axis=1).max()))
         return e_h, e_grad
 
     def reset(self, y0: np.ndarray, x0: np.ndarray | None = None) -> None:
@@ -220,9 +222,11 @@ class MHE(RebuildsFunctions):
         self._w_tilde = np.zeros(N_STATES)
         self._X = np.tile(x_start[:, None], (1, self._N + 1))
         self.last: MHEEstimate | None = None
-        self._e_hist = np.zeros((0, 0))
-        """The per-window bounds of the last ``bound_memory`` updates, per obstacle."""
-        self._g_hist = np.zeros(0)
+        self._e_hist = np.zeros((self.config.bound_memory, 0))
+        """The per-window bounds of the last ``bound_memory`` updates, per obstacle (a ring
+        buffer; rows not yet written are zero, which no maximum of bounds >= 0 notices)."""
+        self._g_hist = np.zeros(self.config.bound_memory)
+        self._updates = 0
 
     def update(
         self, y: np.ndarray, u_applied: np.ndarray, centers: np.ndarray, radii: np.ndarray
@@ -243,9 +247,8 @@ class MHE(RebuildsFunctions):
         for iterations in range(1, self.config.max_iterations + 1):  # noqa: B007
             cost_k, g, H = self._residual(z, self._Y, self._U, self._x_tilde, self._w_tilde)
             cost = float(cost_k[0, 0])
-            try:
-                step = np.linalg.solve(H, -g[:, 0])
-            except np.linalg.LinAlgError:  # not expected (see above); never raise
+            _, step, info = dposv(H, -g[:, 0])  # Cholesky: J^T J is positive definite
+            if info != 0:  # not expected (see above); never raise
                 step = np.linalg.lstsq(H, -g[:, 0], rcond=None)[0]
             z = z + step
             if float(step @ step) < self.config.tolerance:
@@ -260,10 +263,11 @@ class MHE(RebuildsFunctions):
         self._X = X.copy()  # the buffers are reused by the next call
         e_h, e_g = self._window_bounds(self._X, S, centers, radii)
         if self._e_hist.shape[1] != radii.shape[0]:  # a new map: its history starts now
-            self._e_hist = np.zeros((0, radii.shape[0]))
-            self._g_hist = np.zeros(0)
-        self._e_hist = np.vstack([self._e_hist, e_h])[-self.config.bound_memory :]
-        self._g_hist = np.r_[self._g_hist, e_g][-self.config.bound_memory :]
+            self._e_hist = np.zeros((self.config.bound_memory, radii.shape[0]))
+            self._g_hist[:] = 0.0
+        row = self._updates % self.config.bound_memory
+        self._e_hist[row], self._g_hist[row] = e_h, e_g
+        self._updates += 1
         e_h = np.maximum(self._e_hist.max(axis=0), self.config.e_h_floor)
         e_g = np.full(radii.shape[0], max(self._g_hist.max(), self.config.e_grad_floor))
         x_hat = self._X[:, -1].copy()

@@ -64,10 +64,23 @@ class QPResult:
     speed_violation: np.ndarray
 
 
-def condensed_functions(spec: ProblemSpec, par: Parameters) -> tuple[ca.Function, ca.Function]:
-    """``(U, p) -> (H, f, g, J_g)``, the condensed Gauss-Newton QP data at inputs U (for
-    the robust variant also each stage's xi, 8 x N, and its Jacobian), and ``(U, p) -> X``,
-    the predicted states (8 x N + 1)."""
+def condensed_functions(
+    spec: ProblemSpec, par: Parameters
+) -> tuple[ca.Function, ca.Function, ca.Function | None]:
+    """The compiled pieces of an RTI step, functions of the inputs U (4 x N) and the
+    parameters p:
+
+    * ``qp: (U, p) -> (H, f, g, J_g^T)``, the condensed Gauss-Newton QP data (the row
+      Jacobian transposed, so that its column-major buffer reads as the row-major J_g the
+      QP solver takes);
+    * ``rollout: (U, p) -> X``, the predicted states (8 x N + 1);
+    * for the robust variant ``rates: (U, p) -> (xi, J_xi)``, each stage's xi (8 x N) and
+      its Jacobian, for the curvature of the rows' ``-e_grad ||xi||`` terms (see
+      :meth:`RTISolver._norm_curvature`); ``None`` otherwise.
+
+    Common subexpressions are merged (``casadi.cse``) before code generation, which cuts
+    the QP function to about a third of its run time.
+    """
     N = spec.config.horizon
     stage = StageModel(spec, par)
     U = ca.SX.sym("U", N_INPUTS, N)
@@ -86,15 +99,16 @@ def condensed_functions(spec: ProblemSpec, par: Parameters) -> tuple[ca.Function
     J_r = ca.jacobian(r, u_vec)
     H = 2.0 * ca.mtimes(J_r.T, J_r)
     f = 2.0 * ca.mtimes(J_r.T, r)
-    outputs = [ca.densify(H), ca.densify(f), g, ca.densify(ca.jacobian(g, u_vec))]
-    names = ["H", "f", "g", "J_g"]
-    if spec.method.robust:  # for the curvature of ||xi|| (see RTISolver._norm_curvature)
+    outputs = ca.cse([ca.densify(H), ca.densify(f), g, ca.densify(ca.jacobian(g, u_vec).T)])
+    qp = ca.Function("rti_qp", [U, par.vector], outputs, ["U", "p"], ["H", "f", "g", "J_gT"])
+    X = ca.cse([ca.horzcat(*states)])
+    rollout = ca.Function("rti_rollout", [U, par.vector], X, ["U", "p"], ["X"])
+    rates_fn = None
+    if spec.method.robust:
         xi = ca.horzcat(*rates)
-        outputs += [xi, ca.densify(ca.jacobian(ca.vec(xi), u_vec))]
-        names += ["xi", "J_xi"]
-    qp = ca.Function("rti_qp", [U, par.vector], outputs, ["U", "p"], names)
-    rollout = ca.Function("rti_rollout", [U, par.vector], [ca.horzcat(*states)], ["U", "p"], ["X"])
-    return qp, rollout
+        outputs = ca.cse([xi, ca.densify(ca.jacobian(ca.vec(xi), u_vec))])
+        rates_fn = ca.Function("rti_rates", [U, par.vector], outputs, ["U", "p"], ["xi", "J_xi"])
+    return qp, rollout, rates_fn
 
 
 class RTISolver(RebuildsFunctions):
@@ -105,7 +119,7 @@ class RTISolver(RebuildsFunctions):
     the linearisation point and the active set, and rebuilds its functions.
     """
 
-    _functions = ("par", "_qp", "_rollout")
+    _functions = ("par", "_qp", "_rollout", "_rates")
 
     def __init__(self, spec: ProblemSpec) -> None:
         config = spec.config
@@ -145,18 +159,20 @@ class RTISolver(RebuildsFunctions):
     def _build(self) -> None:
         config = self.spec.config
         self.par = Parameters(self.K)
-        qp, rollout = condensed_functions(self.spec, self.par)
+        functions = condensed_functions(self.spec, self.par)
         t0 = time.perf_counter()
         self.compiled = False
         if config.compile:
             flags = tuple(config.compile_flags)
-            compiled = compiled_function(qp, config.compiler, flags)
-            self.compiled = compiled is not qp
-            qp = compiled
-            rollout = compiled_function(rollout, config.compiler, flags)
+            compiled = [
+                None if fn is None else compiled_function(fn, config.compiler, flags)
+                for fn in functions
+            ]
+            self.compiled = compiled[0] is not functions[0]
+            functions = compiled
         self.build_time = time.perf_counter() - t0
-        self._qp = BufferedFunction(qp)
-        self._rollout = BufferedFunction(rollout)
+        qp, rollout, rates = (None if fn is None else BufferedFunction(fn) for fn in functions)
+        self._qp, self._rollout, self._rates = qp, rollout, rates
 
     def reset(self) -> None:
         """Forget the linearisation point and the active set."""
@@ -176,24 +192,25 @@ class RTISolver(RebuildsFunctions):
             dst[-size:] = src[-size:]
         return out
 
-    def _norm_curvature(
-        self, xi: np.ndarray, J_xi: np.ndarray, e_grad: np.ndarray
-    ) -> np.ndarray | float:
-        """The convex part of the robust rows' curvature, sum_k w_k J_k^T (d^2 ||xi_k||) J_k.
+    def _norm_curvature(self, U: np.ndarray, p: np.ndarray) -> np.ndarray | None:
+        """The convex part of the robust rows' curvature, sum_k w_k J_k^T (d^2 ||xi_k||) J_k,
+        with w_k = sum_n lambda_n e_grad_n over stage k's CBF rows; None when no robust
+        row was active in the last QP (most steps).
 
         The rcbf row subtracts e_grad ||xi||, and a norm is convex: with the row's
         multiplier lambda >= 0 its curvature enters the Lagrangian's Hessian as the
         positive semi-definite ``lambda e_grad d^2 ||xi||`` (a generalised Gauss-Newton
         Hessian). Without it the full-step iteration cycles in the yaw input wherever a
         robust row is active, since the Gauss-Newton Hessian of the cost does not see how
-        a yaw moment moves ||xi||. The multipliers are those of the last QP.
+        a yaw moment moves ||xi||.
         """
         N = self.N
         lam_rows = np.abs(self._lam[self._n :]).reshape(N, self._rows_per_stage)[:, N_SPEED_ROWS:]
-        w = lam_rows @ e_grad
+        w = lam_rows @ self.par.value(p, "e_grad")
         active = np.flatnonzero(w > 0.0)
         if active.size == 0:
-            return 0.0
+            return None
+        xi, J_xi = self._rates(U, p)
         J = J_xi.reshape(N_STATES, N, self._n, order="F")[:, active]  # (8, k, n)
         x = xi[:, active]
         norm = np.sqrt(np.einsum("ik,ik->k", x, x) + RATE_NORM_EPS**2)
@@ -201,21 +218,28 @@ class RTISolver(RebuildsFunctions):
         c = w[active] / norm
         return np.einsum("k,ikj,ikl->jl", c, J, J) - np.einsum("k,kj,kl->jl", c / norm**2, Jx, Jx)
 
+    def qp_data(self, U: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Copies of the Gauss-Newton QP at inputs U: H, f, g and J_g (no curvature term)."""
+        H, f, g, J_gT = self._qp(U, p)
+        return H.copy(), f[:, 0].copy(), g[:, 0].copy(), J_gT.T.copy()
+
     def _qp_step(self, U: np.ndarray, p: np.ndarray, lam0: np.ndarray | None) -> QPResult:
+        """Solve the QP at U (the Hessian with the robust rows' curvature, when active)."""
         n = self._n
-        H, f, g, J_g, *rate = self._qp(U, p)
-        if rate and self._lam is not None:
-            H = H + self._norm_curvature(*rate, self.par.value(p, "e_grad"))
-        g = g[:, 0]
+        H, f, g, J_gT = self._qp(U, p)
+        H = H.T  # symmetric: the row-major view of the column-major buffer
+        if self._rates is not None and self._lam is not None:
+            curvature = self._norm_curvature(U, p)
+            if curvature is not None:
+                H = H + curvature
+        f, g = f[:, 0], g[:, 0]
+        A = J_gT.T  # the row-major J_g, without a copy
         u_vec = U.ravel(order="F")
         lower, upper = self._lower, self._upper
         np.subtract(self._lb_u, u_vec, out=lower[:n])
         np.subtract(self._ub_u, u_vec, out=upper[:n])
         np.negative(g, out=lower[n:])
-        A = np.ascontiguousarray(J_g)
-        dU, _, flag, info = daqp.solve(
-            np.ascontiguousarray(H), f[:, 0].copy(), A, upper, lower, self._sense, dual_start=lam0
-        )
+        dU, _, flag, info = daqp.solve(H, f, A, upper, lower, self._sense, dual_start=lam0)
         soft = False
         iterations = int(info["iterations"])
         lam = info["lam"]
@@ -227,10 +251,9 @@ class RTISolver(RebuildsFunctions):
             lower_s, upper_s = self._lower_soft, self._upper_soft
             lower_s[:n], upper_s[:n] = lower[:n], upper[:n]
             lower_s[n + n_s :] = lower[n:]
-            f_s = np.concatenate([f[:, 0], self._slack_cost])
-            z, _, flag, info = daqp.solve(
-                H_s, f_s, np.hstack([A, self._E]), upper_s, lower_s, self._sense_soft
-            )
+            f_s = np.concatenate([f, self._slack_cost])
+            A_s = np.hstack([A, self._E])
+            z, _, flag, info = daqp.solve(H_s, f_s, A_s, upper_s, lower_s, self._sense_soft)
             iterations += int(info["iterations"])
             dU = z[:n]
             lam = np.concatenate([info["lam"][:n], info["lam"][n + n_s :]])

@@ -66,7 +66,8 @@ def test_compiled_matches_uncompiled_and_cache_hits(cache, solver):
     compiled = _mpc(cfg)
     assert compiled.compiled
     libs = sorted(cache.glob("*.so"))
-    n_libs = {"rti": 2, "ipopt": 1}[solver]  # RTI: the QP data and the rollout
+    # RTI: the QP data, the rollout and (robust rows) the rates for their curvature
+    n_libs = {"rti": 3, "ipopt": 1}[solver]
     assert len(libs) == n_libs
     mtimes = [lib.stat().st_mtime_ns for lib in libs]
 
@@ -81,9 +82,9 @@ def test_compiled_matches_uncompiled_and_cache_hits(cache, solver):
     assert [lib.stat().st_mtime_ns for lib in sorted(cache.glob("*.so"))] == mtimes
     np.testing.assert_allclose(_solve(again).X, a.X, atol=1e-6, rtol=0)
 
-    # a different problem (another CBF variant) gets its own libraries
+    # a different problem (another CBF variant) gets its own libraries (no curvature term)
     _mpc(cfg, method="dcbf:0.1")
-    assert len(list(cache.glob("*.so"))) == 2 * n_libs
+    assert len(list(cache.glob("*.so"))) == {"rti": 5, "ipopt": 2}[solver]
 
 
 def test_key_depends_on_problem_not_on_solve_options():
@@ -125,7 +126,7 @@ def test_compiled_rti_by_default(cache):
         warnings.simplefilter("error")  # no fallback warning where gcc exists
         mpc = _mpc(MPCConfig(**SMALL, compile_flags=("-O0",)))
     assert MPCConfig().compile and MPCConfig().solver == "rti"
-    assert mpc.compiled and len(list(cache.glob("*.so"))) == 2
+    assert mpc.compiled and len(list(cache.glob("*.so"))) == 3  # QP, rollout, rates
 
 
 def test_unknown_solver_and_bad_sizes_are_refused():
