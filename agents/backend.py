@@ -244,6 +244,17 @@ def ray_available() -> bool:
     return importlib.util.find_spec("ray") is not None
 
 
+@dataclass(frozen=True)
+class BackendSpec:
+    """Which backend runs a batch of episodes (:func:`make_backend`): ``kind`` one of
+    :data:`BACKENDS`, ``workers`` (None: one per core, at most one per item), ``address``
+    of a Ray cluster to join."""
+
+    kind: str = "auto"
+    workers: int | None = None
+    address: str | None = None
+
+
 def make_backend(
     kind: str = "auto", workers: int | None = None, address: str | None = None
 ) -> Backend:

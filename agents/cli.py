@@ -52,24 +52,19 @@ def _add_paper(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_paper(args: argparse.Namespace) -> int:
-    from agents.paper import run_paper
+    from agents.episode import BatchOptions
+    from agents.paper import PaperConditions, run_paper
 
-    records = run_paper(
-        methods=args.methods,
-        seeds=args.seeds,
+    conditions = PaperConditions(
         scenario=args.scenario,
         scenario_seed=args.scenario_seed,
         disturbance=args.disturbance,
         disturbance_scale=args.disturbance_scale,
-        out=args.out,
         duration=args.duration,
-        workers=args.workers,
-        compile=args.compile,
-        solver=args.solver,
-        progress=not args.no_progress,
-        mismatch=args.mismatch,
-        video=f"{args.out}/videos" if args.video else None,
-        video_frame_skip=args.video_frame_skip,
+        mismatch=args.mismatch or {},
+    )
+    records = run_paper(
+        args.methods, args.seeds, conditions, BatchOptions.from_args(args), out=args.out
     )
     from agents.paper import summary_table
 

@@ -10,6 +10,7 @@ method. Episodes end at the goal (the env's default) or after the scenario's dur
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -18,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.episode import AGENTS, make_agent  # noqa: F401  (make_agent: one implementation)
+from agents.episode import AGENTS, BatchOptions, make_agent  # noqa: F401  (one make_agent)
 
 AGENT_COLORS = {
     "random": "0.6",
@@ -31,20 +32,28 @@ AGENT_COLORS = {
 
 
 @dataclass(frozen=True)
+class CompareConditions:
+    """What every run of ``auv-safe compare`` shares."""
+
+    scenario: str = "paper"
+    """The named layout of the seeded runs: ``paper``, ``diagonal`` or a file."""
+    n_random: int = 0
+    """Also run on this many random layouts (layout K drawn from seed K)."""
+    method: str = "rcbf"
+    """CBF variant of the filter and of the MPC planner."""
+    model: str | None = None
+    """A trained PPO model for the ``ppo`` agents (None: the shipped one)."""
+    disturbance_scale: float = 1.0
+
+
+@dataclass(frozen=True)
 class CompareRun:
     agent: str
     seed: int
     scenario: str
     """``"paper"``, ``"diagonal"``, a file, or ``"random:K"`` (the layout drawn from seed K)."""
-    method: str
-    model: str | None
-    disturbance_scale: float
-    compile: bool
-    video: str | None = None
-    """Folder for this run's MP4 (None: no video)."""
-    video_frame_skip: int = 4
-    solver: str = "rti"
-    """The safety layer's MPC solver: ``"rti"`` or ``"ipopt"``."""
+    conditions: CompareConditions = CompareConditions()
+    batch: BatchOptions = BatchOptions()
 
     @property
     def video_name(self) -> str:
@@ -58,25 +67,20 @@ class CompareRun:
 
         return Episode(
             agent=self.agent,
-            method=self.method,
+            method=self.conditions.method,
             seed=self.seed,
             scenario=self.scenario,
-            disturbance_scale=self.disturbance_scale,
-            model=self.model,
-            compile=self.compile,
-            solver=self.solver,
+            disturbance_scale=self.conditions.disturbance_scale,
+            model=self.conditions.model,
+            compile=self.batch.compile,
+            solver=self.batch.solver,
         )
 
 
 def run_one(run: CompareRun) -> dict[str, Any]:
     from agents.episode import run_episode
 
-    video = None
-    if run.video:
-        from agents.video import VideoSpec
-
-        video = VideoSpec(str(Path(run.video) / run.video_name), run.video_frame_skip)
-    rec = run_episode(run.episode(), video=video)
+    rec = run_episode(run.episode(), video=run.batch.video_spec(run.video_name))
     record = {"agent": run.agent, "seed": run.seed, "scenario": run.scenario, **rec.summary()}
     return {
         "record": record,
@@ -89,77 +93,70 @@ def run_one(run: CompareRun) -> dict[str, Any]:
 def run_compare(
     agents: Sequence[str] = AGENTS,
     seeds: Sequence[int] = (0,),
-    *,
-    n_random: int = 0,
-    scenario: str = "paper",
-    method: str = "rcbf",
-    model: str | None = None,
-    disturbance_scale: float = 1.0,
+    conditions: CompareConditions = CompareConditions(),
+    batch: BatchOptions = BatchOptions(),
     out: str | Path = "results/compare",
-    workers: int | None = None,
-    compile: bool = True,
-    solver: str = "rti",
-    progress: bool = True,
-    video: str | Path | None = None,
-    video_frame_skip: int = 4,
 ) -> list[dict[str, Any]]:
-    """Run each agent on ``scenario`` for every seed, and on ``n_random`` random layouts.
+    """Run each agent on ``conditions.scenario`` for every seed, and on the random layouts.
 
-    ``video``: a folder for one MP4 per run (``AGENT_SCENARIO_seedS.mp4``, every
-    ``video_frame_skip``-th step) and, with several agents, one grid per layout and seed
-    (``SCENARIO_seedS_grid.mp4``)."""
+    ``batch.video``: a folder for one MP4 per run (``AGENT_SCENARIO_seedS.mp4``) and, with
+    several agents, one grid per layout and seed (``SCENARIO_seedS_grid.mp4``)."""
+    from agents.backend import BackendSpec
     from agents.evaluate import run_episodes
 
-    agents = list(agents)
-    if model is None:
-        from agents.train_ppo import DEFAULT_MODEL, MODEL_FILE
-
-        if (DEFAULT_MODEL / MODEL_FILE).is_file():  # the policy shipped with the package
-            model = str(DEFAULT_MODEL / MODEL_FILE)
-        else:
-            dropped = [a for a in agents if a.startswith("ppo")]
-            agents = [a for a in agents if not a.startswith("ppo")]
-            if dropped:
-                print(f"no --model given and no shipped model: skipping {', '.join(dropped)}")
-    if model is not None and not Path(model).exists() and not Path(f"{model}.zip").exists():
-        raise FileNotFoundError(f"model file {model!r} does not exist")
     for a in agents:
         if a not in AGENTS:
             raise ValueError(f"unknown agent {a!r}; choose from {AGENTS}")
+    agents, model = _with_model(list(agents), conditions.model)
+    conditions = dataclasses.replace(conditions, model=model)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    film = (str(video), video_frame_skip) if video else (None, video_frame_skip)
-    runs = [
-        CompareRun(a, s, scenario, method, model, disturbance_scale, compile, *film, solver)
-        for s in seeds
-        for a in agents
-    ]
-    runs += [
-        CompareRun(a, k, f"random:{k}", method, model, disturbance_scale, compile, *film, solver)
-        for k in range(n_random)
-        for a in agents
-    ]
-    results = run_episodes(run_one, runs, workers, progress)
-    if video and len(agents) > 1:
-        from agents.video import run_name, tile_videos
-
-        groups: dict[tuple[str, int], list[Path]] = {}
-        for r in runs:
-            groups.setdefault((r.scenario, r.seed), []).append(Path(video) / r.video_name)
-        for (scen, seed), names in groups.items():
-            grid = Path(video) / (run_name(scen, f"seed{seed}", "grid") + ".mp4")
-            tile_videos(names, grid, columns=2)
+    layouts = [(s, conditions.scenario) for s in seeds]
+    layouts += [(k, f"random:{k}") for k in range(conditions.n_random)]
+    runs = [CompareRun(a, s, scen, conditions, batch) for s, scen in layouts for a in agents]
+    results = run_episodes(run_one, runs, BackendSpec(workers=batch.workers), batch.progress)
+    if batch.video and len(agents) > 1:
+        _tile_videos(runs, Path(batch.video))
     records = [r["record"] for r in results]
     (out / "results.json").write_text(json.dumps({"runs": records}, indent=2))
     (out / "table.md").write_text(compare_table(records))
     first = [
         r
         for r in results
-        if r["record"]["scenario"] == scenario and r["record"]["seed"] == seeds[0]
+        if r["record"]["scenario"] == conditions.scenario and r["record"]["seed"] == seeds[0]
     ]
     if first:
         plot_paths(out / "paths.png", first)
     return records
+
+
+def _with_model(agents: list[str], model: str | None) -> tuple[list[str], str | None]:
+    """The PPO model to use (the shipped one when none is given), and the agents that can
+    run: without any model the ``ppo`` agents are dropped, with a message."""
+    if model is None:
+        from agents.train_ppo import DEFAULT_MODEL, MODEL_FILE
+
+        if (DEFAULT_MODEL / MODEL_FILE).is_file():  # the policy shipped with the package
+            return agents, str(DEFAULT_MODEL / MODEL_FILE)
+        dropped = [a for a in agents if a.startswith("ppo")]
+        if dropped:
+            print(f"no --model given and no shipped model: skipping {', '.join(dropped)}")
+        return [a for a in agents if not a.startswith("ppo")], None
+    if not Path(model).exists() and not Path(f"{model}.zip").exists():
+        raise FileNotFoundError(f"model file {model!r} does not exist")
+    return agents, model
+
+
+def _tile_videos(runs: Sequence[CompareRun], video: Path) -> None:
+    """One grid video per layout and seed, of every agent's run."""
+    from agents.video import run_name, tile_videos
+
+    groups: dict[tuple[str, int], list[Path]] = {}
+    for r in runs:
+        groups.setdefault((r.scenario, r.seed), []).append(video / r.video_name)
+    for (scen, seed), names in groups.items():
+        grid = video / (run_name(scen, f"seed{seed}", "grid") + ".mp4")
+        tile_videos(names, grid, columns=2)
 
 
 def compare_table(records: Sequence[dict[str, Any]]) -> str:
@@ -252,21 +249,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    records = run_compare(
-        agents=args.agents,
-        seeds=args.seeds,
-        n_random=args.random_scenarios,
+    conditions = CompareConditions(
         scenario=args.scenario,
+        n_random=args.random_scenarios,
         method=args.method,
         model=args.model,
         disturbance_scale=args.disturbance_scale,
-        out=args.out,
-        workers=args.workers,
-        compile=args.compile,
-        solver=args.solver,
-        progress=not args.no_progress,
-        video=f"{args.out}/videos" if args.video else None,
-        video_frame_skip=args.video_frame_skip,
+    )
+    records = run_compare(
+        args.agents, args.seeds, conditions, BatchOptions.from_args(args), out=args.out
     )
     print(compare_table(records))
     print(f"wrote {args.out}/results.json, table.md, paths.png")

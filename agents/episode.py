@@ -30,6 +30,44 @@ MISMATCH_KEYS = ("inertia", "damping", "buoyancy")
 
 
 @dataclass(frozen=True)
+class BatchOptions:
+    """How ``paper`` and ``compare`` run their episodes: what does not change a result
+    (apart from the solver), shared by both commands' flags."""
+
+    workers: int | None = None
+    """Worker processes (None: the CPU count, at most one per run)."""
+    compile: bool = True
+    """Compile the solvers to C (cached on disk)."""
+    solver: str = "rti"
+    """The safety layer's MPC solver: ``"rti"`` or ``"ipopt"``."""
+    progress: bool = True
+    video: str | None = None
+    """A folder for one MP4 per run (None: no videos)."""
+    video_frame_skip: int = 4
+    """Film every this many steps."""
+
+    @classmethod
+    def from_args(cls, args: Any) -> BatchOptions:
+        """From the flags of ``auv-safe paper`` / ``compare`` (videos under ``--out``)."""
+        return cls(
+            workers=args.workers,
+            compile=args.compile,
+            solver=args.solver,
+            progress=not args.no_progress,
+            video=f"{args.out}/videos" if args.video else None,
+            video_frame_skip=args.video_frame_skip,
+        )
+
+    def video_spec(self, name: str):
+        """The :class:`agents.video.VideoSpec` of the run filmed as ``name`` (None: none)."""
+        if not self.video:
+            return None
+        from agents.video import VideoSpec
+
+        return VideoSpec(str(Path(self.video) / name), self.video_frame_skip)
+
+
+@dataclass(frozen=True)
 class Episode:
     """One closed-loop run, everything that decides its result.
 
@@ -200,38 +238,31 @@ WORKER_CACHE = SafetyCache()
 """This process's safety layers: every episode run here reuses them."""
 
 
-def make_agent(
-    agent: str,
-    env,
-    seed: int,
-    method: str,
-    model: str | None,
-    compile: bool,
-    cache: SafetyCache | None = None,
-    solver: str = "rti",
-):
-    """The env to step (possibly filtered) and the policy for one agent name.
+def make_agent(episode: Episode, env, cache: SafetyCache | None = None):
+    """The env to step (possibly filtered) and the policy for ``episode``'s agent, on
+    ``env`` (``episode.make_env()``).
 
     ``cache``: reuse the safety layers built for earlier episodes (default: build new ones).
     """
     from agents.scripted import GoToGoalPolicy, RandomPolicy
     from safety.mpc import MPCConfig
 
+    agent, method = episode.agent, episode.method
     if agent not in AGENTS:
         raise ValueError(f"unknown agent {agent!r}; choose from {AGENTS}")
     cache = cache or SafetyCache()
-    config = MPCConfig(solver=solver, compile=compile)
+    config = MPCConfig(solver=episode.solver, compile=episode.compile)
     if agent.endswith("+filter"):
         env = cache.safety_filter(env, method, config)
     base = agent.split("+")[0]
     if base == "random":
-        policy = RandomPolicy(env.action_space, seed=seed)
+        policy = RandomPolicy(env.action_space, seed=episode.seed)
     elif base == "scripted":
         policy = GoToGoalPolicy(env)
     elif base == "ppo":
-        if model is None:
+        if episode.model is None:
             raise ValueError(f"agent {agent!r} needs a trained model: pass --model PATH")
-        policy = cache.trained_policy(model)  # applies the saved observation normalisation
+        policy = cache.trained_policy(episode.model)  # applies the saved normalisation
         env = policy.wrap_env(env)  # its training's residual law and current observation
     else:
         policy = cache.mpc_policy(env, method, config)
@@ -245,16 +276,7 @@ def run_episode(episode: Episode, cache: SafetyCache | None = WORKER_CACHE, vide
     from agents.evaluate import rollout
 
     env = episode.make_env()
-    stepped, policy = make_agent(
-        episode.agent,
-        env,
-        episode.seed,
-        episode.method,
-        episode.model,
-        episode.compile,
-        cache if cache is not None else SafetyCache(),
-        solver=episode.solver,
-    )
+    stepped, policy = make_agent(episode, env, cache if cache is not None else SafetyCache())
     if video is not None:
         stepped = video.wrap(stepped, policy)  # the file is finished when the episode ends
     try:

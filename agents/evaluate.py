@@ -18,6 +18,7 @@ from typing import Any, Protocol, runtime_checkable
 import gymnasium as gym
 import numpy as np
 
+from agents.backend import BackendSpec
 from auv_gym.dynamics import disturbance_acceleration
 
 
@@ -199,22 +200,21 @@ def rollout(
 def run_episodes(
     fn: Callable[[Any], Any],
     runs: Sequence[Any],
-    workers: int | None = None,
+    engine: BackendSpec = BackendSpec(),
     progress: bool = True,
-    backend: str = "auto",
-    address: str | None = None,
 ) -> list[Any]:
-    """``[fn(run) for run in runs]`` on the backend :func:`agents.backend.make_backend`
-    chooses (``workers`` defaults to the CPU count, at most one per run), in order, with a
-    progress bar. Each worker builds its own solvers once and reuses them. The first run
-    that raised is re-raised here, with the worker's traceback as its cause."""
+    """``[fn(run) for run in runs]`` on the backend ``engine`` describes (by default the one
+    :func:`agents.backend.make_backend` picks, with one worker per core, at most one per
+    run), in order, with a progress bar. Each worker builds its own solvers once and reuses
+    them. The first run that raised is re-raised here, with the worker's traceback as its
+    cause."""
     from tqdm import tqdm
 
     from agents.backend import make_backend
 
-    workers = workers or min(len(runs), os.cpu_count() or 1)
+    workers = engine.workers or min(len(runs), os.cpu_count() or 1)
     results: list[Any] = [None] * len(runs)
-    engine = make_backend(backend, workers, address)
+    engine = make_backend(engine.kind, workers, engine.address)
     try:
         with tqdm(total=len(runs), desc="episodes", disable=not progress, unit="run") as bar:
             for outcome in engine.imap(fn, runs):

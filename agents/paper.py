@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from agents.episode import BatchOptions
+
 DEFAULT_METHODS = ("cbf", "dcbf:0.01", "dcbf:0.05", "dcbf:0.1", "rcbf")
 METHOD_COLORS = {
     "cbf": "magenta",
@@ -27,66 +29,70 @@ METHOD_COLORS = {
 
 
 @dataclass(frozen=True)
+class PaperConditions:
+    """The conditions every run of ``auv-safe paper`` shares."""
+
+    scenario: str = "paper"
+    """``paper``, ``diagonal``, ``random`` (the layout of ``scenario_seed``) or a file."""
+    scenario_seed: int | None = None
+    disturbance: str = "paper"
+    disturbance_scale: float = 1.0
+    duration: float | None = None
+    """Seconds (None: the scenario's)."""
+    mismatch: tuple[tuple[str, float], ...] = ()
+    """Plant parameter scales against the model the safety layer uses
+    (:meth:`~auv_gym.params.VehicleParams.scaled`), e.g. (("inertia", 1.2),); a dict is
+    accepted."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.mismatch, dict):
+            object.__setattr__(self, "mismatch", tuple(sorted(self.mismatch.items())))
+
+
+@dataclass(frozen=True)
 class PaperRun:
     """One (method, seed) episode to run."""
 
     method: str
     seed: int
-    scenario: str
-    scenario_seed: int | None
-    disturbance: str
-    disturbance_scale: float
-    duration: float | None
-    compile: bool
-    mismatch: tuple[tuple[str, float], ...] = ()
-    """Plant parameter scales against the nominal model, e.g. (("inertia", 1.2),)."""
-    video: str | None = None
-    """Folder for this run's MP4 (None: no video)."""
-    video_frame_skip: int = 4
-    """Film every this many steps."""
-    solver: str = "rti"
-    """The MPC's solver: ``"rti"`` or ``"ipopt"``."""
+    conditions: PaperConditions = PaperConditions()
+    batch: BatchOptions = BatchOptions()
 
     def episode(self):
         """This run as an :class:`~agents.episode.Episode` of the MPC planner, kept going at B."""
         from agents.episode import Episode
 
-        scenario = (
-            f"random:{self.scenario_seed or 0}" if self.scenario == "random" else self.scenario
-        )
+        c = self.conditions
+        scenario = f"random:{c.scenario_seed or 0}" if c.scenario == "random" else c.scenario
         return Episode(
             agent="mpc",
             method=self.method,
             seed=self.seed,
             scenario=scenario,
-            disturbance=self.disturbance,
-            disturbance_scale=self.disturbance_scale,
-            mismatch=self.mismatch,
-            duration=self.duration,
+            disturbance=c.disturbance,
+            disturbance_scale=c.disturbance_scale,
+            mismatch=c.mismatch,
+            duration=c.duration,
             hold_at_goal=True,
-            compile=self.compile,
-            solver=self.solver,
+            compile=self.batch.compile,
+            solver=self.batch.solver,
         )
 
 
 def run_one(run: PaperRun) -> dict[str, Any]:
     """Run one episode; returns the results.json record plus the arrays the figures need."""
     from agents.episode import run_episode
+    from agents.video import run_name
 
-    video = None
-    if run.video:
-        from agents.video import VideoSpec, run_name
-
-        name = run_name(run.method, f"seed{run.seed}") + ".mp4"
-        video = VideoSpec(str(Path(run.video) / name), run.video_frame_skip)
+    video = run.batch.video_spec(run_name(run.method, f"seed{run.seed}") + ".mp4")
     rec = run_episode(run.episode(), video=video)
     scenario = rec.extra["scenario"]
     record = {
         "method": run.method,
         "seed": run.seed,
         "scenario": scenario.name,
-        "disturbance_scale": run.disturbance_scale,
-        "model_mismatch": dict(run.mismatch),
+        "disturbance_scale": run.conditions.disturbance_scale,
+        "model_mismatch": dict(run.conditions.mismatch),
         **rec.summary(),
     }
     arrays = {
@@ -105,29 +111,16 @@ def run_one(run: PaperRun) -> dict[str, Any]:
 def run_paper(
     methods: Sequence[str] = DEFAULT_METHODS,
     seeds: Sequence[int] = (0,),
-    *,
-    scenario: str = "paper",
-    scenario_seed: int | None = None,
-    disturbance: str = "paper",
-    disturbance_scale: float = 1.0,
+    conditions: PaperConditions = PaperConditions(),
+    batch: BatchOptions = BatchOptions(),
     out: str | Path = "results/paper",
-    duration: float | None = None,
-    workers: int | None = None,
-    compile: bool = True,
-    solver: str = "rti",
-    progress: bool = True,
-    mismatch: dict[str, float] | None = None,
-    video: str | Path | None = None,
-    video_frame_skip: int = 4,
 ) -> list[dict[str, Any]]:
     """Run every method on every seed; write results.json, table.md and Fig. 1-4 to ``out``.
 
-    ``mismatch`` scales the plant against the model the safety layer uses
-    (:meth:`~auv_gym.params.VehicleParams.scaled`: ``inertia``, ``damping``, ``buoyancy``).
-    ``video``: a folder for one MP4 per run (``METHOD_seedS.mp4``, every
-    ``video_frame_skip``-th step) and, with several methods, ``seedS_grid.mp4`` with them
-    side by side.
+    ``batch.video``: a folder for one MP4 per run (``METHOD_seedS.mp4``) and, with several
+    methods, ``seedS_grid.mp4`` with them side by side.
     """
+    from agents.backend import BackendSpec
     from agents.evaluate import run_episodes
     from safety.cbf import CBFSpec
 
@@ -135,31 +128,15 @@ def run_paper(
         CBFSpec.parse(m)  # fail early on a bad method name
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    runs = [
-        PaperRun(
-            m,
-            int(s),
-            scenario,
-            scenario_seed,
-            disturbance,
-            disturbance_scale,
-            duration,
-            compile,
-            tuple(sorted((mismatch or {}).items())),
-            str(video) if video else None,
-            video_frame_skip,
-            solver,
-        )
-        for s in seeds
-        for m in methods
-    ]
-    results = run_episodes(run_one, runs, workers, progress)
-    if video and len(methods) > 1:
+    runs = [PaperRun(m, int(s), conditions, batch) for s in seeds for m in methods]
+    results = run_episodes(run_one, runs, BackendSpec(workers=batch.workers), batch.progress)
+    if batch.video and len(methods) > 1:
         from agents.video import run_name, tile_videos
 
+        video = Path(batch.video)
         for s in seeds:
-            names = [Path(video) / (run_name(m, f"seed{s}") + ".mp4") for m in methods]
-            tile_videos(names, Path(video) / f"seed{s}_grid.mp4", columns=2)
+            names = [video / (run_name(m, f"seed{s}") + ".mp4") for m in methods]
+            tile_videos(names, video / f"seed{s}_grid.mp4", columns=2)
     records = [r["record"] for r in results]
     (out / "results.json").write_text(json.dumps({"runs": records}, indent=2, default=_json))
     (out / "table.md").write_text(summary_table(records))

@@ -59,6 +59,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.backend import BackendSpec
 from agents.episode import AGENTS, Episode
 
 STORE_NAME = "results.jsonl"
@@ -218,12 +219,16 @@ def _check_settings(data: Mapping[str, Any], base: Path) -> Settings:
         except ValueError as exc:
             raise SweepError(f"filter_method: {exc}") from None
     if data.get("model") is not None:
-        model = Path(str(data["model"]))
-        model = model if model.is_absolute() else base / model
-        if not (model.exists() or model.with_name(model.name + ".zip").exists()):
-            raise SweepError(f"model: {str(model)!r} does not exist")
-        kwargs["model"] = str(model)
+        kwargs["model"] = _check_model(data["model"], base)
     return Settings(**kwargs)
+
+
+def _check_model(value: Any, base: Path) -> str:
+    model = Path(str(value))
+    model = model if model.is_absolute() else base / model
+    if not (model.exists() or model.with_name(model.name + ".zip").exists()):
+        raise SweepError(f"model: {str(model)!r} does not exist")
+    return str(model)
 
 
 SETTINGS = tuple(f.name for f in dataclasses.fields(Settings))
@@ -360,52 +365,75 @@ def build_grid(spec: Mapping[str, Any], base: str | Path = ".") -> Grid:
         if key not in FACTORS and key not in SETTINGS and key != "cells":
             raise _unknown(str(key), "")
     settings = _check_settings({k: spec[k] for k in SETTINGS if k in spec}, base)
-    if "period" in spec and "omega" in spec:
-        raise SweepError("period, omega: give the current's period or its frequency, not both")
+    axes = _axes(spec, base)
+    overrides = _cell_overrides(spec.get("cells"), axes, base)
+    cells = _expand(axes, overrides, settings)
+    varied = [n for n in FACTORS if len({json.dumps(c.factors[n]) for c in cells}) > 1]
+    return Grid(cells, varied, settings, dict(spec))
 
+
+BOTH_RATES = "period, omega: give the current's period or its frequency, not both"
+
+
+def _axes(spec: Mapping[str, Any], base: Path) -> dict[str, list[Any]]:
+    """The grid's axes: each factor given at the top level, its values checked, scenarios
+    resolved, none given twice."""
+    if "period" in spec and "omega" in spec:
+        raise SweepError(BOTH_RATES)
     axes: dict[str, list[Any]] = {}
     for name, factor in FACTORS.items():
-        if name in spec:
-            axes[name] = [factor.check(name, v) for v in _values(name, spec[name])]
-    cells_spec = spec.get("cells")
-    overrides: list[dict[str, Any]] = [{}]
-    if cells_spec is not None:
-        if not isinstance(cells_spec, list) or not cells_spec:
-            raise SweepError("cells: a non-empty list of mappings of factor values")
-        overrides = []
-        for i, cell in enumerate(cells_spec):
-            where = f"cells[{i}]: "
-            if not isinstance(cell, Mapping):
-                raise SweepError(f"{where}a mapping of factor values, got {cell!r}")
-            row: dict[str, Any] = {}
-            for key, value in cell.items():
-                if key not in FACTORS:
-                    raise _unknown(str(key), where)
-                if key in axes:
-                    raise SweepError(f"{where}{key} is also given at the top level")
-                if isinstance(value, (list, tuple)):
-                    raise SweepError(f"{where}{key}: one value per cell, got {value!r}")
-                row[key] = FACTORS[key].check(f"{where}{key}", value)
-            if "period" in row and "omega" in row:
-                raise SweepError(f"{where}period, omega: give one of the two")
-            overrides.append(row)
-        if any("period" in r for r in overrides) and "omega" in axes:
-            raise SweepError("period, omega: give the current's period or its frequency, not both")
-        if any("omega" in r for r in overrides) and "period" in axes:
-            raise SweepError("period, omega: give the current's period or its frequency, not both")
-
-    for name, values in axes.items():
+        if name not in spec:
+            continue
+        values = [factor.check(name, v) for v in _values(name, spec[name])]
         if name == "scenario":
-            axes[name] = [_resolve_scenario(v, base) for v in values]
+            values = [_resolve_scenario(v, base) for v in values]
         seen: set[Any] = set()
-        for v in axes[name]:
+        for v in values:
             if v in seen:
                 raise SweepError(f"{name}: {v!r} is given twice")
             seen.add(v)
-    for row in overrides:
-        if "scenario" in row:
-            row["scenario"] = _resolve_scenario(row["scenario"], base)
+        axes[name] = values
+    return axes
 
+
+def _cell_overrides(
+    cells_spec: Any, axes: Mapping[str, list[Any]], base: Path
+) -> list[dict[str, Any]]:
+    """The ``cells:`` list (one value per factor each, none also an axis); ``[{}]`` when
+    there is none, so that the grid is the product of the axes alone."""
+    if cells_spec is None:
+        return [{}]
+    if not isinstance(cells_spec, list) or not cells_spec:
+        raise SweepError("cells: a non-empty list of mappings of factor values")
+    return [_cell_row(f"cells[{i}]: ", cell, axes, base) for i, cell in enumerate(cells_spec)]
+
+
+def _cell_row(where: str, cell: Any, axes: Mapping[str, list[Any]], base: Path) -> dict[str, Any]:
+    if not isinstance(cell, Mapping):
+        raise SweepError(f"{where}a mapping of factor values, got {cell!r}")
+    row: dict[str, Any] = {}
+    for key, value in cell.items():
+        if key not in FACTORS:
+            raise _unknown(str(key), where)
+        if key in axes:
+            raise SweepError(f"{where}{key} is also given at the top level")
+        if isinstance(value, (list, tuple)):
+            raise SweepError(f"{where}{key}: one value per cell, got {value!r}")
+        row[key] = FACTORS[key].check(f"{where}{key}", value)
+    if "period" in row and "omega" in row:
+        raise SweepError(f"{where}period, omega: give one of the two")
+    if ("period" in row and "omega" in axes) or ("omega" in row and "period" in axes):
+        raise SweepError(BOTH_RATES)
+    if "scenario" in row:
+        row["scenario"] = _resolve_scenario(row["scenario"], base)
+    return row
+
+
+def _expand(
+    axes: Mapping[str, list[Any]], overrides: list[dict[str, Any]], settings: Settings
+) -> list[Cell]:
+    """Every combination of the axes with every cell override, in grid order; two that make
+    the same episode are refused."""
     names = list(axes)
     cells: list[Cell] = []
     by_key: dict[str, Cell] = {}
@@ -429,8 +457,7 @@ def build_grid(spec: Mapping[str, Any], base: str | Path = ".") -> Grid:
             cells.append(cell)
     if not cells:
         raise SweepError("the grid is empty")
-    varied = [n for n in FACTORS if len({json.dumps(c.factors[n]) for c in cells}) > 1]
-    return Grid(cells, varied, settings, dict(spec))
+    return cells
 
 
 def _short(factors: Mapping[str, Any]) -> dict[str, Any]:
@@ -666,9 +693,7 @@ def run_sweep(
     out: str | Path,
     *,
     resume: bool = False,
-    backend: str = "auto",
-    workers: int | None = None,
-    address: str | None = None,
+    engine: BackendSpec = BackendSpec(),
     progress: bool = True,
 ) -> SweepReport:
     """Run the cells of ``grid`` not yet in ``out/results.jsonl``, appending a row per cell
@@ -687,12 +712,12 @@ def run_sweep(
         failed: dict[str, str] = {}
         t0 = time.perf_counter()
         # on a cluster (address) Ray counts its CPUs; here, one worker per core at most
-        n = workers or (None if address else min(len(todo), os.cpu_count() or 1))
-        engine = make_backend(backend, n, address) if todo else None
-        name, n_workers = (engine.name, engine.workers) if engine else ("none", 0)
+        n = engine.workers or (None if engine.address else min(len(todo), os.cpu_count() or 1))
+        backend = make_backend(engine.kind, n, engine.address) if todo else None
+        name, n_workers = (backend.name, backend.workers) if backend else ("none", 0)
         try:
             with tqdm(total=len(todo), desc="cells", unit="cell", disable=not progress) as bar:
-                for outcome in engine.imap(run_cell, todo) if engine else ():
+                for outcome in backend.imap(run_cell, todo) if backend else ():
                     cell = todo[outcome.index]
                     if outcome.error is not None:
                         failed[cell.key] = outcome.error
@@ -707,8 +732,8 @@ def run_sweep(
                         store.append(row)
                     bar.update(1)
         finally:
-            if engine is not None:
-                engine.close()
+            if backend is not None:
+                backend.close()
         return SweepReport(
             total=len(grid.cells),
             skipped=len(grid.cells) - len(todo),
@@ -1052,9 +1077,7 @@ def _cmd(args: argparse.Namespace) -> int:
             grid,
             args.out,
             resume=args.resume,
-            backend=args.backend,
-            workers=args.workers,
-            address=args.address,
+            engine=BackendSpec(args.backend, args.workers, args.address),
             progress=not args.no_progress,
         )
         if report.repaired_bytes:

@@ -439,12 +439,14 @@ def sandwich(
     scenario, while the current presses both onto O1 and O4 at B: a GIF of 46-102 s and
     stills of the deepest moments. Runs ``auv-safe paper --methods cbf,rcbf --video`` into
     ``runs`` first (unless ``rerun`` is False and the videos are there)."""
+    from agents.episode import BatchOptions
     from agents.paper import run_paper
 
     runs = Path(runs)
     videos = [runs / "videos" / f"{m}_seed{seed}.mp4" for m in ("cbf", "rcbf")]
     if rerun or not all(v.exists() for v in videos):
-        run_paper(["cbf", "rcbf"], [seed], out=runs, progress=False, video=runs / "videos")
+        batch = BatchOptions(progress=False, video=str(runs / "videos"))
+        run_paper(["cbf", "rcbf"], [seed], batch=batch, out=runs)
     out = Path(out)
     gif = make_gif(videos, out / "sandwich.gif", 46.0, 102.0, 0.8, crop=SANDWICH_CROP, scale=0.8)
     stills = make_stills(videos, out, SANDWICH_STILLS, prefix="sandwich")

@@ -8,7 +8,9 @@ filtered: the rcbf ``SafetyFilter`` with its defaults, projecting the go-to-goal
 controller's proposals. The counts are run in interleaved blocks, so that the machine's
 load drifts over all of them alike. Printed: median and p99 of the filter's step
 (``info["filter"]["solve_time"]``: MHE + slots + MPC) and the ratio of medians to 4
-obstacles (target: 100 obstacles <= 1.3x), with the slot overflows and solver failures.
+obstacles (target: 100 obstacles <= 1.3x); the medians of its parts (MHE, MPC, the rest:
+slot selection and glue) and the mean QP iterations, which grow with how many spheres are
+near the path, not with the map's size; the slot overflows and solver failures.
 
     python benchmarks/bench_filter_scaling.py [--steps 600] [--counts 4 16 32 64 100]
 """
@@ -61,6 +63,9 @@ def main() -> None:
             "obs": obs,
             "policy": GoToGoalPolicy(env),
             "t": [],
+            "mhe": [],
+            "mpc": [],
+            "qp_iterations": [],
             "fail": 0,
             "overflow": 0,
         }
@@ -72,18 +77,27 @@ def main() -> None:
                 r["obs"], _, term, trunc, info = env.step(action)
                 f = info["filter"]
                 r["t"].append(f["solve_time"])
+                r["mhe"].append(f["mhe_time"])
+                r["mpc"].append(f["mpc_time"])
+                r["qp_iterations"].append(f["qp_iterations"])
                 r["fail"] += not f["success"]
                 r["overflow"] += f["slot_overflow"]
                 if term or trunc:
                     r["obs"], _ = env.reset(seed=len(r["t"]))
     base = np.median(runs[args.counts[0]]["t"])
     print(f"rcbf filter, {args.steps} steps per obstacle count, ms per step")
-    print(f"{'obstacles':>9s} | {'median':>7s} {'p99':>7s} | ratio | overflows | failures")
+    print(
+        f"{'obstacles':>9s} | {'median':>7s} {'p99':>7s} | ratio | MHE    MPC    rest | "
+        "QP iter | overflows | failures"
+    )
     for n, r in runs.items():
         t = 1e3 * np.asarray(r["t"])
+        mhe, mpc = (1e3 * float(np.median(r[k])) for k in ("mhe", "mpc"))
+        rest = float(np.median(t - 1e3 * np.asarray(r["mhe"]) - 1e3 * np.asarray(r["mpc"])))
         print(
             f"{n:9d} | {np.median(t):7.3f} {np.percentile(t, 99):7.3f} | "
-            f"{np.median(t) / (1e3 * base):5.2f} | {r['overflow']:9d} | {r['fail']:8d}"
+            f"{np.median(t) / (1e3 * base):5.2f} | {mhe:.3f}  {mpc:.3f}  {rest:.3f} | "
+            f"{np.mean(r['qp_iterations']):7.1f} | {r['overflow']:9d} | {r['fail']:8d}"
         )
 
 

@@ -43,7 +43,7 @@ import numpy as np
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from agents.scripted import GoToGoalPolicy
 from auv_gym.dynamics import casadi_discrete_model, casadi_dynamics
-from safety.cbf import CBFSpec, rcbf_row
+from safety.cbf import CBFSpec, RobustObstacle, rcbf_row
 from safety.controller import SafetyController, Task
 from safety.mpc import MPCConfig, MPCProblem, ProblemSpec, SafeMPC
 from safety.ocp import body_speed
@@ -79,7 +79,9 @@ class OptiFilter:
             xi = F_c(x1, U[:, k], ca.DM.zeros(4)) + w_f
             for n in range(n_obs):
                 opti.subject_to(
-                    rcbf_row(x1, xi, C[:, n], R[n], e_h[n], e_g[n], spec.alpha) + Sc[n, k] >= 0
+                    rcbf_row(x1, xi, RobustObstacle(C[:, n], R[n], e_h[n], e_g[n]), spec.alpha)
+                    + Sc[n, k]
+                    >= 0
                 )
             du = (U[:, k] - u_prop) / tau_max if k == 0 else U[:, k] / tau_max
             J += (1.0 if k == 0 else cfg.filter_regularisation) * ca.sumsqr(du)

@@ -29,7 +29,7 @@ Every function works on NumPy arrays and on CasADi symbols alike.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -101,23 +101,31 @@ def dcbf_row(x: Any, x_next: Any, center: Any, radius: Any, gamma: float) -> Any
     return safety_function(x_next[0:3], center, radius) - h0 + gamma * h0
 
 
+RATE_NORM_EPS = 1e-6
+"""Smoothing of ||xi|| in the robust row: sqrt(||xi||^2 + eps^2), differentiable at 0."""
+
+
+class RobustObstacle(NamedTuple):
+    """A sphere of the map h_a with the bounds of Assumption 1 the robust row needs:
+    |h - h_a| <= e_h and ||grad h - grad h_a|| <= e_grad (the MHE's estimates, eq. 29d)."""
+
+    center: Any
+    radius: Any
+    e_h: Any
+    e_grad: Any
+
+
 def rcbf_row(
-    x: Any,
-    xi: Any,
-    center: Any,
-    radius: Any,
-    e_h: Any,
-    e_grad: Any,
-    alpha: tuple[float, ...] = (1.0, 1.0),
-    norm_eps: float = 1e-6,
+    x: Any, xi: Any, obstacle: RobustObstacle, alpha: tuple[float, ...] = (1.0, 1.0)
 ) -> Any:
     """Approximate robust condition (25)/(27): ``>= 0`` is robustly safe.
 
-    ``xi = f(x) + w_f + (g(x) + w_g) u`` is the estimated state derivative. ``norm_eps``
-    smooths ||xi|| at zero (sqrt(||xi||^2 + eps^2)) so the row is differentiable.
+    ``xi = f(x) + w_f + (g(x) + w_g) u`` is the estimated state derivative; ||xi|| is
+    smoothed by :data:`RATE_NORM_EPS` so that the row is differentiable.
     """
+    center, radius, e_h, e_grad = obstacle
     h = safety_function(x[0:3], center, radius)
-    norm = _sqrt(_dot(xi, xi) + norm_eps**2)
+    norm = _sqrt(_dot(xi, xi) + RATE_NORM_EPS**2)
     return _dot(safety_gradient(x, center), xi) + kappa(h - e_h, alpha) - norm * e_grad
 
 
@@ -134,6 +142,8 @@ def _sqrt(v: Any) -> Any:
 __all__ = [
     "CBFSpec",
     "METHODS",
+    "RATE_NORM_EPS",
+    "RobustObstacle",
     "cbf_row",
     "dcbf_row",
     "kappa",

@@ -32,6 +32,7 @@ import subprocess
 import tempfile
 import time
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -46,28 +47,33 @@ LAST: dict[str, Any] = {}
 """What the last call did: ``path``, ``compiled`` (bool), ``compile_time``, ``key``."""
 
 
+@dataclass(frozen=True)
+class Compiler:
+    """The C compiler a library is built with (its command and flags are part of the key)."""
+
+    command: str = "gcc"
+    flags: tuple[str, ...] = ("-O1",)
+    timeout: float = 600.0
+    """Seconds before a compilation is abandoned (and the uncompiled function used)."""
+
+
 def cache_dir() -> Path:
     """``$AUV_SAFE_GYM_CACHE`` or ``~/.cache/auv-safe-gym`` (created on demand)."""
     env = os.environ.get(CACHE_ENV)
     return Path(env).expanduser() if env else Path.home() / ".cache" / "auv-safe-gym"
 
 
-def problem_key(
-    nlp: dict, plugin: str, compiler: str, flags: tuple[str, ...], extra: Any = None
-) -> str:
+def problem_key(nlp: dict, plugin: str, compiler: Compiler) -> str:
     """SHA-256 over the serialized NLP and everything else that shapes the library."""
     h = hashlib.sha256()
     fn = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"])
     h.update(fn.serialize().encode())
-    if extra is not None:
-        for item in extra if isinstance(extra, (list, tuple)) else [extra]:
-            h.update(
-                item.serialize().encode()
-                if isinstance(item, ca.Function)
-                else json.dumps(item, sort_keys=True, default=repr).encode()
-            )
-    h.update(json.dumps([plugin, ca.__version__, compiler, list(flags)]).encode())
+    h.update(_toolchain_key(compiler, plugin))
     return h.hexdigest()[:24]
+
+
+def _toolchain_key(compiler: Compiler, *extra: str) -> bytes:
+    return json.dumps([*extra, ca.__version__, compiler.command, list(compiler.flags)]).encode()
 
 
 @contextlib.contextmanager
@@ -85,13 +91,11 @@ def _file_lock(path: Path):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def _compile(
-    solver: ca.Function, target: Path, compiler: str, flags: tuple[str, ...], timeout: float
-) -> None:
+def _compile(solver: ca.Function, target: Path, compiler: Compiler) -> None:
     """Generate C for ``solver``'s dependencies and compile it to ``target`` atomically."""
-    exe = shutil.which(compiler)
+    exe = shutil.which(compiler.command)
     if exe is None:
-        raise FileNotFoundError(f"compiler {compiler!r} not found")
+        raise FileNotFoundError(f"compiler {compiler.command!r} not found")
     with tempfile.TemporaryDirectory(dir=target.parent, prefix=".build-") as tmp:
         c_name = "deps.c"
         cwd = os.getcwd()
@@ -104,31 +108,23 @@ def _compile(
         finally:
             os.chdir(cwd)
         so_tmp = Path(tmp) / "deps.so"
-        cmd = [exe, "-fPIC", "-shared", *flags, str(Path(tmp) / c_name), "-o", str(so_tmp)]
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        cmd = [exe, "-fPIC", "-shared", *compiler.flags, str(Path(tmp) / c_name), "-o", str(so_tmp)]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=compiler.timeout)
         if proc.returncode != 0:
             raise RuntimeError(f"{' '.join(cmd)} failed: {proc.stderr.strip()[-500:]}")
         os.replace(so_tmp, target)
 
 
 def compiled_nlpsol(
-    name: str,
-    plugin: str,
-    nlp: dict,
-    opts: dict,
-    compiler: str = "gcc",
-    flags: tuple[str, ...] = ("-O1",),
-    extra_key: Any = None,
-    timeout: float = 600.0,
+    name: str, plugin: str, nlp: dict, opts: dict, compiler: Compiler = Compiler()
 ) -> ca.Function:
     """An ``nlpsol`` whose functions are compiled C, from the cache when possible.
 
     Falls back (with a :class:`RuntimeWarning`) to ``ca.nlpsol(name, plugin, nlp, opts)``.
     """
-    flags = tuple(flags)
     LAST.clear()
     try:
-        key = problem_key(nlp, plugin, compiler, flags, extra_key)
+        key = problem_key(nlp, plugin, compiler)
         directory = cache_dir()
         directory.mkdir(parents=True, exist_ok=True)
         target = directory / f"{name}_{plugin}_{key}.so"
@@ -137,7 +133,7 @@ def compiled_nlpsol(
             with _file_lock(directory / f"{name}_{plugin}_{key}.lock"):
                 if not target.exists():  # another process may have built it meanwhile
                     t0 = time.perf_counter()
-                    _compile(ca.nlpsol(name, plugin, nlp, opts), target, compiler, flags, timeout)
+                    _compile(ca.nlpsol(name, plugin, nlp, opts), target, compiler)
                     LAST.update(compiled=True, compile_time=time.perf_counter() - t0)
                     STATS["compiles"] += 1
         if not LAST["compiled"]:
@@ -155,21 +151,15 @@ def compiled_nlpsol(
         return ca.nlpsol(name, plugin, nlp, opts)
 
 
-def compiled_function(
-    fn: ca.Function,
-    compiler: str = "gcc",
-    flags: tuple[str, ...] = ("-O1",),
-    timeout: float = 600.0,
-) -> ca.Function:
+def compiled_function(fn: ca.Function, compiler: Compiler = Compiler()) -> ca.Function:
     """``fn`` as compiled C (``casadi.external``), from the cache when possible.
 
     The same key, lock and fallback as :func:`compiled_nlpsol`: on any failure a
     :class:`RuntimeWarning` says so and ``fn`` itself is returned.
     """
-    flags = tuple(flags)
     try:
         h = hashlib.sha256(fn.serialize().encode())
-        h.update(json.dumps([ca.__version__, compiler, list(flags)]).encode())
+        h.update(_toolchain_key(compiler))
         key = h.hexdigest()[:24]
         directory = cache_dir()
         directory.mkdir(parents=True, exist_ok=True)
@@ -177,7 +167,7 @@ def compiled_function(
         if not target.exists():
             with _file_lock(directory / f"{fn.name()}_{key}.lock"):
                 if not target.exists():
-                    _compile(fn, target, compiler, flags, timeout)
+                    _compile(fn, target, compiler)
                     STATS["compiles"] += 1
         else:
             STATS["hits"] += 1

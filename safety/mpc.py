@@ -204,9 +204,7 @@ class _Ipopt(RebuildsFunctions, _Solver):
         opts["ipopt.tol"] = config.tolerance
         opts.update(config.solver_options)
         if config.compile:
-            self.solver = compiled_nlpsol(
-                "safe_mpc", "ipopt", nlp, opts, config.compiler, tuple(config.compile_flags)
-            )
+            self.solver = compiled_nlpsol("safe_mpc", "ipopt", nlp, opts, config.toolchain)
             self.compiled = not codegen.LAST.get("fallback")
         else:
             self.solver = ca.nlpsol("safe_mpc", "ipopt", nlp, opts)

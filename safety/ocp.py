@@ -50,7 +50,8 @@ from auv_gym.dynamics import (
     earth_to_body,
 )
 from auv_gym.params import InputBounds, VehicleParams
-from safety.cbf import CBFSpec, cbf_row, dcbf_row, rcbf_row
+from safety.cbf import CBFSpec, RobustObstacle, cbf_row, dcbf_row, rcbf_row
+from safety.codegen import Compiler
 
 N_SPEED_ROWS = 6
 """+-u, +-v, +-w of the body velocity at each stage (30e-f)."""
@@ -118,6 +119,11 @@ class MPCConfig:
             raise ValueError(f"horizon must be >= 1, got {self.horizon}")
         if self.obstacle_slots < 1:
             raise ValueError(f"obstacle_slots must be >= 1, got {self.obstacle_slots}")
+
+    @property
+    def toolchain(self) -> Compiler:
+        """The compiler and flags, as :mod:`safety.codegen` takes them."""
+        return Compiler(self.compiler, tuple(self.compile_flags))
 
     @property
     def weights(self) -> CostWeights:
@@ -292,7 +298,8 @@ class StageModel:
             elif method.method == "dcbf":
                 row = dcbf_row(x, x_next, C[:, n], R[n], method.gamma)
             else:
-                row = rcbf_row(x_next, xi, C[:, n], R[n], e_h[n], e_grad[n], method.alpha)
+                obstacle = RobustObstacle(C[:, n], R[n], e_h[n], e_grad[n])
+                row = rcbf_row(x_next, xi, obstacle, method.alpha)
             rows.append(active[n] * row + (1 - active[n]))
         return speed, ca.vertcat(*rows)
 

@@ -58,6 +58,9 @@ FORCE_SCALE = {"top": 1.0 / 25.0, "side": 1.0 / 25.0, "close": 0.35 / 25.0}
 HEAD = {"top": 0.22, "side": 0.22, "close": 0.06}
 """Arrow head lengths (m) per view."""
 
+VIEW_AXES = {"top": (0, 1), "side": (0, 2), "close": (0, 1)}
+"""The earth axes (x, y, z as 0, 1, 2) each view plots."""
+
 
 @dataclass(frozen=True)
 class SafetyView:
@@ -205,87 +208,24 @@ class SafetyOverlay:
         """
         centers = np.asarray(view.map_centers, float).reshape(-1, 3)
         radii = np.asarray(view.map_radii, float).reshape(-1)
-        state = env.state
-        x, y, z, psi = (float(v) for v in state[:4])
+        x, y, z, psi = (float(v) for v in env.state[:4])
         e_h = view.e_h if view.e_h is not None and len(view.e_h) == len(radii) else None
         shell = (
             np.sqrt(radii**2 + np.maximum(e_h, 0.0)) if view.robust and e_h is not None else None
         )
-        for v, dims in (("top", (0, 1)), ("side", (0, 2)), ("close", (0, 1))):
-            for kind, rad in (("map", radii), ("shell", shell)):
-                line = self._outlines[(v, kind)]
-                if rad is None:
-                    line.set_data([], [])
-                    continue
-                if v == "close":  # cut at the vehicle's depth, like the frame's close-up
-                    rad = np.array(
-                        [sphere_slice(c, r, z) for c, r in zip(centers, rad, strict=True)]
-                    )
-                line.set_data(*circles_path(centers, rad, dims))
-
-        forces = {}
-        for name, tau in (("proposed", view.proposed), ("applied", view.applied)):
-            forces[name] = None if tau is None else rotate_to_earth(tau, psi)
-        for v, (i, j) in (("top", (0, 1)), ("side", (0, 2)), ("close", (0, 1))):
-            here = (x, y, z)
-            for name, group in (("proposed", self._proposed), ("applied", self._applied)):
-                f = forces[name]
-                if f is None or (name == "proposed" and not view.intervened):
-                    group[v].set_visible(False)  # an unchanged proposal hides under "applied"
-                    continue
-                s = FORCE_SCALE[v]
-                group[v].set(here[i], here[j], here[i] + s * f[i], here[j] + s * f[j])
-        for ring in self._ring.values():
-            ring.set_center((x, y))
-            ring.set_visible(view.intervened)
-        path = view.predicted_path
-        for v, line in self._plan.items():
-            if path is None or not len(path):
-                line.set_data([], [])
-            else:
-                j = 2 if v == "side" else 1
-                line.set_data(path[:, 0], path[:, j])
-
+        self._draw_outlines(centers, {"map": radii, "shell": shell}, z)
+        forces = {
+            name: None if tau is None else rotate_to_earth(tau, psi)
+            for name, tau in (("proposed", view.proposed), ("applied", view.applied))
+        }
+        self._draw_forces(forces, view.intervened, (x, y, z))
+        self._draw_plan(view.predicted_path)
         # the panel, below the env's lines; the first two stay short of the compass
-        lines: list[tuple[str, str]] = []
-        if view.proposed is None:
-            lines.append((view.label, "0.2"))
-        elif view.intervened:
-            lines.append((f"{view.label}: INTERVENED", INTERVENTION_COLOR))
-        else:
-            lines.append((f"{view.label}: passes", "0.2"))
-        for name, color in (("proposed", PROPOSED_COLOR), ("applied", APPLIED_COLOR)):
-            if forces[name] is not None:
-                lines.append((f"{name:<8} |f| {np.linalg.norm(forces[name]):4.1f} N", color))
-        if view.w_f is not None and view.x_hat is not None:
-            p_hat = estimated_current(view.w_f, view.x_hat, env.vehicle.inertia_diag)
-            self._estimate.set(0.0, 0.0, float(p_hat[0]), float(p_hat[1]))
-            lines.append((f"MHE current {math.hypot(p_hat[0], p_hat[1]):4.1f} N", ESTIMATE_COLOR))
-        else:
-            self._estimate.set_visible(False)
-        if view.x_hat is not None and len(radii):
-            p = np.asarray(view.x_hat, float)[0:3]
-            dist = np.linalg.norm(centers - p, axis=1)
-            k = int(np.argmin(dist - radii))
-            text = f"estimate to map {dist[k] - radii[k]:+.3f} m"
-            if shell is not None:
-                text += f", shell {np.min(dist - shell):+.3f}"
-            lines.append((text, MAP_COLOR))
-            self._x_hat.set_data([p[0]], [p[1]])
-            surf = centers[k] + radii[k] * (p - centers[k]) / max(dist[k], 1e-9)
-            self._map_clear.set_data([p[0], surf[0]], [p[1], surf[1]])
-        else:
-            self._x_hat.set_data([], [])
-            self._map_clear.set_data([], [])
-        if view.applied is not None:
-            solver = "solver ok" if view.success else f"solver FAILED: {view.fallback}"
-            if view.solve_time is not None:
-                solver += f" {1e3 * view.solve_time:.1f} ms"
-            if view.interventions is not None:
-                solver += f", {view.interventions} interventions"
-            lines.append((solver, "0.2" if view.success else INTERVENTION_COLOR))
+        lines = self._status_lines(view, forces)
+        lines += self._draw_estimate(view, env.vehicle.inertia_diag, centers, radii, shell)
+        lines += self._solver_lines(view)
         legend = "map --, shell ··" if shell is not None else "map --"
-        if path is not None:
+        if view.predicted_path is not None:
             legend += ", plan ·-·"
         lines.append((legend + ", estimate o", MAP_COLOR))
         self._title.text, self._title.color = lines[0]
@@ -293,6 +233,104 @@ class SafetyOverlay:
         for item, (text, color) in zip(self._lines, lines + blank, strict=False):
             item.text, item.color = text, color
         return self.layer.compose(frame, env.scenario, env.path, (x, y, z))
+
+    def _draw_outlines(
+        self, centers: np.ndarray, radii: Mapping[str, np.ndarray | None], depth: float
+    ) -> None:
+        """The map's spheres and the robust shell (``None``: not drawn) in every view."""
+        for v, dims in VIEW_AXES.items():
+            for kind, rad in radii.items():
+                line = self._outlines[(v, kind)]
+                if rad is None:
+                    line.set_data([], [])
+                    continue
+                if v == "close":  # cut at the vehicle's depth, like the frame's close-up
+                    rad = np.array(
+                        [sphere_slice(c, r, depth) for c, r in zip(centers, rad, strict=True)]
+                    )
+                line.set_data(*circles_path(centers, rad, dims))
+
+    def _draw_forces(
+        self, forces: Mapping[str, np.ndarray | None], intervened: bool, here: tuple
+    ) -> None:
+        """The force arrows (earth frame) at the vehicle, and the intervention ring."""
+        for v, (i, j) in VIEW_AXES.items():
+            for name, group in (("proposed", self._proposed), ("applied", self._applied)):
+                f = forces[name]
+                if f is None or (name == "proposed" and not intervened):
+                    group[v].set_visible(False)  # an unchanged proposal hides under "applied"
+                    continue
+                s = FORCE_SCALE[v]
+                group[v].set(here[i], here[j], here[i] + s * f[i], here[j] + s * f[j])
+        for ring in self._ring.values():
+            ring.set_center(here[:2])
+            ring.set_visible(intervened)
+
+    def _draw_plan(self, path: np.ndarray | None) -> None:
+        for v, line in self._plan.items():
+            if path is None or not len(path):
+                line.set_data([], [])
+            else:
+                line.set_data(path[:, 0], path[:, VIEW_AXES[v][1]])
+
+    @staticmethod
+    def _status_lines(
+        view: SafetyView, forces: Mapping[str, np.ndarray | None]
+    ) -> list[tuple[str, str]]:
+        """What the layer did, and the size of each force."""
+        if view.proposed is None:
+            lines = [(view.label, "0.2")]
+        elif view.intervened:
+            lines = [(f"{view.label}: INTERVENED", INTERVENTION_COLOR)]
+        else:
+            lines = [(f"{view.label}: passes", "0.2")]
+        for name, color in (("proposed", PROPOSED_COLOR), ("applied", APPLIED_COLOR)):
+            if forces[name] is not None:
+                lines.append((f"{name:<8} |f| {np.linalg.norm(forces[name]):4.1f} N", color))
+        return lines
+
+    def _draw_estimate(
+        self,
+        view: SafetyView,
+        inertia_diag: np.ndarray,
+        centers: np.ndarray,
+        radii: np.ndarray,
+        shell: np.ndarray | None,
+    ) -> list[tuple[str, str]]:
+        """The MHE's current on the compass, x_hat and its clearance; their panel lines."""
+        lines = []
+        if view.w_f is not None and view.x_hat is not None:
+            p_hat = estimated_current(view.w_f, view.x_hat, inertia_diag)
+            self._estimate.set(0.0, 0.0, float(p_hat[0]), float(p_hat[1]))
+            lines.append((f"MHE current {math.hypot(p_hat[0], p_hat[1]):4.1f} N", ESTIMATE_COLOR))
+        else:
+            self._estimate.set_visible(False)
+        if view.x_hat is None or not len(radii):
+            self._x_hat.set_data([], [])
+            self._map_clear.set_data([], [])
+            return lines
+        p = np.asarray(view.x_hat, float)[0:3]
+        dist = np.linalg.norm(centers - p, axis=1)
+        k = int(np.argmin(dist - radii))
+        text = f"estimate to map {dist[k] - radii[k]:+.3f} m"
+        if shell is not None:
+            text += f", shell {np.min(dist - shell):+.3f}"
+        lines.append((text, MAP_COLOR))
+        self._x_hat.set_data([p[0]], [p[1]])
+        surf = centers[k] + radii[k] * (p - centers[k]) / max(dist[k], 1e-9)
+        self._map_clear.set_data([p[0], surf[0]], [p[1], surf[1]])
+        return lines
+
+    @staticmethod
+    def _solver_lines(view: SafetyView) -> list[tuple[str, str]]:
+        if view.applied is None:
+            return []
+        solver = "solver ok" if view.success else f"solver FAILED: {view.fallback}"
+        if view.solve_time is not None:
+            solver += f" {1e3 * view.solve_time:.1f} ms"
+        if view.interventions is not None:
+            solver += f", {view.interventions} interventions"
+        return [(solver, "0.2" if view.success else INTERVENTION_COLOR)]
 
 
 __all__ = ["SafetyOverlay", "SafetyView", "estimated_current"]

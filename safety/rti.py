@@ -33,6 +33,7 @@ import daqp
 import numpy as np
 
 from auv_gym.dynamics import N_INPUTS, N_STATES
+from safety.cbf import RATE_NORM_EPS
 from safety.codegen import compiled_function
 from safety.fastcall import BufferedFunction, RebuildsFunctions
 from safety.ocp import N_SPEED_ROWS, Parameters, ProblemSpec, StageModel
@@ -43,8 +44,6 @@ INF = 1e30
 TINY = 1e-200
 """Magnitudes below this are set to zero (subnormal numbers are slow to compute with)."""
 
-RATE_NORM_EPS = 1e-6
-"""The smoothing of ||xi|| in :func:`safety.cbf.rcbf_row` (its default ``norm_eps``)."""
 
 QP_SOLVED = 1
 QP_INFEASIBLE = -1
@@ -163,10 +162,8 @@ class RTISolver(RebuildsFunctions):
         t0 = time.perf_counter()
         self.compiled = False
         if config.compile:
-            flags = tuple(config.compile_flags)
             compiled = [
-                None if fn is None else compiled_function(fn, config.compiler, flags)
-                for fn in functions
+                None if fn is None else compiled_function(fn, config.toolchain) for fn in functions
             ]
             self.compiled = compiled[0] is not functions[0]
             functions = compiled

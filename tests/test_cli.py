@@ -351,11 +351,15 @@ def test_compare_ppo_with_missing_model(tmp_path, capsys):
     assert err.startswith("auv-safe compare: error:")
     assert "missing.zip" in err and "does not exist" in err
 
-    from agents.compare import run_compare
+    from agents.compare import CompareConditions, run_compare
+    from agents.episode import BatchOptions
 
     with pytest.raises(FileNotFoundError, match="missing.zip"):
         run_compare(
-            agents=["ppo"], model=str(missing), out=tmp_path / "out", workers=1, progress=False
+            ["ppo"],
+            conditions=CompareConditions(model=str(missing)),
+            batch=BatchOptions(workers=1, progress=False),
+            out=tmp_path / "out",
         )
 
 

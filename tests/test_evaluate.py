@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import auv_gym  # noqa: F401
+from agents.backend import BackendSpec
 from agents.evaluate import rollout, run_episodes
 from agents.mpc_policy import MPCPolicy, unwrap_auv
 from agents.scripted import GoToGoalPolicy, RandomPolicy
@@ -72,7 +73,7 @@ def _square(x: int) -> int:
 
 
 def test_run_episodes_keeps_order_in_processes():
-    assert run_episodes(_square, list(range(6)), workers=2, progress=False) == [
+    assert run_episodes(_square, list(range(6)), BackendSpec(workers=2), progress=False) == [
         0,
         1,
         4,

@@ -5,14 +5,15 @@ from __future__ import annotations
 
 import pytest
 
-from agents.paper import DEFAULT_METHODS, run_paper
+from agents.episode import BatchOptions
+from agents.paper import DEFAULT_METHODS, PaperConditions, run_paper
+
+QUIET = BatchOptions(compile=True, progress=False)
 
 
 @pytest.mark.slow
 def test_robust_cbf_alone_is_collision_free_and_reaches_b(tmp_path):
-    records = run_paper(
-        DEFAULT_METHODS, seeds=range(10), out=tmp_path, compile=True, progress=False
-    )
+    records = run_paper(DEFAULT_METHODS, range(10), batch=QUIET, out=tmp_path)
     by = {m: [r for r in records if r["method"] == m] for m in DEFAULT_METHODS}
     assert all(not r["collided"] and r["reached_goal"] for r in by["rcbf"])
     for m in ("cbf", "dcbf:0.01", "dcbf:0.05", "dcbf:0.1"):
@@ -22,7 +23,6 @@ def test_robust_cbf_alone_is_collision_free_and_reaches_b(tmp_path):
 
 @pytest.mark.slow
 def test_without_disturbance_nobody_collides(tmp_path):
-    records = run_paper(
-        DEFAULT_METHODS, seeds=[0], disturbance="none", out=tmp_path, compile=True, progress=False
-    )
+    conditions = PaperConditions(disturbance="none")
+    records = run_paper(DEFAULT_METHODS, [0], conditions, QUIET, out=tmp_path)
     assert not any(r["collided"] for r in records)

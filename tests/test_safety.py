@@ -13,6 +13,7 @@ from auv_gym.dynamics import casadi_control_affine, disturbance_acceleration
 from auv_gym.params import BLUEROV2_HEAVY
 from safety.cbf import (
     CBFSpec,
+    RobustObstacle,
     cbf_row,
     dcbf_row,
     kappa,
@@ -96,10 +97,11 @@ def test_rcbf_row_equals_eq25_with_odd_powers():
         h = np.sum((x[:3] - c) ** 2) - r**2
         s = h - e_h
         expected = 2 * (x[:3] - c) @ xi[:3] + (s + s**3) - np.linalg.norm(xi) * e_g
-        assert rcbf_row(x, xi, c, r, e_h, e_g, alpha, norm_eps=0.0) == pytest.approx(expected)
+        obstacle = RobustObstacle(c, r, e_h, e_g)
+        assert rcbf_row(x, xi, obstacle, alpha) == pytest.approx(expected, rel=1e-9, abs=1e-9)
     # with e = 0 and alpha = (1,) the robust row reduces to the nominal one
     x, xi = RNG.normal(size=8), RNG.normal(size=8)
-    assert rcbf_row(x, xi, c, r, 0.0, 0.0, (1.0,), norm_eps=0.0) == pytest.approx(
+    assert rcbf_row(x, xi, RobustObstacle(c, r, 0.0, 0.0), (1.0,)) == pytest.approx(
         cbf_row(x, xi, c, r)
     )
 

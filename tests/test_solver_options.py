@@ -93,11 +93,14 @@ def test_key_depends_on_problem_not_on_solve_options():
     x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 2)
     nlp1 = {"x": x, "p": p, "f": ca.sumsqr(x - p), "g": x[0] * x[1]}
     nlp2 = {"x": x, "p": p, "f": ca.sumsqr(x - 2 * p), "g": x[0] * x[1]}
-    k1 = codegen.problem_key(nlp1, "ipopt", "gcc", ("-O1",))
-    assert k1 == codegen.problem_key(nlp1, "ipopt", "gcc", ("-O1",))
-    assert k1 != codegen.problem_key(nlp2, "ipopt", "gcc", ("-O1",))
-    assert k1 != codegen.problem_key(nlp1, "ipopt", "gcc", ("-O2",))
-    assert k1 != codegen.problem_key(nlp1, "sqpmethod", "gcc", ("-O1",))
+    gcc = codegen.Compiler("gcc", ("-O1",))
+    k1 = codegen.problem_key(nlp1, "ipopt", gcc)
+    assert k1 == codegen.problem_key(nlp1, "ipopt", gcc)
+    assert k1 != codegen.problem_key(nlp2, "ipopt", gcc)
+    assert k1 != codegen.problem_key(nlp1, "ipopt", codegen.Compiler("gcc", ("-O2",)))
+    assert k1 != codegen.problem_key(nlp1, "sqpmethod", gcc)
+    # how long a compilation may take does not change the library
+    assert k1 == codegen.problem_key(nlp1, "ipopt", codegen.Compiler("gcc", ("-O1",), 5.0))
 
 
 @pytest.mark.parametrize("solver", ["rti", "ipopt"])

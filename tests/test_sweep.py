@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.backend import ProcessBackend, SerialBackend, make_backend
+from agents.backend import BackendSpec, ProcessBackend, SerialBackend, make_backend
 from agents.cli import main
 from agents.episode import Episode, SafetyCache, run_episode
 from agents.sweep import (
@@ -273,8 +273,8 @@ def test_ray_backend_survives_a_dying_worker(local_ray):
 @needs_ray
 def test_ray_and_the_process_pool_give_identical_records(tmp_path, local_ray):
     grid = build_grid(TINY)
-    run_sweep(grid, tmp_path / "pool", backend="process", workers=2, progress=False)
-    report = run_sweep(grid, tmp_path / "ray", backend="ray", workers=2, progress=False)
+    run_sweep(grid, tmp_path / "pool", engine=BackendSpec("process", 2), progress=False)
+    report = run_sweep(grid, tmp_path / "ray", engine=BackendSpec("ray", 2), progress=False)
     assert report.backend == "ray" and report.workers == 2 and not report.failed
     pool, ray = records(tmp_path / "pool"), records(tmp_path / "ray")
     assert len(pool) == 4 and pool == ray
@@ -330,7 +330,7 @@ def test_a_sweep_killed_part_way_and_resumed_equals_an_uninterrupted_one(tmp_pat
 
 def test_load_results_is_a_dataframe_of_configuration_record_and_timing(tmp_path):
     grid = build_grid({"method": ["cbf"], "amplitude_scale": [1.0], "duration": 1.0})
-    run_sweep(grid, tmp_path, backend="serial", progress=False)
+    run_sweep(grid, tmp_path, engine=BackendSpec("serial"), progress=False)
     frame = load_results(tmp_path)
     assert len(frame) == 1
     row = frame.iloc[0]

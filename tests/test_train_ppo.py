@@ -573,11 +573,16 @@ def test_the_shipped_policy_loads_with_one_call_and_was_trained_by_the_recipe():
 
 
 def test_compare_uses_the_shipped_policy_without_model(tmp_path):
-    from agents.compare import run_compare
+    from agents.compare import CompareConditions, run_compare
+    from agents.episode import BatchOptions
 
     scenario = tmp_path / "short.json"
     scenario.write_text(json.dumps(dict(TINY, duration=1.0)))
     records = run_compare(
-        agents=["ppo"], seeds=[0], scenario=str(scenario), out=tmp_path, workers=1, progress=False
+        ["ppo"],
+        [0],
+        CompareConditions(scenario=str(scenario)),
+        BatchOptions(workers=1, progress=False),
+        out=tmp_path,
     )
     assert [r["agent"] for r in records] == ["ppo"] and records[0]["steps"] == 20
