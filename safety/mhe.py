@@ -52,7 +52,6 @@ import numpy as np
 from scipy.linalg.lapack import dposv
 
 from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_discrete_model, ssa
-from auv_gym.geometry import safety_function
 from auv_gym.params import VehicleParams
 from safety.fastcall import BufferedFunction, RebuildsFunctions
 
@@ -196,15 +195,23 @@ class MHE(RebuildsFunctions):
         """(29d) over this window: per obstacle, the largest |h(a) - h(b)| over the pairs
         (RK4 stage position, the interval's start) and (measured, estimated position);
         and the largest change of grad h between stage and start (the same for every
-        sphere, since grad h = 2 (p - c))."""
+        sphere, since grad h = 2 (p - c)).
+
+        For a sphere, h(a) - h(b) = (a - b).(a + b) - 2 (a - b).c (the radius cancels), so
+        every obstacle costs one product with the pairs' differences instead of two
+        evaluations of :func:`~auv_gym.geometry.safety_function` per pair (6x less at 100
+        obstacles); a test holds it to the definition."""
         N = self._N
         starts = np.repeat(X[0:3, :N].T, 3, axis=0)  # (3N, 3), matching S's columns
-        pairs = np.empty((2, 4 * N + 1, 1, 3))  # [a; b] in one evaluation of h
-        pairs[0, : 3 * N, 0], pairs[0, 3 * N :, 0] = S[0:3].T, self._Y[0:3].T
-        pairs[1, : 3 * N, 0], pairs[1, 3 * N :, 0] = starts, X[0:3].T
-        h = safety_function(pairs, centers, radii)
-        e_h = np.abs(h[0] - h[1]).max(axis=0) if centers.shape[0] else np.zeros(0)
-        e_grad = 2.0 * float(np.sqrt(np.square(pairs[0, : 3 * N, 0] - starts).sum(axis=1).max()))
+        a = np.vstack([S[0:3].T, self._Y[0:3].T])
+        b = np.vstack([starts, X[0:3].T])
+        d = a - b
+        if centers.shape[0]:
+            dh = np.einsum("ij,ij->i", d, a + b)[:, None] - 2.0 * (d @ centers.T)
+            e_h = np.abs(dh).max(axis=0)
+        else:
+            e_h = np.zeros(0)
+        e_grad = 2.0 * float(np.sqrt(np.square(d[: 3 * N]).sum(axis=1).max()))
         return e_h, e_grad
 
     def reset(self, y0: np.ndarray, x0: np.ndarray | None = None) -> None:
