@@ -38,8 +38,8 @@ measurements cannot identify it, and the penalty L_n drives the bounds to zero. 
 The window's least-squares problem (29a) with the model as an equality constraint is solved
 in single-shooting form (decision: x_{k-N}, w_f) by Gauss-Newton iterations on a
 CasADi-generated residual and Jacobian: the problem has 16 unknowns and no inequality, and
-a warm-started update (two iterations, typically) takes about 0.35 ms, reported by
-benchmarks/bench_safety.py.
+one warm-started Gauss-Newton iteration per update (``MHEConfig.max_iterations``) takes
+about 0.2 ms, reported by benchmarks/bench_safety.py.
 """
 
 from __future__ import annotations
@@ -82,8 +82,11 @@ class MHEConfig:
     that a lull inside the 8-step window does not shrink them to nothing."""
     compile: bool = False
     """Compile the residual and bound functions to C (cached, see :mod:`safety.codegen`)."""
-    max_iterations: int = 5
-    """Gauss-Newton iterations per update."""
+    max_iterations: int = 1
+    """Gauss-Newton iterations per update, at most. One, from the previous window's
+    solution shifted by a step, is the real-time form: on the closed loop of
+    ``benchmarks/bench_safety.py`` it stays within 4e-5 (x_hat), 1.3e-4 (w_f) and 3e-7 m^2
+    (e_h) of the converged fit (2.2 iterations on average), at half the cost."""
     tolerance: float = 1e-10
     """Stop when the step's squared norm falls below this."""
 
