@@ -232,23 +232,17 @@ class Parameters:
     def pack(self, problem: MPCProblem) -> np.ndarray:
         """The numeric vector of one solve. psi_B is brought within pi of x0's heading so
         that the quadratic heading cost turns the short way."""
-        x0 = np.asarray(problem.x0, float)
-        psi_goal = x0[3] + math.remainder(problem.goal_heading - x0[3], 2 * math.pi)
+        x0 = problem.x0
         out = np.empty(self.size)
-        values = {
-            "x0": x0,
-            "goal": np.r_[problem.goal, psi_goal],
-            "centers": np.asarray(problem.centers, float).reshape(self.slots, 3),
-            "radii": problem.radii,
-            "active": problem.active,
-            "w_f": problem.w_f,
-            "e_h": problem.e_h,
-            "e_grad": problem.e_grad,
-            "u_prop": problem.u_prop,
-            "heading_weight": problem.heading_weight,
-        }
-        for name, value in values.items():
-            out[self._slices[name]] = np.ravel(value)
+        sl = self._slices
+        out[sl["x0"]] = x0
+        goal = out[sl["goal"]]
+        goal[:3] = problem.goal
+        goal[3] = x0[3] + math.remainder(problem.goal_heading - x0[3], 2 * math.pi)
+        out[sl["centers"]] = np.ravel(problem.centers)  # (K, 3) row by row: 3 x K by column
+        for name in ("radii", "active", "w_f", "e_h", "e_grad", "u_prop"):
+            out[sl[name]] = getattr(problem, name)
+        out[sl["heading_weight"]] = problem.heading_weight
         return out
 
 

@@ -189,3 +189,37 @@ def test_compiled_mhe_matches_uncompiled(cache):
     np.testing.assert_allclose(estimates[1].x_hat, estimates[0].x_hat, atol=1e-10)
     np.testing.assert_allclose(estimates[1].e_h, estimates[0].e_h, atol=1e-10)
     np.testing.assert_allclose(estimates[1].w_f, estimates[0].w_f, atol=1e-10)
+
+
+def test_pack_puts_every_field_where_the_problem_reads_it():
+    from safety.ocp import Parameters
+
+    rng = np.random.default_rng(1)
+    par = Parameters(3)
+    problem = MPCProblem(
+        x0=rng.normal(size=8),
+        goal=rng.normal(size=3),
+        goal_heading=rng.normal() + 4 * np.pi,
+        centers=rng.normal(size=(3, 3)),
+        radii=rng.random(3),
+        active=np.array([1.0, 1.0, 0.0]),
+        w_f=rng.normal(size=8),
+        e_h=rng.random(3),
+        e_grad=rng.random(3),
+        u_prop=rng.normal(size=4),
+        heading_weight=0.3,
+    )
+    p = par.pack(problem)
+    assert p.shape == (par.size,)
+    for name in ("x0", "radii", "active", "w_f", "e_h", "e_grad", "u_prop"):
+        np.testing.assert_array_equal(par.value(p, name), getattr(problem, name), err_msg=name)
+    # the symbols read the centres as a 3 x K matrix, column k the centre of slot k
+    np.testing.assert_array_equal(
+        par.value(p, "centers").reshape(3, 3, order="F").T, problem.centers
+    )
+    goal = par.value(p, "goal")
+    np.testing.assert_array_equal(goal[:3], problem.goal)
+    # the goal heading is brought within pi of x0's, the same angle
+    assert abs(goal[3] - problem.x0[3]) <= np.pi
+    assert np.isclose(np.cos(goal[3]), np.cos(problem.goal_heading))
+    assert par.value(p, "heading_weight")[0] == 0.3
