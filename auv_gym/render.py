@@ -797,7 +797,28 @@ class Renderer:
         g = frame_geometry(scenario, path, (x, y, z))
         if self._key != (scenario, hit, g.scene_key):
             self._setup(scenario, hit, g)
+        self._draw_vehicle(path, (x, y, z, psi), g)
+        set_limits(self.axes["close"], g.close)
+        self._draw_slices(scenario, (x, y, z))
+        b = scenario.goal
+        self._goal_close.set_data([b[0]], [b[1]])
+        self._goal_tol_close.set_center((b[0], b[1]))
+        self._goal_tol_close.set_radius(scenario.goal_tolerance)
+        lines = [f"t = {t:7.2f} s", self._draw_clearance(scenario, np.array([x, y, z]))]
+        lines.append("entered: " + (", ".join(f"O{i + 1}" for i in sorted(hit)) or "none"))
+        p = np.asarray(disturbance, dtype=float)
+        lines.append(f"current {math.hypot(p[0], p[1]):4.1f} N (x-y)")
+        lines.append(f"p = [{p[0]:+.1f}, {p[1]:+.1f}, {p[2]:+.1f}] N")
+        for item, line in zip(self._lines, lines, strict=True):
+            item.text = line
+        self._current.set(0.0, 0.0, float(p[0]), float(p[1]))
+        frame = self.text.paint(_rgb_of(self._blit()))
+        self._window.show(frame)
+        return frame
 
+    def _draw_vehicle(self, path: np.ndarray, pose: tuple, g: FrameGeometry) -> None:
+        """The path so far, the vehicle and its heading in every view."""
+        x, y, z, psi = pose
         self._path_top.set_data(path[:, 0], path[:, 1])
         self._path_side.set_data(path[:, 0], path[:, 2])
         self._path_close.set_data(path[:, 0], path[:, 1])
@@ -808,7 +829,10 @@ class Renderer:
             self._heading[name].set_data(
                 [x, x + length * math.cos(psi)], [y, y + length * math.sin(psi)]
             )
-        set_limits(self.axes["close"], g.close)
+
+    def _draw_slices(self, scenario: Scenario, position: tuple[float, float, float]) -> None:
+        """The close-up's cuts of the spheres at the vehicle's depth, each with its name."""
+        x, y, z = position
         half = CLOSE_UP_HALF_WIDTH
         cuts = zip(self._slices, scenario.centers, scenario.radii, strict=True)
         for (circle, label), c, r in cuts:
@@ -825,33 +849,22 @@ class Renderer:
                 c[1] + (rs - inset) * math.sin(angle),
             )
             label.visible = rs > 0
-        b = scenario.goal
-        self._goal_close.set_data([b[0]], [b[1]])
-        self._goal_tol_close.set_center((b[0], b[1]))
-        self._goal_tol_close.set_radius(scenario.goal_tolerance)
 
-        # the true clearance: a line to the nearest surface point, and the number
-        lines = [f"t = {t:7.2f} s"]
-        if len(scenario.radii):
-            centers, radii = scenario.centers, scenario.radii
-            pos = np.array([x, y, z])
-            dist = np.linalg.norm(centers - pos, axis=1)
-            clearance = dist - radii
-            k = int(np.argmin(clearance))
-            surf = centers[k] + radii[k] * (pos - centers[k]) / max(dist[k], 1e-9)
-            self._clear_line.set_data([x, surf[0]], [y, surf[1]])
-            lines.append(f"clearance {clearance[k]:+.3f} m (O{k + 1})")
-        else:
+    def _draw_clearance(self, scenario: Scenario, pos: np.ndarray) -> str:
+        """The true clearance: a line to the nearest surface point; its panel line."""
+        if not len(scenario.radii):
             self._clear_line.set_data([], [])
-            lines.append("clearance: no obstacles")
-        lines.append("entered: " + (", ".join(f"O{i + 1}" for i in sorted(hit)) or "none"))
-        p = np.asarray(disturbance, dtype=float)
-        lines.append(f"current {math.hypot(p[0], p[1]):4.1f} N (x-y)")
-        lines.append(f"p = [{p[0]:+.1f}, {p[1]:+.1f}, {p[2]:+.1f}] N")
-        for item, line in zip(self._lines, lines, strict=True):
-            item.text = line
-        self._current.set(0.0, 0.0, float(p[0]), float(p[1]))
+            return "clearance: no obstacles"
+        centers, radii = scenario.centers, scenario.radii
+        dist = np.linalg.norm(centers - pos, axis=1)
+        clearance = dist - radii
+        k = int(np.argmin(clearance))
+        surf = centers[k] + radii[k] * (pos - centers[k]) / max(dist[k], 1e-9)
+        self._clear_line.set_data([pos[0], surf[0]], [pos[1], surf[1]])
+        return f"clearance {clearance[k]:+.3f} m (O{k + 1})"
 
+    def _blit(self) -> np.ndarray:
+        """The static background with the moving artists drawn over it (RGBA)."""
         canvas = self.fig.canvas
         canvas.restore_region(self._background)
         for artist in self._dynamic:
@@ -860,9 +873,7 @@ class Renderer:
         for circle, _ in self._slices:
             if circle.get_visible():
                 self.fig.draw_artist(circle)
-        frame = self.text.paint(_rgb_of(np.asarray(canvas.buffer_rgba())))
-        self._window.show(frame)
-        return frame
+        return np.asarray(canvas.buffer_rgba())
 
     def close(self) -> None:
         self._window.close()
