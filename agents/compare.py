@@ -79,8 +79,9 @@ class CompareRun:
 
 def run_one(run: CompareRun) -> dict[str, Any]:
     from agents.episode import run_episode
+    from agents.video import VideoSpec
 
-    rec = run_episode(run.episode(), video=run.batch.video_spec(run.video_name))
+    rec = run_episode(run.episode(), video=VideoSpec.of_batch(run.batch, run.video_name))
     record = {"agent": run.agent, "seed": run.seed, "scenario": run.scenario, **rec.summary()}
     return {
         "record": record,

@@ -58,14 +58,6 @@ class BatchOptions:
             video_frame_skip=args.video_frame_skip,
         )
 
-    def video_spec(self, name: str):
-        """The :class:`agents.video.VideoSpec` of the run filmed as ``name`` (None: none)."""
-        if not self.video:
-            return None
-        from agents.video import VideoSpec
-
-        return VideoSpec(str(Path(self.video) / name), self.video_frame_skip)
-
 
 @dataclass(frozen=True)
 class Episode:

@@ -82,9 +82,9 @@ class PaperRun:
 def run_one(run: PaperRun) -> dict[str, Any]:
     """Run one episode; returns the results.json record plus the arrays the figures need."""
     from agents.episode import run_episode
-    from agents.video import run_name
+    from agents.video import VideoSpec, run_name
 
-    video = run.batch.video_spec(run_name(run.method, f"seed{run.seed}") + ".mp4")
+    video = VideoSpec.of_batch(run.batch, run_name(run.method, f"seed{run.seed}") + ".mp4")
     rec = run_episode(run.episode(), video=video)
     scenario = rec.extra["scenario"]
     record = {

@@ -30,6 +30,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from agents.episode import BatchOptions
+
 DEFAULT_FRAME_SKIP = 4
 """Film every 4th step: 5 frames per simulated second, a 120 s episode in 601 frames."""
 
@@ -229,6 +231,13 @@ class VideoSpec:
 
     def wrap(self, env: gym.Env, policy: Any) -> VideoRecorder:
         return VideoRecorder(env, self.path, frame_skip=self.frame_skip, policy=policy)
+
+    @classmethod
+    def of_batch(cls, batch: BatchOptions, name: str) -> VideoSpec | None:
+        """The video of the run filmed as ``name`` in ``batch.video`` (None: no videos)."""
+        if not batch.video:
+            return None
+        return cls(str(Path(batch.video) / name), batch.video_frame_skip)
 
 
 def _positive_int(text: str) -> int:
@@ -439,7 +448,6 @@ def sandwich(
     scenario, while the current presses both onto O1 and O4 at B: a GIF of 46-102 s and
     stills of the deepest moments. Runs ``auv-safe paper --methods cbf,rcbf --video`` into
     ``runs`` first (unless ``rerun`` is False and the videos are there)."""
-    from agents.episode import BatchOptions
     from agents.paper import run_paper
 
     runs = Path(runs)
