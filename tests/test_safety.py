@@ -159,6 +159,32 @@ def test_mhe_tracks_the_true_perturbation():
     assert np.sqrt((x_err[:, 4:7] ** 2).mean()) < 5e-3
 
 
+def test_one_gauss_newton_iteration_stays_on_the_converged_fit():
+    # the default MHE takes one warm-started iteration per update; fed the same closed loop,
+    # an MHE iterated to convergence must agree with it (the real-time form is an
+    # approximation only while the window moves)
+    env = gym.make("AUVObstacle-v0", terminate_on_goal=False).unwrapped
+    _, info = env.reset(seed=0)
+    c, r = env.safety_map()
+    one = MHE(env.vehicle, env.dt)
+    full = MHE(env.vehicle, env.dt, MHEConfig(max_iterations=20, tolerance=1e-14))
+    assert one.config.max_iterations == 1
+    for mhe in (one, full):
+        mhe.reset(info["measurement"])
+    dx, dw, iterations = [], [], []
+    for k in range(300):
+        a = np.array([0.6 * np.sin(0.03 * k), 0.5 * np.cos(0.02 * k), 0.2, 0.3 * np.sin(0.1 * k)])
+        _, _, _, _, info = env.step(a)
+        e1 = one.update(info["measurement"], info["tau"], c, r)
+        e2 = full.update(info["measurement"], info["tau"], c, r)
+        dx.append(np.abs(e1.x_hat - e2.x_hat).max())
+        dw.append(np.abs(e1.w_f - e2.w_f).max())
+        iterations.append(e2.iterations)
+    assert max(iterations) > 1  # the converged fit did need more than one step
+    assert max(dx) < 1e-3 and np.median(dx) < 1e-4, (max(dx), np.median(dx))
+    assert max(dw) < 1e-2 and np.median(dw) < 1e-3, (max(dw), np.median(dw))
+
+
 def test_mhe_bounds_are_nonnegative_and_grow_with_the_disturbance():
     _, _, e_h_small, e_g_small, _ = _mhe_run(0.5, steps=300)
     _, _, e_h_big, e_g_big, _ = _mhe_run(2.0, steps=300)
