@@ -279,14 +279,8 @@ def place_labels(
             t = ax.annotate(
                 label, xy, xytext=(dx, dy), textcoords="offset points", ha=ha, va=va, **kw
             )
-            c = cost(t, i)
-            if best is None or c < best[0] - 1e-9:
-                if best is not None:
-                    best[1].remove()
-                best = (c, t)
-            else:
-                t.remove()
-            if c == 0.0:
+            best = _keep_cheaper(best, t, cost(t, i))
+            if best[0] == 0.0:
                 break
         assert best is not None
         placed.append(best[1].get_window_extent(renderer))
@@ -305,19 +299,23 @@ def place_labels(
                     va="center",
                     **kw,
                 )
-                c = cost(t, None) + frac  # prefer the centre
-                if best is None or c < best[0] - 1e-9:
-                    if best is not None:
-                        best[1].remove()
-                    best = (c, t)
-                else:
-                    t.remove()
+                best = _keep_cheaper(best, t, cost(t, None) + frac)  # prefer the centre
             if best is not None and best[0] < 1.0:
                 break
         assert best is not None
         placed.append(best[1].get_window_extent(renderer))
         out.append(best[1])
     return out
+
+
+def _keep_cheaper(best: tuple[float, Text] | None, text: Text, c: float) -> tuple[float, Text]:
+    """The cheaper of ``best`` and the candidate ``(c, text)``; the other one is removed."""
+    if best is None or c < best[0] - 1e-9:
+        if best is not None:
+            best[1].remove()
+        return (c, text)
+    text.remove()
+    return best
 
 
 @dataclass(frozen=True)
