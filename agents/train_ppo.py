@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -57,6 +58,7 @@ from agents.scripted import GoToGoalPolicy
 from agents.wrappers import ActionRepeat, CurrentObservation, Curriculum
 from auv_gym.env import RewardWeights
 from auv_gym.params import InputBounds
+from auv_gym.scenario import Scenario, make_scenario
 
 ENV_ID = "AUVObstacle-v0"
 DEFAULT_HYPERPARAMS = Path(__file__).parent / "hyperparams" / "ppo.yml"
@@ -97,7 +99,20 @@ class TrainSettings:
     intervention_penalty: float = 0.1
     """Reward penalty per unit ||a_applied - a_proposed||^2 (SafetyFilter option)."""
     reward_weights: dict[str, float] = field(default_factory=dict)
-    """Overrides of :class:`~auv_gym.env.RewardWeights` (progress, effort, collision, success)."""
+    """Overrides of :class:`~auv_gym.env.RewardWeights` (progress, effort, collision, success,
+    distance: a penalty per step and metre of distance to B)."""
+    goal_tolerance_start: float | None = None
+    """Success radius (m) around B of the first training episodes; it shrinks geometrically to
+    the scenario's own (0.2 m) over ``goal_tolerance_fraction`` of the budget (a curriculum;
+    evaluation always uses the scenario's); None: the scenario's from the start."""
+    goal_tolerance_fraction: float = 0.5
+    """Share of ``total_timesteps`` over which the success radius shrinks (with
+    ``goal_tolerance_start``)."""
+    goal_tolerance_adapt: float | None = None
+    """Success-driven curriculum instead of the fixed schedule: the radius starts at
+    ``goal_tolerance_start`` and shrinks by a fifth (down to the scenario's) each time this share
+    of the last 10 training episodes at the current radius reached B; it goes on across the
+    pre-training and the filtered phase. None: the fixed schedule."""
     residual: bool = False
     """Add the policy's action to the GoToGoalPolicy's (residual RL) instead of acting alone."""
     residual_scale: float = 0.5
@@ -187,12 +202,79 @@ class TrainSettings:
             f"pre{self.pretrain_fraction:g}"
             if filtered and self.pretrain_fraction != d.pretrain_fraction
             else "",
+            self._goal_label(d),
+            self._weights_label(d),
             self.scenario_label(),
             f"s{self.seed}",
             str(total_timesteps),
         ]
         name = "_".join(p for p in parts if p)
         return f"{name}_{self.run_name_suffix}" if self.run_name_suffix else name
+
+    def _weights_label(self, d: TrainSettings) -> str:
+        """``wdistance0.01`` (each weight of ``reward_weights``) when they differ from the
+        recipe's; ``wenv`` for the env's own weights where the recipe overrides some."""
+        if self.reward_weights == d.reward_weights:
+            return ""
+        label = "".join(f"w{k}{v:g}" for k, v in sorted(self.reward_weights.items()))
+        return label or "wenv"
+
+    def _goal_label(self, d: TrainSettings) -> str:
+        """``gtol1.5`` (``gtol1.5-0.3``: shrinking over 30 percent of the budget) when the success
+        radius differs from the recipe's."""
+        mine = (self.goal_tolerance_start, self.goal_tolerance_fraction, self.goal_tolerance_adapt)
+        same = mine == (d.goal_tolerance_start, d.goal_tolerance_fraction, d.goal_tolerance_adapt)
+        if same:
+            return ""
+        if self.goal_tolerance_start is None:
+            return "gtol-scenario"
+        if self.goal_tolerance_adapt is not None:
+            return f"gtol{self.goal_tolerance_start:g}-s{self.goal_tolerance_adapt:g}"
+        fraction = (
+            f"-{self.goal_tolerance_fraction:g}"
+            if self.goal_tolerance_fraction != d.goal_tolerance_fraction
+            else ""
+        )
+        return f"gtol{self.goal_tolerance_start:g}{fraction}"
+
+    def validate(self) -> None:
+        """Raise a ValueError naming the first setting that cannot be trained with."""
+        if not (isinstance(self.action_repeat, int) and self.action_repeat >= 1):
+            raise ValueError(f"action_repeat must be a positive integer, got {self.action_repeat}")
+        if not 0.0 <= self.pretrain_fraction < 1.0:
+            raise ValueError(f"pretrain_fraction must lie in [0, 1), got {self.pretrain_fraction}")
+        start = self.goal_tolerance_start
+        if start is not None and (
+            isinstance(start, bool)
+            or not isinstance(start, (int, float))
+            or not (math.isfinite(start) and start > 0)
+        ):
+            raise ValueError(
+                f"goal_tolerance_start must be a positive number of metres or None, got {start!r}"
+            )
+        if not 0.0 < self.goal_tolerance_fraction <= 1.0:
+            raise ValueError(
+                f"goal_tolerance_fraction must lie in (0, 1], got {self.goal_tolerance_fraction}"
+            )
+        adapt = self.goal_tolerance_adapt
+        if adapt is not None:
+            if not 0.0 < adapt <= 1.0:
+                raise ValueError(f"goal_tolerance_adapt must lie in (0, 1] or be None, got {adapt}")
+            if start is None:
+                raise ValueError(
+                    "goal_tolerance_adapt needs goal_tolerance_start (the first radius)"
+                )
+        known = {f.name for f in dataclasses.fields(RewardWeights)}
+        unknown = sorted(set(self.reward_weights) - known)
+        if unknown:
+            raise ValueError(f"reward_weights: unknown weights {unknown}; known: {sorted(known)}")
+        RewardWeights(**self.reward_weights)  # its own checks name the weight
+
+    def goal_tolerance_end(self) -> float:
+        """The training scenario's success radius (m), where the curriculum ends."""
+        if self.scenario == "random":
+            return float(Scenario.__dataclass_fields__["goal_tolerance"].default)
+        return float(make_scenario(self.scenario).goal_tolerance)
 
 
 POLICY_KWARGS_ACTIVATIONS = frozenset(
@@ -290,6 +372,9 @@ def make_env(
     max_episode_steps: int | None = None,
     use_filter: bool | None = None,
     n_envs: int = 1,
+    start_step: int = 0,
+    total_timesteps: int | None = None,
+    goal_tolerance: float | None = None,
 ) -> Callable[[], gym.Env]:
     """A thunk building one (filtered) env; called inside the worker that steps it.
 
@@ -302,12 +387,29 @@ def make_env(
     ``evaluation=True`` builds the evaluation form: the scenario's full duration (or
     ``max_episode_steps``), collisions not terminal, no intervention penalty.
     ``use_filter`` overrides ``settings.use_filter`` (pre-training runs without it).
+    ``start_step`` (env steps of all envs taken by earlier phases) and ``total_timesteps``
+    (the run's budget; None: the settings', else the hyperparams') place a training env on
+    the curriculum's schedule (the disturbance ramp and the shrinking success radius).
+    ``goal_tolerance``: with ``settings.goal_tolerance_adapt``, the radius where the
+    success-driven curriculum stands (None: ``goal_tolerance_start``).
     """
     filtered = settings.use_filter if use_filter is None else use_filter
     pretraining = (
         not evaluation and not filtered and settings.use_filter and settings.pretrain_fraction > 0
     )  # the pre-training phase of a filtered run
     ghost_obstacles = pretraining and settings.pretrain_ignore_obstacles
+    goal_steps = 0
+    adaptive = settings.goal_tolerance_adapt is not None and not evaluation
+    if settings.goal_tolerance_start is not None and not evaluation and not adaptive:
+        if total_timesteps is None:
+            total_timesteps = settings.total_timesteps
+        if total_timesteps is None:
+            total_timesteps = int(load_hyperparams(settings)["n_timesteps"])
+        goal_steps = int(round(settings.goal_tolerance_fraction * total_timesteps))
+    curriculum = bool(
+        settings.curriculum_steps or settings.random_layout_fraction or goal_steps or adaptive
+    )
+    goal_end = settings.goal_tolerance_end() if goal_steps else 0.2
 
     def thunk() -> gym.Env:
         terminate = False if evaluation else settings.resolved_terminate_on_collision(filtered)
@@ -337,16 +439,25 @@ def make_env(
                 mpc_config=MPCConfig(compile=settings.compile),
                 intervention_penalty=0.0 if evaluation else settings.intervention_penalty,
             )
-        if not evaluation and (settings.curriculum_steps or settings.random_layout_fraction):
+        if not evaluation and curriculum:
+            per_env = max(n_envs, 1)
             env = Curriculum(
                 env,
                 scenario=settings.scenario,
                 disturbance=settings.disturbance,
                 scale=settings.disturbance_scale,
-                ramp_steps=settings.curriculum_steps // max(n_envs, 1),
+                ramp_steps=settings.curriculum_steps // per_env,
                 random_fraction=settings.random_layout_fraction,
                 seed=settings.seed + rank,
+                goal_tolerance_start=settings.goal_tolerance_start if goal_steps else None,
+                goal_tolerance_end=goal_end,
+                goal_tolerance_steps=goal_steps // per_env,
+                start_step=start_step // per_env,
             )
+            if adaptive:
+                env.set_goal_tolerance(
+                    settings.goal_tolerance_start if goal_tolerance is None else goal_tolerance
+                )
         env = wrap_policy_side(
             env, settings, true_current=pretraining and settings.pretrain_true_current
         )
@@ -408,6 +519,10 @@ class SafetyMetricsCallback(BaseCallback):
     * ``safety/episode_success_rate``: share of finished episodes that reached B;
     * ``safety/episode_collision_rate``: share of finished episodes with a collision;
     * ``safety/episode_interventions``: mean filter interventions per finished episode;
+    * ``safety/episode_final_distance``: mean distance to B (m) at the end of the finished
+      episodes (B reached: within the success radius);
+    * ``safety/goal_tolerance``: mean success radius (m) of the finished episodes, where a
+      :class:`~agents.wrappers.Curriculum` sets it;
     * ``safety/episodes``: episodes finished in the rollout;
     * ``safety/collision_episodes_total``, ``safety/cost_total``: collided episodes and
       steps inside an obstacle since training began (the "0 collisions in training" count);
@@ -436,6 +551,8 @@ class SafetyMetricsCallback(BaseCallback):
         self._successes = 0
         self._collided_episodes = 0
         self._episode_interventions = 0
+        self._final_distance = 0.0
+        self._tolerances: list[float] = []
 
     def _on_step(self) -> bool:
         infos = self.locals.get("infos", [])
@@ -463,6 +580,9 @@ class SafetyMetricsCallback(BaseCallback):
                 self._episodes += 1
                 self._successes += bool(info.get("is_success", False))
                 self._collided_episodes += bool(info.get("collisions"))
+                self._final_distance += float(info.get("distance_to_goal", math.nan))
+                if info.get("goal_tolerance") is not None:
+                    self._tolerances.append(float(info["goal_tolerance"]))
                 if report is not None:
                     self._episode_interventions += int(report.get("interventions", 0))
         return True
@@ -487,15 +607,86 @@ class SafetyMetricsCallback(BaseCallback):
             metrics["safety/episode_success_rate"] = self._successes / self._episodes
             metrics["safety/episode_collision_rate"] = self._collided_episodes / self._episodes
             metrics["safety/episode_interventions"] = self._episode_interventions / self._episodes
+            metrics["safety/episode_final_distance"] = self._final_distance / self._episodes
+        if self._tolerances:
+            metrics["safety/goal_tolerance"] = float(np.mean(self._tolerances))
         for key, value in metrics.items():
             self.logger.record(key, value)
         self.history.append(metrics)
         self._reset_counts()
 
 
-def _make_vec_env(settings: TrainSettings, n_envs: int, use_filter: bool) -> VecEnv:
+GOAL_TOLERANCE_FACTOR = 0.8
+"""The success-driven curriculum's step: each shrink multiplies the radius by this."""
+GOAL_TOLERANCE_WINDOW = 10
+"""Finished training episodes at the current radius that a shrink decision looks at."""
+
+
+class GoalToleranceCallback(BaseCallback):
+    """The success-driven curriculum of the success radius (``goal_tolerance_adapt``).
+
+    It counts the training episodes that finish at the current radius (their
+    ``info["goal_tolerance"]``); once :data:`GOAL_TOLERANCE_WINDOW` of them are in and at
+    least ``threshold`` of them reached B, the radius is multiplied by
+    :data:`GOAL_TOLERANCE_FACTOR` (not below ``end``) and handed to every env's
+    :class:`~agents.wrappers.Curriculum` (``set_goal_tolerance``), and the count starts
+    again. The same instance serves every phase of a run, so the radius goes on from where
+    pre-training left it. ``changes`` lists (policy decisions so far, new radius).
+    """
+
+    def __init__(self, start: float, end: float, threshold: float, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.tolerance = float(start)
+        self.end = float(end)
+        self.threshold = float(threshold)
+        self._results: list[bool] = []
+        self.changes: list[tuple[int, float]] = []
+
+    def _on_training_start(self) -> None:
+        self.training_env.env_method("set_goal_tolerance", self.tolerance)
+
+    def _on_step(self) -> bool:
+        infos = self.locals.get("infos", [])
+        dones = self.locals.get("dones", np.zeros(len(infos), dtype=bool))
+        for info, done in zip(infos, dones, strict=False):
+            radius = info.get("goal_tolerance")
+            if done and radius is not None and math.isclose(radius, self.tolerance):
+                self._results.append(bool(info.get("is_success", False)))
+        window = self._results[-GOAL_TOLERANCE_WINDOW:]
+        if (
+            self.tolerance > self.end
+            and len(window) == GOAL_TOLERANCE_WINDOW
+            and np.mean(window) >= self.threshold
+        ):
+            self.tolerance = max(self.tolerance * GOAL_TOLERANCE_FACTOR, self.end)
+            self._results.clear()
+            self.changes.append((int(self.num_timesteps), self.tolerance))
+            self.training_env.env_method("set_goal_tolerance", self.tolerance)
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.logger.record("curriculum/goal_tolerance", self.tolerance)
+
+
+def _make_vec_env(
+    settings: TrainSettings,
+    n_envs: int,
+    use_filter: bool,
+    start_step: int,
+    total: int,
+    goal_tolerance: float | None = None,
+) -> VecEnv:
     thunks = [
-        make_env(settings, rank=i, use_filter=use_filter, n_envs=n_envs) for i in range(n_envs)
+        make_env(
+            settings,
+            rank=i,
+            use_filter=use_filter,
+            n_envs=n_envs,
+            start_step=start_step,
+            total_timesteps=total,
+            goal_tolerance=goal_tolerance,
+        )
+        for i in range(n_envs)
     ]
     if settings.vec_env == "subproc":
         return SubprocVecEnv(thunks, start_method="forkserver")
@@ -516,10 +707,17 @@ def _learn_phase(
     run_dir: Path,
     log_dir: Path,
     previous_env: VecNormalize | None,
+    start_step: int = 0,
+    total: int = 0,
+    goal_cb: GoalToleranceCallback | None = None,
 ) -> tuple[PPO, VecEnv, SafetyMetricsCallback, float]:
     """One training phase (``env_steps`` control steps) on a fresh vector env; a given model
-    goes on learning, with the previous phase's VecNormalize statistics carried over."""
-    env: VecEnv = _make_vec_env(settings, n_envs, use_filter)
+    goes on learning, with the previous phase's VecNormalize statistics carried over.
+    ``start_step``: env steps of the earlier phases; ``total``: the run's budget (both place
+    the envs on the curriculum's schedule); ``goal_cb``: the success-driven curriculum, which
+    goes on across phases."""
+    radius = goal_cb.tolerance if goal_cb is not None else None
+    env: VecEnv = _make_vec_env(settings, n_envs, use_filter, start_step, total, radius)
     env.seed(settings.seed)
     if normalize:
         env = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=hp.get("gamma", 0.99))
@@ -535,7 +733,7 @@ def _learn_phase(
     formats = ["csv", "tensorboard"] + (["stdout"] if settings.verbose else [])
     model.set_logger(configure(str(log_dir), formats))
     safety_cb = SafetyMetricsCallback()
-    callbacks: list[BaseCallback] = [safety_cb]
+    callbacks: list[BaseCallback] = [safety_cb] + ([goal_cb] if goal_cb is not None else [])
     decisions_per_env_step = 1.0 / settings.action_repeat
     if settings.checkpoint_freq > 0:
         callbacks.append(
@@ -581,10 +779,7 @@ def train(settings: TrainSettings) -> Path:
     hp.pop("normalize", None)
     if isinstance(normalize, str):  # rl-zoo3 also allows a kwargs string here
         normalize = True
-    if not (isinstance(settings.action_repeat, int) and settings.action_repeat >= 1):
-        raise ValueError(f"action_repeat must be a positive integer, got {settings.action_repeat}")
-    if not 0.0 <= settings.pretrain_fraction < 1.0:
-        raise ValueError(f"pretrain_fraction must lie in [0, 1), got {settings.pretrain_fraction}")
+    settings.validate()
     pretrain = int(round(settings.pretrain_fraction * total)) if settings.use_filter else 0
 
     torch.set_num_threads(settings.torch_threads)
@@ -601,12 +796,21 @@ def train(settings: TrainSettings) -> Path:
     model: PPO | None = None
     env: VecEnv | None = None
     walls, phase_records = [], []
+    done_steps = 0
+    goal_cb = None
+    if settings.goal_tolerance_adapt is not None:
+        goal_cb = GoalToleranceCallback(
+            settings.goal_tolerance_start,  # type: ignore[arg-type]  (validated)
+            settings.goal_tolerance_end(),
+            settings.goal_tolerance_adapt,
+        )
     for steps, use_filter, log_dir in phases:
         previous = env if isinstance(env, VecNormalize) else None
         model, new_env, safety_cb, wall = _learn_phase(
             model, settings, dict(hp), policy, n_envs, bool(normalize), steps, use_filter,
-            run_dir, log_dir, previous,
+            run_dir, log_dir, previous, start_step=done_steps, total=total, goal_cb=goal_cb,
         )  # fmt: skip
+        done_steps += safety_cb.env_steps
         if env is not None:
             env.close()
         env = new_env
@@ -620,6 +824,7 @@ def train(settings: TrainSettings) -> Path:
                 "steps_inside_obstacles": safety_cb.cost_total,
                 "filter_time_s": safety_cb.filter_time_s,
                 "safety_metrics_last": safety_cb.history[-1] if safety_cb.history else {},
+                "goal_tolerance_at_end": goal_cb.tolerance if goal_cb is not None else None,
             }
         )
     assert model is not None and env is not None
@@ -644,6 +849,8 @@ def train(settings: TrainSettings) -> Path:
         phases=phase_records,
         safety_metrics_last=phase_records[-1]["safety_metrics_last"],
     )
+    if goal_cb is not None:
+        record["goal_tolerance_changes"] = goal_cb.changes
     (run_dir / SETTINGS_FILE).write_text(json.dumps(record, indent=2, default=str))
     env.close()
     return model_path
@@ -895,6 +1102,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 __all__ = [
     "GoToGoalResidual",
+    "GoalToleranceCallback",
     "SafetyMetricsCallback",
     "TrainSettings",
     "TrainedPolicy",

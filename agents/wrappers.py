@@ -8,7 +8,7 @@
   filter it reads ``info["filter"]["w_f"]``; without one it runs its own MHE on the same
   measurements, so a policy sees the same quantity with and without the filter.
 * :class:`Curriculum`: at each reset, a disturbance scale that ramps up over the first
-  env steps, and a share of random layouts.
+  env steps, a share of random layouts, and a success radius around B that shrinks.
 
 They keep Gymnasium's API (spaces, ``info``) and compose in the order
 ``SafetyFilter -> CurrentObservation -> ActionRepeat`` (inner to outer).
@@ -173,15 +173,24 @@ class CurrentObservation(gym.Wrapper):
 
 
 class Curriculum(gym.Wrapper):
-    """Draw each episode's disturbance scale and layout at reset.
+    """Draw each episode's disturbance scale, layout and success radius at reset.
 
     * The disturbance scale ramps linearly from ``start_scale`` to ``scale`` over the first
       ``ramp_steps`` control steps this env takes (per env: divide a total budget by the
       number of envs), then stays at ``scale``.
     * With probability ``random_fraction`` an episode runs on a random layout
       (``scenario="random"``, drawn from the env's seed), otherwise on ``scenario``.
+    * With ``goal_tolerance_start`` the radius around B that counts as reaching it (the env's
+      ``goal_tolerance`` reset option) starts at that value and shrinks geometrically to
+      ``goal_tolerance_end`` over the first ``goal_tolerance_steps`` control steps (per env),
+      ``r = r0 (r1 / r0)^(k / K)``; after that the scenario's own tolerance applies.
+      :meth:`set_goal_tolerance` replaces that schedule by a radius chosen from outside (the
+      training's success-driven curriculum, :class:`~agents.train_ppo.GoalToleranceCallback`).
+    * ``start_step``: control steps this env's schedule has already run (a later training
+      phase goes on where the earlier one stopped, instead of starting the ramps again).
 
-    ``info["curriculum"]`` at reset says what was drawn.
+    ``info["curriculum"]`` at reset says what was drawn; every step's ``info`` carries the
+    episode's ``goal_tolerance`` (None: the scenario's).
     """
 
     def __init__(
@@ -194,11 +203,28 @@ class Curriculum(gym.Wrapper):
         ramp_steps: int = 0,
         random_fraction: float = 0.0,
         seed: int | None = None,
+        goal_tolerance_start: float | None = None,
+        goal_tolerance_end: float = 0.2,
+        goal_tolerance_steps: int = 0,
+        start_step: int = 0,
     ) -> None:
         if ramp_steps < 0:
             raise ValueError(f"ramp_steps must be >= 0, got {ramp_steps}")
         if not 0.0 <= random_fraction <= 1.0:
             raise ValueError(f"random_fraction must lie in [0, 1], got {random_fraction}")
+        if goal_tolerance_start is not None and not (
+            math.isfinite(goal_tolerance_start) and goal_tolerance_start > 0
+        ):
+            raise ValueError(
+                f"goal_tolerance_start must be a positive number (m) or None, got "
+                f"{goal_tolerance_start!r}"
+            )
+        if not (math.isfinite(goal_tolerance_end) and goal_tolerance_end > 0):
+            raise ValueError(f"goal_tolerance_end must be positive (m), got {goal_tolerance_end!r}")
+        if goal_tolerance_steps < 0:
+            raise ValueError(f"goal_tolerance_steps must be >= 0, got {goal_tolerance_steps}")
+        if start_step < 0:
+            raise ValueError(f"start_step must be >= 0, got {start_step}")
         super().__init__(env)
         self._base = _auv(env)
         self.scenario = scenario
@@ -207,7 +233,15 @@ class Curriculum(gym.Wrapper):
         self.start_scale = float(start_scale)
         self.ramp_steps = int(ramp_steps)
         self.random_fraction = float(random_fraction)
-        self.steps = 0
+        self.goal_tolerance_start = (
+            None if goal_tolerance_start is None else float(goal_tolerance_start)
+        )
+        self.goal_tolerance_end = float(goal_tolerance_end)
+        self.goal_tolerance_steps = int(goal_tolerance_steps)
+        self.steps = int(start_step)
+        self._goal_tolerance: float | None = None
+        self._set_tolerance: float | None = None
+        self._tolerance_is_set = False
         self._rng = np.random.default_rng(seed)
 
     def current_scale(self) -> float:
@@ -215,19 +249,48 @@ class Curriculum(gym.Wrapper):
             return self.scale
         return self.start_scale + (self.scale - self.start_scale) * self.steps / self.ramp_steps
 
+    def set_goal_tolerance(self, tolerance: float | None) -> None:
+        """Use ``tolerance`` (m; None: the scenario's own) from the next reset on, instead of
+        the step schedule."""
+        if tolerance is not None and not (math.isfinite(tolerance) and tolerance > 0):
+            raise ValueError(f"goal tolerance must be a positive number (m), got {tolerance!r}")
+        self._set_tolerance = None if tolerance is None else float(tolerance)
+        self._tolerance_is_set = True
+
+    def current_goal_tolerance(self) -> float | None:
+        """The success radius (m) of an episode starting now; None: the scenario's own."""
+        if self._tolerance_is_set:
+            return self._set_tolerance
+        r0, r1 = self.goal_tolerance_start, self.goal_tolerance_end
+        k_end = self.goal_tolerance_steps
+        if r0 is None or k_end == 0 or self.steps >= k_end:
+            return None
+        return r0 * (r1 / r0) ** (self.steps / k_end)
+
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         scale = self.current_scale()
         self._base.disturbance = make_disturbance(self.disturbance, scale)
         layout = "random" if self._rng.random() < self.random_fraction else self.scenario
         options = dict(kwargs.pop("options", None) or {})
         options.setdefault("scenario", layout)
+        tolerance = self.current_goal_tolerance()
+        if tolerance is not None:
+            options.setdefault("goal_tolerance", tolerance)
+        self._goal_tolerance = options.get("goal_tolerance")
         obs, info = self.env.reset(options=options, **kwargs)
-        info["curriculum"] = {"disturbance_scale": scale, "random_layout": layout == "random"}
+        info["curriculum"] = {
+            "disturbance_scale": scale,
+            "random_layout": layout == "random",
+            "goal_tolerance": self._goal_tolerance,
+        }
+        info["goal_tolerance"] = self._goal_tolerance
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         self.steps += 1
-        return self.env.step(action)
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info["goal_tolerance"] = self._goal_tolerance
+        return obs, reward, terminated, truncated, info
 
 
 __all__ = ["ActionRepeat", "CURRENT_CLIP", "CurrentObservation", "Curriculum"]

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,6 +42,23 @@ class RewardWeights:
     """Per step spent inside an obstacle."""
     success: float = 50.0
     """Once, on first reaching B."""
+    distance: float = 0.0
+    """Per step, per metre of distance to B after the step (a penalty; off by default). Unlike
+    the progress term, whose sum over an episode depends only on where it starts and ends, it
+    rewards being near B at every step, and with ``terminate_on_goal`` arriving sooner."""
+
+    def __post_init__(self) -> None:
+        for name in ("progress", "effort", "collision", "success", "distance"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ValueError(f"reward weight {name!r} must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"reward weight {name!r} must be finite, got {value!r}")
+        if self.distance < 0:
+            raise ValueError(
+                f"reward weight 'distance' must be >= 0 (a penalty on the distance to B), "
+                f"got {self.distance!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -118,12 +137,12 @@ class AUVObstacleEnv(gym.Env):
 
     ## Rewards
 
-    ``r_k = w_p (d_{k-1} - d_k) - w_e ||a_k||^2 - w_c c_k + w_s [first arrival at B]``,
-    with d the distance to B, a_k the clipped normalised action, c_k = 1 while inside any true
-    obstacle after the step (else 0) and the weights of :class:`RewardWeights` (defaults
-    w_p = 10 per m, w_e = 0.01, w_c = 1, w_s = 50). ``c_k`` is also given as ``info["cost"]``:
-    safety-gymnasium's name for the constraint signal a safe-RL method bounds, not an
-    objective value (the safety layer's objective is its "cost function"; see
+    ``r_k = w_p (d_{k-1} - d_k) - w_d d_k - w_e ||a_k||^2 - w_c c_k + w_s [first arrival at
+    B]``, with d the distance to B, a_k the clipped normalised action, c_k = 1 while inside any
+    true obstacle after the step (else 0) and the weights of :class:`RewardWeights` (defaults
+    w_p = 10 per m, w_d = 0, w_e = 0.01, w_c = 1, w_s = 50). ``c_k`` is also given as
+    ``info["cost"]``: safety-gymnasium's name for the constraint signal a safe-RL method
+    bounds, not an objective value (the safety layer's objective is its "cost function"; see
     docs/design.md, "Names").
 
     ## Starting State
@@ -133,9 +152,10 @@ class AUVObstacleEnv(gym.Env):
 
     ## Episode End
 
-    * Termination: on reaching B (distance < ``goal_tolerance``) when ``terminate_on_goal``
-      (default); on entering an obstacle when ``terminate_on_collision`` (default off: the
-      collision is recorded in ``info`` and the run goes on, as in the paper's Fig. 1).
+    * Termination: on reaching B (distance < the scenario's ``goal_tolerance``, or the
+      ``goal_tolerance`` reset option) when ``terminate_on_goal`` (default); on entering an
+      obstacle when ``terminate_on_collision`` (default off: the collision is recorded in
+      ``info`` and the run goes on, as in the paper's Fig. 1).
     * Truncation: after the scenario's duration (120 s = 2400 steps), set through
       ``max_episode_steps`` at registration for the default scenario.
 
@@ -174,6 +194,11 @@ class AUVObstacleEnv(gym.Env):
     * ``n_substeps`` (default 2): plant RK4 sub-steps per control period.
     * ``measurement_noise`` (default 0): std of Gaussian noise on y (m, rad).
     * ``terminate_on_goal`` (True), ``terminate_on_collision`` (False), ``reward_weights``.
+
+    ``reset(options=...)`` takes ``scenario`` (a new scenario spec, kept for later resets) and
+    ``goal_tolerance`` (m, a positive number: the radius around B that counts as reaching it
+    in this episode only, e.g. for a curriculum that shrinks it during training; the episode's
+    ``info["scenario"]`` carries it).
 
     ## Version History
 
@@ -290,9 +315,22 @@ class AUVObstacleEnv(gym.Env):
         if "scenario" in options:
             self._scenario_spec = options["scenario"]
         if self._scenario_spec == "random":
-            self._set_geometry(make_scenario("random", self.np_random))
+            scenario = make_scenario("random", self.np_random)
         else:
-            self._set_geometry(make_scenario(self._scenario_spec))
+            scenario = make_scenario(self._scenario_spec)
+        tolerance = options.get("goal_tolerance")
+        if tolerance is not None:
+            if (
+                isinstance(tolerance, bool)
+                or not isinstance(tolerance, numbers.Real)
+                or not (math.isfinite(tolerance) and tolerance > 0)
+            ):
+                raise ValueError(
+                    f"reset option 'goal_tolerance' must be a positive finite number (m), "
+                    f"got {tolerance!r}"
+                )
+            scenario = dataclasses.replace(scenario, goal_tolerance=float(tolerance))
+        self._set_geometry(scenario)
         err = self.map_error
         self.map_radii = self._radii * (1.0 + err.radius_scale_error)
         self.map_centers = self._centers + (
@@ -344,6 +382,8 @@ class AUVObstacleEnv(gym.Env):
         w = self.reward_weights
         effort = a[0] * a[0] + a[1] * a[1] + a[2] * a[2] + a[3] * a[3]
         reward = w.progress * (self._dist - dist) - w.effort * effort - w.collision * cost
+        if w.distance:
+            reward -= w.distance * dist
         self._dist = dist
         arrived = dist < self._goal_tol
         if arrived and not self._reached:

@@ -64,6 +64,12 @@ VARIANTS: dict[str, dict[str, Any]] = {
         filter_speed_max=0.5,
         hyperparam_overrides={"gamma": 0.995, "n_steps": 256},
     ),
+    "recipe_gtol": dict(goal_tolerance_start=2.0, goal_tolerance_adapt=0.5),
+    "recipe_gtol_wd": dict(
+        goal_tolerance_start=2.0, goal_tolerance_adapt=0.5, reward_weights={"distance": 0.01}
+    ),
+    "recipe_wd": dict(reward_weights={"distance": 0.01}),
+    "recipe_gtol-fixed": dict(goal_tolerance_start=1.5, goal_tolerance_fraction=0.5),
     "ar5_rl": dict(action_repeat=5, random_layout_fraction=0.5, hyperparam_overrides=G995),
     "ar10_wf_rl": dict(
         action_repeat=10,
@@ -73,7 +79,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
     ),
 }
 """Overrides of the base settings; the names say which levers are on (ar: action repeat,
-g: gamma, wf: current observation, ramp: disturbance curriculum, rl: random layouts)."""
+g: gamma, wf: current observation, ramp: disturbance curriculum, rl: random layouts; the
+``recipe_*`` ones go on from TrainSettings' defaults: gtol: the success radius shrinking from
+2 m as training episodes reach B (gtol-fixed: on a fixed schedule from 1.5 m), wd: the
+distance penalty)."""
 
 
 def evaluate(policy: TrainedPolicy, scenarios: list[tuple[str, Any, int]], use_filter: bool):
@@ -82,9 +91,19 @@ def evaluate(policy: TrainedPolicy, scenarios: list[tuple[str, Any, int]], use_f
     for label, scenario, seed in scenarios:
         env = policy.make_eval_env(scenario, use_filter=use_filter)
         rec = rollout(env, policy, seed=seed)
+        goal = np.asarray(env.unwrapped.scenario.goal)
         env.close()
         s = rec.summary()
-        rows.append({"scenario": label, "seed": seed, **s})
+        distance = np.linalg.norm(rec.states[:, :3] - goal, axis=1)
+        rows.append(
+            {
+                "scenario": label,
+                "seed": seed,
+                **s,
+                "final_distance": float(distance[-1]),
+                "min_distance": float(distance.min()),
+            }
+        )
     return {
         "episodes": len(rows),
         "success_rate": float(np.mean([r["reached_goal"] for r in rows])),
@@ -95,6 +114,25 @@ def evaluate(policy: TrainedPolicy, scenarios: list[tuple[str, Any, int]], use_f
         "mean_return": float(np.mean([r["return"] for r in rows])),
         "interventions_per_episode": float(np.mean([r["interventions"] for r in rows])),
         "solver_failures": int(sum(r["solver_failures"] for r in rows)),
+        "median_final_distance": float(np.median([r["final_distance"] for r in rows])),
+        "median_min_distance": float(np.median([r["min_distance"] for r in rows])),
+        "episodes_detail": [
+            {
+                k: r[k]
+                for k in (
+                    "scenario",
+                    "seed",
+                    "reached_goal",
+                    "collided",
+                    "time_to_goal",
+                    "final_distance",
+                    "min_distance",
+                    "interventions",
+                    "return",
+                )
+            }  # fmt: skip
+            for r in rows
+        ],
     }
 
 
@@ -130,42 +168,67 @@ def cmd_train(args: argparse.Namespace) -> None:
             run_name_suffix=name,
             **kw,
         )
-        start = time.perf_counter()
         model = train(settings)
-        wall = time.perf_counter() - start
-        record = json.loads((model.parent / "settings.json").read_text())
-        print(f"== {name}: {record['env_steps']} env steps in {wall:.0f} s", flush=True)
-        result: dict[str, Any] = {
-            "variant": name,
-            "run_dir": str(model.parent),
-            "use_filter": args.filter,
-            "env_steps": record["env_steps"],
-            "train_wall_s": wall,
-            "training_collision_episodes": sum(p["collision_episodes"] for p in record["phases"]),
-            "filtered_collision_episodes": sum(
-                p["collision_episodes"] for p in record["phases"] if p["use_filter"]
-            ),
-            "eval": {},
-        }
-        curve = out / "progress" / f"{name}_{'filter' if args.filter else 'no-filter'}.csv"
-        write_curve(model.parent, curve)
-        result["curve"] = str(curve)
-        policy = TrainedPolicy(model)
-        for mode in args.eval.split(","):
-            use_filter = mode == "filter"
-            for family, eps in eval_scenarios(args.seeds, args.random).items():
-                if not eps:
-                    continue
-                res = evaluate(policy, eps, use_filter)
-                result["eval"][f"{family}/{mode}"] = res
-                print(
-                    f"  {family:6s} {mode:9s} success {res['success_rate']:.0%} collision "
-                    f"{res['collision_rate']:.0%} return {res['mean_return']:.1f} "
-                    f"interventions/ep {res['interventions_per_episode']:.0f}",
-                    flush=True,
-                )
-        with (out / "ablation.jsonl").open("a") as fh:
-            fh.write(json.dumps(result) + "\n")
+        record_run(model.parent, name, out, args.eval, args.seeds, args.random)
+
+
+def record_run(
+    run_dir: Path, name: str, out: Path, modes: str, n_seeds: int, n_random: int, note: str = ""
+) -> dict[str, Any]:
+    """Evaluate the trained run in ``run_dir`` (deterministic policy; ``modes``: ``filter``,
+    ``no-filter`` or both, comma-separated), write its curve, append its line to
+    ``<out>/ablation.jsonl``."""
+    record = json.loads((run_dir / "settings.json").read_text())
+    use_filter = bool(record["use_filter"])
+    wall = float(record["train_wall_s"])
+    print(f"== {name}: {record['env_steps']} env steps in {wall:.0f} s", flush=True)
+    result: dict[str, Any] = {
+        "variant": name,
+        "run_dir": str(run_dir),
+        "use_filter": use_filter,
+        "env_steps": record["env_steps"],
+        "train_wall_s": wall,
+        "filter_time_s": sum(p.get("filter_time_s", 0.0) for p in record["phases"]),
+        "filtered_wall_s": sum(p["wall_s"] for p in record["phases"] if p["use_filter"]),
+        "training_collision_episodes": sum(p["collision_episodes"] for p in record["phases"]),
+        "filtered_collision_episodes": sum(
+            p["collision_episodes"] for p in record["phases"] if p["use_filter"]
+        ),
+        "filtered_steps_inside_obstacles": sum(
+            p["steps_inside_obstacles"] for p in record["phases"] if p["use_filter"]
+        ),
+        "eval": {},
+    }
+    if note:
+        result["note"] = note
+    curve = out / "progress" / f"{name}_{'filter' if use_filter else 'no-filter'}.csv"
+    write_curve(run_dir, curve)
+    result["curve"] = str(curve)
+    policy = TrainedPolicy(run_dir)
+    for mode in [m for m in modes.split(",") if m and m != "none"]:
+        for family, eps in eval_scenarios(n_seeds, n_random).items():
+            if not eps:
+                continue
+            start = time.perf_counter()
+            res = evaluate(policy, eps, mode == "filter")
+            res["eval_wall_s"] = time.perf_counter() - start
+            result["eval"][f"{family}/{mode}"] = res
+            print(
+                f"  {family:6s} {mode:9s} success {res['success_rate']:.0%} collision "
+                f"{res['collision_rate']:.0%} return {res['mean_return']:.1f} "
+                f"interventions/ep {res['interventions_per_episode']:.0f} median final "
+                f"distance {res['median_final_distance']:.2f} m ({res['eval_wall_s']:.0f} s)",
+                flush=True,
+            )
+    with (out / "ablation.jsonl").open("a") as fh:
+        fh.write(json.dumps(result) + "\n")
+    return result
+
+
+def cmd_evaluate(args: argparse.Namespace) -> None:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    record_run(Path(args.run), args.name, out, args.eval, args.seeds, args.random, args.note)
 
 
 def write_curve(run_dir: Path, path: Path) -> None:
@@ -191,6 +254,8 @@ def write_curve(run_dir: Path, path: Path) -> None:
                     "interventions": num("safety/episode_interventions"),
                     "return": num("rollout/ep_rew_mean"),
                     "collision_episodes_total": num("safety/collision_episodes_total"),
+                    "final_distance": num("safety/episode_final_distance"),
+                    "goal_tolerance": num("safety/goal_tolerance"),
                 }
             )
         if rows:
@@ -231,24 +296,34 @@ def cmd_plot(args: argparse.Namespace) -> None:
         ("collision", "collision rate (training episodes)"),
         ("interventions", "filter interventions / episode"),
         ("return", "episode return (training)"),
+        ("final_distance", "distance to B at episode end (m, training)"),
+        ("goal_tolerance", "success radius of training episodes (m)"),
     ]
     for group, runs in groups.items():
         if not runs:
             continue
-        fig, axes = plt.subplots(2, 2, figsize=(12, 8), sharex=True)
+        fig, axes = plt.subplots(2, 3, figsize=(16, 8), sharex=True)
         for r in runs:
             data = _curve(Path(r["curve"]))
             pre = data["env_steps"][data.get("main_phase", np.ones(1)) == 0.0]
-            for ax, (key, title) in zip(axes.flat, panels, strict=True):
+            for ax, (key, _title) in zip(axes.flat, panels, strict=True):
+                if key not in data:  # a curve written before the column existed
+                    continue
                 y = data[key]
+                if key == "goal_tolerance":  # unset: the scenario's own 0.2 m
+                    y = np.where(np.isfinite(y), y, 0.2)
                 ok = np.isfinite(y) & np.isfinite(data["env_steps"])
                 if ok.any():
-                    line = ax.plot(data["env_steps"][ok], _trailing_mean(y[ok], 5))[0]
+                    smooth = 1 if key == "goal_tolerance" else 5
+                    line = ax.plot(data["env_steps"][ok], _trailing_mean(y[ok], smooth))[0]
                     line.set_label(r["variant"])
                     if pre.size:  # the pre-training phase: no filter, obstacles as ghosts
                         ax.axvline(pre.max(), color=line.get_color(), ls=":", lw=1)
-                ax.set_title(title)
-                ax.grid(alpha=0.3)
+        for ax, (key, title) in zip(axes.flat, panels, strict=True):
+            ax.set_title(title, fontsize=10)
+            ax.grid(alpha=0.3)
+            if key in ("final_distance", "goal_tolerance"):
+                ax.set_yscale("log")
         for ax in axes[1]:
             ax.set_xlabel("env steps (0.05 s control steps)")
         axes[0, 0].legend(fontsize=8)
@@ -282,7 +357,8 @@ def table(lines: list[dict[str, Any]]) -> str:
     head = (
         "| variant | trained | env steps | wall (s) | collided training episodes (behind the "
         "filter) | evaluation | "
-        "success | collision | interventions / ep |\n|---|---|---|---|---|---|---|---|---|\n"
+        "success | collision | interventions / ep | median final distance to B (m) |\n"
+        "|---|---|---|---|---|---|---|---|---|---|\n"
     )
     rows = []
     for r in lines:
@@ -291,7 +367,7 @@ def table(lines: list[dict[str, Any]]) -> str:
                 f"| {r['variant']} | {'filter' if r['use_filter'] else 'no filter'} | "
                 f"{r['env_steps']:,} | {r['train_wall_s']:.0f} | "
                 f"{_collisions(r)} | {r.get('note', 'not evaluated')} | "
-                "- | - | - |"
+                "- | - | - | - |"
             )
         for key, res in r["eval"].items():
             rows.append(
@@ -299,7 +375,12 @@ def table(lines: list[dict[str, Any]]) -> str:
                 f"{r['env_steps']:,} | {r['train_wall_s']:.0f} | "
                 f"{_collisions(r)} | {key} ({res['episodes']}) | "
                 f"{res['success_rate']:.0%} | {res['collision_rate']:.0%} | "
-                f"{res['interventions_per_episode']:.0f} |"
+                f"{res['interventions_per_episode']:.0f} | "
+                + (
+                    f"{res['median_final_distance']:.2f} |"
+                    if "median_final_distance" in res
+                    else "- |"
+                )
             )
     return head + "\n".join(rows) + "\n"
 
@@ -347,6 +428,15 @@ def main() -> None:
     t.add_argument("--out", default="docs/ppo", help="results, curves and figures")
     t.add_argument("--runs", default="runs/ablation", help="run folders (models, logs)")
     t.set_defaults(func=cmd_train)
+    e = sub.add_parser("evaluate", help="evaluate a trained run and append it to the table")
+    e.add_argument("--run", required=True, help="the run folder (model.zip, settings.json)")
+    e.add_argument("--name", required=True, help="its name in the table and the curves")
+    e.add_argument("--note", default="", help="a remark kept with its line")
+    e.add_argument("--eval", default="filter,no-filter", help="filter, no-filter or both")
+    e.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 of the default scenario")
+    e.add_argument("--random", type=int, default=50, help="unseen random layouts")
+    e.add_argument("--out", default="docs/ppo", help="results, curves and figures")
+    e.set_defaults(func=cmd_evaluate)
     p = sub.add_parser("plot", help="learning curves and the table of <out>/ablation.jsonl")
     p.add_argument("--out", default="docs/ppo")
     p.set_defaults(func=cmd_plot)

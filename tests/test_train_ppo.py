@@ -275,6 +275,9 @@ NON_DEFAULT = {
     "progress_bar": (None, False),
     "verbose": ("1", 1),
     "run_name_suffix": ("b", "b"),
+    "goal_tolerance_start": ("1.5", 1.5),
+    "goal_tolerance_fraction": ("0.3", 0.3),
+    "goal_tolerance_adapt": ("0.6", 0.6),
 }
 
 
@@ -481,6 +484,219 @@ def test_curriculum_ramps_the_disturbance_and_mixes_layouts():
     assert info["curriculum"]["random_layout"] and info["scenario"].name == "random"
     with pytest.raises(ValueError, match="random_fraction"):
         Curriculum(_tiny_env(), random_fraction=1.5)
+
+
+def test_curriculum_shrinks_the_success_radius_geometrically():
+    from agents.wrappers import Curriculum
+
+    env = Curriculum(
+        _tiny_env(max_episode_steps=400),
+        scenario=TINY,
+        goal_tolerance_start=1.6,
+        goal_tolerance_end=0.2,
+        goal_tolerance_steps=30,
+        seed=0,
+    )
+    _, info = env.reset(seed=0)
+    assert info["curriculum"]["goal_tolerance"] == pytest.approx(1.6)
+    assert info["scenario"].goal_tolerance == pytest.approx(1.6)
+    radii = []
+    for _ in range(3):  # 10 steps per episode: 1.6, 0.8, 0.4 (halving every 10 steps)
+        for _ in range(10):
+            *_, info = env.step(np.zeros(4, dtype=np.float32))
+        assert info["goal_tolerance"] == pytest.approx(env.unwrapped.scenario.goal_tolerance)
+        radii.append(info["goal_tolerance"])
+        _, info = env.reset()
+    assert radii == pytest.approx([1.6, 0.8, 0.4])
+    assert info["curriculum"]["goal_tolerance"] is None  # the schedule is over: 0.2 m, TINY's
+    assert info["scenario"].goal_tolerance == pytest.approx(0.2)
+    # a later phase goes on where the earlier one stopped
+    later = Curriculum(
+        _tiny_env(),
+        scenario=TINY,
+        goal_tolerance_start=1.6,
+        goal_tolerance_steps=30,
+        start_step=20,
+    )
+    assert later.reset(seed=0)[1]["curriculum"]["goal_tolerance"] == pytest.approx(0.4)
+    for bad, match in (
+        (dict(goal_tolerance_start=0.0), "goal_tolerance_start"),
+        (dict(goal_tolerance_start=float("nan")), "goal_tolerance_start"),
+        (dict(goal_tolerance_end=-1.0), "goal_tolerance_end"),
+        (dict(goal_tolerance_steps=-1), "goal_tolerance_steps"),
+        (dict(start_step=-5), "start_step"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            Curriculum(_tiny_env(), **bad)
+
+
+def test_a_larger_success_radius_ends_the_episode_sooner():
+    """The env's goal_tolerance reset option (the curriculum's lever): B counts as reached
+    within that radius in this episode only; the success bonus is paid there."""
+    from agents.scripted import GoToGoalPolicy
+
+    env = _tiny_env(disturbance="none")
+    policy = GoToGoalPolicy(env)
+
+    def arrival(**options):
+        obs, info = env.reset(seed=0, options=options or None)
+        policy.reset()
+        for k in range(400):
+            obs, reward, terminated, _, info = env.step(policy.predict(obs)[0])
+            if terminated:
+                return k, info, reward
+        raise AssertionError("B was not reached")
+
+    k_wide, info_wide, bonus = arrival(goal_tolerance=1.0)
+    assert info_wide["is_success"] and 0.9 < info_wide["distance_to_goal"] < 1.0
+    assert bonus > 40.0  # the success bonus (50), paid at the wider radius
+    k_scenario, info, _ = arrival()  # the option lasts one episode: TINY's 0.2 m again
+    assert info["distance_to_goal"] < 0.2 and k_scenario > k_wide
+    for bad in (0.0, -1.0, float("nan"), float("inf"), "1", True):
+        with pytest.raises(ValueError, match="goal_tolerance"):
+            env.reset(options={"goal_tolerance": bad})
+
+
+def test_the_distance_reward_term_charges_the_distance_to_b():
+    from auv_gym.env import AUVObstacleEnv, RewardWeights
+
+    zero = dict(progress=0.0, effort=0.0, collision=0.0, success=0.0)
+    env = AUVObstacleEnv(scenario=TINY, reward_weights=RewardWeights(**zero, distance=0.3))
+    env.reset(seed=0)
+    for _ in range(5):
+        _, reward, _, _, info = env.step(np.array([0.5, 0.0, 0.0, 0.0], dtype=np.float32))
+        assert reward == pytest.approx(-0.3 * info["distance_to_goal"], rel=1e-12)
+    assert RewardWeights().distance == 0.0  # off by default: the env's reward is unchanged
+    for bad, match in (
+        (dict(distance=-0.1), "'distance' must be >= 0"),
+        (dict(distance=float("nan")), "'distance' must be finite"),
+        (dict(progress="10"), "'progress' must be a number"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            RewardWeights(**bad)
+
+
+def test_settings_name_the_bad_value():
+    for bad, match in (
+        (dict(goal_tolerance_start=0.0), "goal_tolerance_start"),
+        (dict(goal_tolerance_start=float("inf")), "goal_tolerance_start"),
+        (dict(goal_tolerance_fraction=0.0), "goal_tolerance_fraction"),
+        (dict(goal_tolerance_fraction=1.5), "goal_tolerance_fraction"),
+        (dict(reward_weights={"closeness": 1.0}), r"unknown weights \['closeness'\]"),
+        (dict(reward_weights={"distance": -1.0}), "'distance' must be >= 0"),
+        (dict(action_repeat=0), "action_repeat"),
+        (dict(pretrain_fraction=1.0), "pretrain_fraction"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            TrainSettings(**bad).validate()
+    TrainSettings().validate()
+    s = TrainSettings(goal_tolerance_start=1.5, reward_weights={"distance": 0.01})
+    assert s.run_name(10) == "ppo_rcbf-filter_gtol1.5_wdistance0.01_paper_s0_10"
+    s = TrainSettings(goal_tolerance_start=1.5, goal_tolerance_fraction=0.3)
+    assert s.run_name(10) == "ppo_rcbf-filter_gtol1.5-0.3_paper_s0_10"
+    assert TrainSettings().goal_tolerance_end() == 0.2
+    assert TrainSettings(scenario="random").goal_tolerance_end() == 0.2
+
+
+def _curriculum_of(env):
+    from agents.wrappers import Curriculum
+
+    while not isinstance(env, Curriculum):
+        env = env.env
+    return env
+
+
+def test_the_success_radius_schedule_spans_both_training_phases(tmp_path):
+    """Budget 1000, radius shrinking over 40 %: each of 2 envs shrinks over 200 of its steps;
+    the filtered phase's envs start where pre-training stopped; evaluation uses 0.2 m."""
+    from agents.train_ppo import make_env
+
+    settings = _settings(tmp_path, use_filter=True)
+    settings.goal_tolerance_start, settings.goal_tolerance_fraction = 1.0, 0.4
+    settings.pretrain_fraction = 0.5
+    pre = _curriculum_of(make_env(settings, use_filter=False, n_envs=2, total_timesteps=1000)())
+    assert (pre.goal_tolerance_steps, pre.steps, pre.goal_tolerance_end) == (200, 0, 0.2)
+    fine = _curriculum_of(
+        make_env(settings, use_filter=True, n_envs=2, start_step=500, total_timesteps=1000)()
+    )
+    assert fine.steps == 250 and fine.current_goal_tolerance() is None
+    evaluation = make_env(settings, evaluation=True)()
+    _, info = evaluation.reset(seed=0)
+    assert info["scenario"].goal_tolerance == 0.2
+
+
+def test_training_logs_the_shrinking_success_radius(tmp_path):
+    settings = _settings(tmp_path, use_filter=False)
+    settings.goal_tolerance_start, settings.goal_tolerance_fraction = 1.5, 1.0
+    settings.reward_weights = {"distance": 0.01}
+    model = train(settings)
+    rows = _progress(model.parent)
+    radii = [float(r["safety/goal_tolerance"]) for r in rows if r.get("safety/goal_tolerance")]
+    assert radii and all(0.2 < r <= 1.5 for r in radii)
+    assert radii == sorted(radii, reverse=True)
+    distances = [
+        float(r["safety/episode_final_distance"])
+        for r in rows
+        if r.get("safety/episodes") not in (None, "", "0.0")
+    ]
+    assert distances and all(0.0 <= d < 5.0 for d in distances)
+    saved = json.loads((model.parent / "settings.json").read_text())
+    assert saved["goal_tolerance_start"] == 1.5 and saved["reward_weights"] == {"distance": 0.01}
+    assert "_gtol1.5-1_wdistance0.01_" in model.parent.name
+
+
+def test_the_success_driven_curriculum_shrinks_after_enough_successes():
+    from agents.train_ppo import GOAL_TOLERANCE_WINDOW, GoalToleranceCallback
+
+    calls = []
+    cb = GoalToleranceCallback(start=1.0, end=0.5, threshold=0.6)
+    env = types.SimpleNamespace(env_method=lambda *a: calls.append(a))
+    cb.model = types.SimpleNamespace(get_env=lambda: env)
+
+    def finish(successes: int, failures: int, radius: float = None) -> None:
+        radius = cb.tolerance if radius is None else radius
+        infos = [{"goal_tolerance": radius, "is_success": True}] * successes
+        infos += [{"goal_tolerance": radius, "is_success": False}] * failures
+        cb.locals = {"infos": infos, "dones": np.ones(len(infos), dtype=bool)}
+        cb._on_step()
+
+    cb._on_training_start()
+    assert calls == [("set_goal_tolerance", 1.0)]
+    finish(5, 4)  # 9 episodes: too few to decide
+    assert cb.tolerance == 1.0
+    finish(1, 0, radius=2.0)  # an episode begun at another radius does not count
+    assert cb.tolerance == 1.0
+    finish(1, 0)  # 6 of 10 reached B: shrink by the factor
+    assert cb.tolerance == pytest.approx(0.8) and calls[-1] == ("set_goal_tolerance", 0.8)
+    finish(5, 5)  # 5 of 10: below the threshold
+    assert cb.tolerance == pytest.approx(0.8)
+    finish(GOAL_TOLERANCE_WINDOW, 0)
+    assert cb.tolerance == pytest.approx(0.64)
+    for _ in range(3):
+        finish(GOAL_TOLERANCE_WINDOW, 0)
+    assert [r for _, r in cb.changes] == pytest.approx([0.8, 0.64, 0.512, 0.5])  # not below end
+
+
+def test_training_with_the_success_driven_curriculum_goes_on_across_phases(tmp_path):
+    settings = _settings(tmp_path, use_filter=True)
+    settings.total_timesteps, settings.pretrain_fraction = 512, 0.5
+    # TINY's B lies 2 m from A: a 3 m radius is reached at the first step
+    settings.goal_tolerance_start, settings.goal_tolerance_adapt = 3.0, 0.5
+    model = train(settings)
+    saved = json.loads((model.parent / "settings.json").read_text())
+    changes = saved["goal_tolerance_changes"]
+    assert changes and changes[0][1] == pytest.approx(2.4)
+    radii = [c[1] for c in changes]
+    assert radii == sorted(radii, reverse=True) and min(radii) >= 0.2
+    pre, fine = saved["phases"]
+    assert pre["goal_tolerance_at_end"] <= 2.4 and fine["goal_tolerance_at_end"] == radii[-1]
+    logged = [float(r["curriculum/goal_tolerance"]) for r in _progress(model.parent)]
+    assert logged[0] <= pre["goal_tolerance_at_end"]  # the filtered phase went on from there
+    assert "_gtol3-s0.5_" in model.parent.name
+    with pytest.raises(ValueError, match="needs goal_tolerance_start"):
+        TrainSettings(goal_tolerance_adapt=0.5).validate()
+    with pytest.raises(ValueError, match="goal_tolerance_adapt must lie"):
+        TrainSettings(goal_tolerance_start=1.0, goal_tolerance_adapt=1.5).validate()
 
 
 def test_trained_policy_holds_its_decisions_for_the_action_repeat(tmp_path, monkeypatch):
