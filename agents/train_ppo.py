@@ -96,6 +96,10 @@ class TrainSettings:
     """Time limit of a training episode (steps of 0.05 s); None: the scenario's duration."""
     terminate_on_collision: bool | None = None
     """End an episode on entering an obstacle; None: on without the filter, off with it."""
+    terminate_on_goal: bool = True
+    """End a training episode on reaching B (the env's default). Off: it runs to its time
+    limit, the success bonus paid once, so the policy also learns to stay at B; evaluation
+    episodes always end at B."""
     intervention_penalty: float = 0.1
     """Reward penalty per unit ||a_applied - a_proposed||^2 (SafetyFilter option)."""
     reward_weights: dict[str, float] = field(default_factory=dict)
@@ -195,6 +199,9 @@ class TrainSettings:
             if self.observe_current != d.observe_current
             else "",
             f"ramp{self.curriculum_steps}" if self.curriculum_steps else "",
+            ""
+            if self.terminate_on_goal == d.terminate_on_goal
+            else ("goalterm" if self.terminate_on_goal else "no-goalterm"),
             f"rl{self.random_layout_fraction:g}"
             if self.random_layout_fraction != d.random_layout_fraction
             else "",
@@ -417,6 +424,7 @@ def make_env(
         if ghost_obstacles:
             terminate, weights["collision"] = False, 0.0
         kwargs: dict[str, Any] = dict(
+            terminate_on_goal=True if evaluation else settings.terminate_on_goal,
             scenario=settings.scenario if scenario is None else scenario,
             disturbance=settings.disturbance,
             disturbance_scale=settings.disturbance_scale,

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -172,12 +173,47 @@ def cmd_train(args: argparse.Namespace) -> None:
         record_run(model.parent, name, out, args.eval, args.seeds, args.random)
 
 
+def from_compare(path: Path) -> dict[str, dict[str, Any]]:
+    """The evaluation entries (``paper/filter``, ``random/no-filter``, ...) of an ``auv-safe
+    compare --agents ppo,ppo+filter`` results.json: the same deterministic episodes."""
+    runs = json.loads(path.read_text())["runs"]
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in runs:
+        if r["agent"] not in ("ppo", "ppo+filter"):
+            continue
+        family = "paper" if r["scenario"] == "paper" else "random"
+        mode = "filter" if r["agent"] == "ppo+filter" else "no-filter"
+        groups.setdefault(f"{family}/{mode}", []).append(r)
+    return {
+        key: {
+            "episodes": len(rows),
+            "success_rate": float(np.mean([r["reached_goal"] for r in rows])),
+            "collision_rate": float(np.mean([r["collided"] for r in rows])),
+            "success_without_collision_rate": float(
+                np.mean([r["reached_goal"] and not r["collided"] for r in rows])
+            ),
+            "mean_return": float(np.mean([r["return"] for r in rows])),
+            "interventions_per_episode": float(np.mean([r["interventions"] for r in rows])),
+            "solver_failures": int(sum(r["solver_failures"] for r in rows)),
+            "source": str(path),
+        }
+        for key, rows in groups.items()
+    }
+
+
 def record_run(
-    run_dir: Path, name: str, out: Path, modes: str, n_seeds: int, n_random: int, note: str = ""
+    run_dir: Path,
+    name: str,
+    out: Path,
+    modes: str,
+    n_seeds: int,
+    n_random: int,
+    note: str = "",
+    compare: Path | None = None,
 ) -> dict[str, Any]:
     """Evaluate the trained run in ``run_dir`` (deterministic policy; ``modes``: ``filter``,
-    ``no-filter`` or both, comma-separated), write its curve, append its line to
-    ``<out>/ablation.jsonl``."""
+    ``no-filter`` or both, comma-separated; or take the episodes of an ``auv-safe compare``
+    results.json, ``compare``), write its curve, append its line to ``<out>/ablation.jsonl``."""
     record = json.loads((run_dir / "settings.json").read_text())
     use_filter = bool(record["use_filter"])
     wall = float(record["train_wall_s"])
@@ -204,6 +240,9 @@ def record_run(
     curve = out / "progress" / f"{name}_{'filter' if use_filter else 'no-filter'}.csv"
     write_curve(run_dir, curve)
     result["curve"] = str(curve)
+    if compare is not None:
+        result["eval"].update(from_compare(compare))
+        modes = "none"
     policy = TrainedPolicy(run_dir)
     for mode in [m for m in modes.split(",") if m and m != "none"]:
         for family, eps in eval_scenarios(n_seeds, n_random).items():
@@ -228,7 +267,16 @@ def record_run(
 def cmd_evaluate(args: argparse.Namespace) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    record_run(Path(args.run), args.name, out, args.eval, args.seeds, args.random, args.note)
+    record_run(
+        Path(args.run),
+        args.name,
+        out,
+        args.eval,
+        args.seeds,
+        args.random,
+        args.note,
+        Path(args.compare) if args.compare else None,
+    )
 
 
 def write_curve(run_dir: Path, path: Path) -> None:
@@ -255,7 +303,9 @@ def write_curve(run_dir: Path, path: Path) -> None:
                     "return": num("rollout/ep_rew_mean"),
                     "collision_episodes_total": num("safety/collision_episodes_total"),
                     "final_distance": num("safety/episode_final_distance"),
-                    "goal_tolerance": num("safety/goal_tolerance"),
+                    "goal_tolerance": num("curriculum/goal_tolerance")
+                    if r.get("curriculum/goal_tolerance")
+                    else num("safety/goal_tolerance"),
                 }
             )
         if rows:
@@ -271,6 +321,18 @@ def _curve(path: Path) -> dict[str, np.ndarray]:
     with path.open() as fh:
         rows = list(csv.DictReader(fh))
     return {k: np.array([float(r[k]) for r in rows]) for k in (rows[0] if rows else {})}
+
+
+def _forward_fill(y: np.ndarray, first: float) -> np.ndarray:
+    """NaNs replaced by the last finite value before them (``first`` before any)."""
+    out = y.copy()
+    last = first
+    for i, v in enumerate(out):
+        if np.isfinite(v):
+            last = v
+        else:
+            out[i] = last
+    return out
 
 
 def _trailing_mean(y: np.ndarray, k: int) -> np.ndarray:
@@ -303,30 +365,39 @@ def cmd_plot(args: argparse.Namespace) -> None:
         if not runs:
             continue
         fig, axes = plt.subplots(2, 3, figsize=(16, 8), sharex=True)
+        seen: set[str] = set()
+        colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+        handles = []
         for r in runs:
+            if r["curve"] in seen:  # one run evaluated twice: its curve once
+                continue
+            seen.add(r["curve"])
+            color = colors[(len(seen) - 1) % len(colors)]
+            handles.append(plt.Line2D([], [], color=color, label=r["variant"]))
             data = _curve(Path(r["curve"]))
             pre = data["env_steps"][data.get("main_phase", np.ones(1)) == 0.0]
             for ax, (key, _title) in zip(axes.flat, panels, strict=True):
                 if key not in data:  # a curve written before the column existed
                     continue
                 y = data[key]
-                if key == "goal_tolerance":  # unset: the scenario's own 0.2 m
-                    y = np.where(np.isfinite(y), y, 0.2)
+                if key == "goal_tolerance":  # unlogged: the last radius, else the scenario's
+                    y = _forward_fill(y, 0.2)
                 ok = np.isfinite(y) & np.isfinite(data["env_steps"])
                 if ok.any():
                     smooth = 1 if key == "goal_tolerance" else 5
-                    line = ax.plot(data["env_steps"][ok], _trailing_mean(y[ok], smooth))[0]
-                    line.set_label(r["variant"])
+                    ax.plot(data["env_steps"][ok], _trailing_mean(y[ok], smooth), color=color)
                     if pre.size:  # the pre-training phase: no filter, obstacles as ghosts
-                        ax.axvline(pre.max(), color=line.get_color(), ls=":", lw=1)
+                        ax.axvline(pre.max(), color=color, ls=":", lw=1)
         for ax, (key, title) in zip(axes.flat, panels, strict=True):
             ax.set_title(title, fontsize=10)
             ax.grid(alpha=0.3)
-            if key in ("final_distance", "goal_tolerance"):
+            if not ax.lines:  # runs logged before this column existed
+                ax.text(0.5, 0.5, "not logged by these runs", ha="center", transform=ax.transAxes)
+            elif key in ("final_distance", "goal_tolerance"):
                 ax.set_yscale("log")
         for ax in axes[1]:
             ax.set_xlabel("env steps (0.05 s control steps)")
-        axes[0, 0].legend(fontsize=8)
+        fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=8)
         how = "behind the rcbf filter" if group == "filter" else "without the filter"
         note = (
             "\ndotted: end of the pre-training without the filter (obstacles as ghosts: its "
@@ -338,7 +409,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
             f"PPO learning curves, trained {how} (trailing mean of 5 rollouts){note}",
             fontsize=10,
         )
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0.03 + 0.022 * ((len(handles) + 1) // 2), 1, 1))
         fig.savefig(out / f"curves_{group}.png", dpi=100)
         plt.close(fig)
     (out / "table.md").write_text(table(lines))
@@ -383,6 +454,83 @@ def table(lines: list[dict[str, Any]]) -> str:
                 )
             )
     return head + "\n".join(rows) + "\n"
+
+
+def cmd_probe(args: argparse.Namespace) -> None:
+    """A short lever probe: the pre-training phase alone (no filter, ghost obstacles, the true
+    current; ``pretrain_fraction=0.995``, so the filtered phase is one rollout), then the
+    deterministic policy in those same conditions on seeds 0-2 of the default scenario and
+    layouts random:0-11 (full 120 s episodes). Appends a line to ``<out>/probes.jsonl``."""
+    import csv as _csv
+
+    import gymnasium as gym
+
+    import auv_gym  # noqa: F401
+    from agents.episode import load_scenario
+    from agents.train_ppo import ENV_ID, wrap_policy_side
+    from auv_gym.env import RewardWeights
+
+    over = json.loads(args.settings)
+    hp = over.pop("hp", {})
+    settings = TrainSettings(
+        seed=int(over.pop("seed", 1)),
+        total_timesteps=args.timesteps,
+        pretrain_fraction=0.995,
+        out=args.runs,
+        progress_bar=False,
+        checkpoint_freq=0,
+        run_name_suffix=args.name,
+        hyperparam_overrides=hp,
+        **over,
+    )
+    start = time.perf_counter()
+    model = train(settings)
+    wall = time.perf_counter() - start
+    with (model.parent / "pretrain" / "progress.csv").open() as fh:
+        rows = list(_csv.DictReader(fh))
+
+    def last(key: str, n: int = 8) -> float:
+        v = [float(r[key]) for r in rows[-n:] if r.get(key)]
+        return float(np.mean(v)) if v else float("nan")
+
+    policy = TrainedPolicy(model)
+    episodes = [("paper", "paper", k) for k in range(3)]
+    episodes += [(f"random:{k}", load_scenario(f"random:{k}"), k) for k in range(12)]
+    res = []
+    for label, scenario, seed in episodes:
+        env = gym.make(ENV_ID, scenario=scenario, reward_weights=RewardWeights(collision=0.0))
+        env = wrap_policy_side(env, policy.settings, true_current=True)
+        obs, info = env.reset(seed=seed)
+        policy.reset()
+        d_min, reached = math.inf, False
+        for _ in range(2400):
+            action, _ = policy.predict(obs)
+            obs, _, terminated, truncated, info = env.step(action)
+            d_min = min(d_min, info["distance_to_goal"])
+            if terminated or truncated:
+                reached = bool(info["is_success"])
+                break
+        res.append((label, reached, d_min, info["distance_to_goal"], info["t"]))
+    saved = json.loads((model.parent / "settings.json").read_text())
+    line = {
+        "name": args.name,
+        "timesteps": args.timesteps,
+        "settings": args.settings,
+        "train_wall_s": wall,
+        "goal_tolerance_changes": saved.get("goal_tolerance_changes"),
+        "last_rollouts_success": last("safety/episode_success_rate"),
+        "last_rollouts_final_distance": last("safety/episode_final_distance"),
+        "reached": sum(r[1] for r in res),
+        "episodes": len(res),
+        "median_min_distance": float(np.median([r[2] for r in res])),
+        "median_final_distance": float(np.median([r[3] for r in res])),
+        "eval": res,
+    }
+    print(json.dumps({k: v for k, v in line.items() if k != "eval"}), flush=True)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "probes.jsonl").open("a") as fh:
+        fh.write(json.dumps(line) + "\n")
 
 
 def cmd_speed_bound(args: argparse.Namespace) -> None:
@@ -436,10 +584,24 @@ def main() -> None:
     e.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1 of the default scenario")
     e.add_argument("--random", type=int, default=50, help="unseen random layouts")
     e.add_argument("--out", default="docs/ppo", help="results, curves and figures")
+    e.add_argument(
+        "--compare", default="", help="take the episodes of this auv-safe compare results.json"
+    )
     e.set_defaults(func=cmd_evaluate)
     p = sub.add_parser("plot", help="learning curves and the table of <out>/ablation.jsonl")
     p.add_argument("--out", default="docs/ppo")
     p.set_defaults(func=cmd_plot)
+    q = sub.add_parser("probe", help="a short pre-training-only probe of one setting")
+    q.add_argument("--name", required=True)
+    q.add_argument("--timesteps", type=int, default=300_000)
+    q.add_argument(
+        "--settings",
+        default="{}",
+        help='JSON of TrainSettings overrides ("seed" default 1; "hp": PPO hyperparameters)',
+    )
+    q.add_argument("--out", default="docs/ppo")
+    q.add_argument("--runs", default="runs/probes")
+    q.set_defaults(func=cmd_probe)
     b = sub.add_parser("speed-bound", help="the go-to-goal law behind filters of several bounds")
     b.add_argument("--bounds", type=float, nargs="+", default=[0.2, 0.5])
     b.add_argument("--v-ref", type=float, default=0.5, help="the controller's reference speed")

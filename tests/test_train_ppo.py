@@ -278,6 +278,7 @@ NON_DEFAULT = {
     "goal_tolerance_start": ("1.5", 1.5),
     "goal_tolerance_fraction": ("0.3", 0.3),
     "goal_tolerance_adapt": ("0.6", 0.6),
+    "terminate_on_goal": (None, not TrainSettings().terminate_on_goal),
 }
 
 
@@ -596,6 +597,17 @@ def test_settings_name_the_bad_value():
     assert s.run_name(10) == "ppo_rcbf-filter_gtol1.5-0.3_paper_s0_10"
     assert TrainSettings().goal_tolerance_end() == 0.2
     assert TrainSettings(scenario="random").goal_tolerance_end() == 0.2
+
+
+def test_training_episodes_may_go_on_past_b_but_evaluation_ends_there(tmp_path):
+    from agents.train_ppo import make_env
+
+    settings = _settings(tmp_path, use_filter=False)
+    assert make_env(settings)().unwrapped.terminate_on_goal  # the env's default
+    settings.terminate_on_goal = False
+    assert not make_env(settings)().unwrapped.terminate_on_goal
+    assert make_env(settings, evaluation=True)().unwrapped.terminate_on_goal
+    assert "_no-goalterm_" in settings.run_name(10)
 
 
 def _curriculum_of(env):
