@@ -86,6 +86,21 @@ g: gamma, wf: current observation, ramp: disturbance curriculum, rl: random layo
 distance penalty)."""
 
 
+def episode_rates(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The evaluation figures of a list of episode records (rollout summaries)."""
+    return {
+        "episodes": len(rows),
+        "success_rate": float(np.mean([r["reached_goal"] for r in rows])),
+        "collision_rate": float(np.mean([r["collided"] for r in rows])),
+        "success_without_collision_rate": float(
+            np.mean([r["reached_goal"] and not r["collided"] for r in rows])
+        ),
+        "mean_return": float(np.mean([r["return"] for r in rows])),
+        "interventions_per_episode": float(np.mean([r["interventions"] for r in rows])),
+        "solver_failures": int(sum(r["solver_failures"] for r in rows)),
+    }
+
+
 def evaluate(policy: TrainedPolicy, scenarios: list[tuple[str, Any, int]], use_filter: bool):
     """Deterministic episodes of ``policy``: (label, scenario, seed) each."""
     rows = []
@@ -106,15 +121,7 @@ def evaluate(policy: TrainedPolicy, scenarios: list[tuple[str, Any, int]], use_f
             }
         )
     return {
-        "episodes": len(rows),
-        "success_rate": float(np.mean([r["reached_goal"] for r in rows])),
-        "collision_rate": float(np.mean([r["collided"] for r in rows])),
-        "success_without_collision_rate": float(
-            np.mean([r["reached_goal"] and not r["collided"] for r in rows])
-        ),
-        "mean_return": float(np.mean([r["return"] for r in rows])),
-        "interventions_per_episode": float(np.mean([r["interventions"] for r in rows])),
-        "solver_failures": int(sum(r["solver_failures"] for r in rows)),
+        **episode_rates(rows),
         "median_final_distance": float(np.median([r["final_distance"] for r in rows])),
         "median_min_distance": float(np.median([r["min_distance"] for r in rows])),
         "episodes_detail": [
@@ -186,15 +193,7 @@ def from_compare(path: Path) -> dict[str, dict[str, Any]]:
         groups.setdefault(f"{family}/{mode}", []).append(r)
     return {
         key: {
-            "episodes": len(rows),
-            "success_rate": float(np.mean([r["reached_goal"] for r in rows])),
-            "collision_rate": float(np.mean([r["collided"] for r in rows])),
-            "success_without_collision_rate": float(
-                np.mean([r["reached_goal"] and not r["collided"] for r in rows])
-            ),
-            "mean_return": float(np.mean([r["return"] for r in rows])),
-            "interventions_per_episode": float(np.mean([r["interventions"] for r in rows])),
-            "solver_failures": int(sum(r["solver_failures"] for r in rows)),
+            **episode_rates(rows),
             "source": str(path),
         }
         for key, rows in groups.items()
