@@ -136,6 +136,11 @@ class MHE(RebuildsFunctions):
     ) -> None:
         if config.horizon < 1:
             raise ValueError(f"MHE horizon must be >= 1, got {config.horizon}")
+        if config.bound_memory < 1 or config.max_iterations < 1:
+            raise ValueError(
+                "MHE bound_memory and max_iterations must be >= 1, got "
+                f"{config.bound_memory} and {config.max_iterations}"
+            )
         self.config = config
         self.dt = dt
         self.vehicle = vehicle

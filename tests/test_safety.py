@@ -159,6 +159,12 @@ def test_mhe_tracks_the_true_perturbation():
     assert np.sqrt((x_err[:, 4:7] ** 2).mean()) < 5e-3
 
 
+def test_mhe_refuses_an_empty_memory_or_no_iteration():
+    for bad in (dict(bound_memory=0), dict(max_iterations=0)):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            MHE(BLUEROV2_HEAVY, 0.05, MHEConfig(**bad))
+
+
 def test_one_gauss_newton_iteration_stays_on_the_converged_fit():
     # the default MHE takes one warm-started iteration per update; fed the same closed loop,
     # an MHE iterated to convergence must agree with it (the real-time form is an
