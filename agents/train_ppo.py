@@ -33,6 +33,7 @@ builds its own solvers lazily at its first reset).
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import json
 import math
@@ -55,7 +56,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from agents.scripted import GoToGoalPolicy
-from agents.wrappers import ActionRepeat, CurrentObservation, Curriculum
+from agents.wrappers import ActionRepeat, CurrentObservation, Curriculum, CurriculumSchedule
 from auv_gym.env import RewardWeights
 from auv_gym.params import InputBounds
 from auv_gym.scenario import Scenario, make_scenario
@@ -130,6 +131,10 @@ class TrainSettings:
     ``disturbance_scale``; 0: no ramp."""
     random_layout_fraction: float = 0.5
     """Share of training episodes on a random layout (the rest on ``scenario``)."""
+    random_start_fraction: float = 0.0
+    """Share of training episodes that start at rest on the way from A to B, at a random time
+    of the current (:class:`~agents.wrappers.CurriculumSchedule`); evaluation always starts
+    at A at t = 0."""
     filter_speed_max: float | None = 0.5
     """Body speed bound (m/s) the filter enforces on the learner; None: the planner's 0.2 m/s
     (README, "PPO behind the filter": the bound is the planner's preference, the obstacles
@@ -205,6 +210,9 @@ class TrainSettings:
             f"rl{self.random_layout_fraction:g}"
             if self.random_layout_fraction != d.random_layout_fraction
             else "",
+            f"rs{self.random_start_fraction:g}"
+            if self.random_start_fraction != d.random_start_fraction
+            else "",
             f"vmax{vmax}" if filtered and self.filter_speed_max != d.filter_speed_max else "",
             f"pre{self.pretrain_fraction:g}"
             if filtered and self.pretrain_fraction != d.pretrain_fraction
@@ -271,6 +279,10 @@ class TrainSettings:
                 raise ValueError(
                     "goal_tolerance_adapt needs goal_tolerance_start (the first radius)"
                 )
+        if not 0.0 <= self.random_start_fraction <= 1.0:
+            raise ValueError(
+                f"random_start_fraction must lie in [0, 1], got {self.random_start_fraction}"
+            )
         known = {f.name for f in dataclasses.fields(RewardWeights)}
         unknown = sorted(set(self.reward_weights) - known)
         if unknown:
@@ -302,56 +314,80 @@ def parse_policy_kwargs(text: str) -> dict[str, Any]:
     :data:`POLICY_KWARGS_ACTIVATIONS` written ``nn.X`` or ``torch.nn.X``. Anything else (a
     call of another function, an attribute, a name) raises a ValueError naming it.
     """
-    import ast
-
     try:
         tree = ast.parse(text, mode="eval")
     except SyntaxError as exc:
         raise ValueError(f"policy_kwargs {text!r} is not a Python expression: {exc.msg}") from None
-
-    def reject(node: ast.AST, why: str) -> ValueError:
-        return ValueError(
-            f"policy_kwargs {text!r}: {why} ({ast.unparse(node)!r}); allowed are dict(...), "
-            "{...}, lists, tuples, numbers, strings, booleans, None and nn.<activation>"
-        )
-
-    def value(node: ast.AST) -> Any:
-        if isinstance(node, ast.Constant) and isinstance(
-            node.value, (int, float, str, bool, type(None))
-        ):
-            return node.value
-        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
-            inner = value(node.operand)
-            if isinstance(inner, bool) or not isinstance(inner, (int, float)):
-                raise reject(node, "a sign on something other than a number")
-            return -inner if isinstance(node.op, ast.USub) else inner
-        if isinstance(node, (ast.List, ast.Tuple)):
-            items = [value(e) for e in node.elts]
-            return items if isinstance(node, ast.List) else tuple(items)
-        if isinstance(node, ast.Dict):
-            out = {}
-            for k, v in zip(node.keys, node.values, strict=True):
-                if not (isinstance(k, ast.Constant) and isinstance(k.value, str)):
-                    raise reject(node, "a dict key that is not a string")
-                out[k.value] = value(v)
-            return out
-        if isinstance(node, ast.Call):
-            if not (isinstance(node.func, ast.Name) and node.func.id == "dict") or node.args:
-                raise reject(node, "a call other than dict(key=value, ...)")
-            if any(kw.arg is None for kw in node.keywords):
-                raise reject(node, "a ** expansion")
-            return {kw.arg: value(kw.value) for kw in node.keywords}
-        if isinstance(node, ast.Attribute):
-            chain = ast.unparse(node.value)
-            if chain in ("nn", "torch.nn") and node.attr in POLICY_KWARGS_ACTIVATIONS:
-                return getattr(torch.nn, node.attr)
-            raise reject(node, "an attribute that is not a torch.nn activation")
-        raise reject(node, f"a {type(node).__name__} expression")
-
-    kwargs = value(tree.body)
+    kwargs = _PolicyKwargsReader(text).value(tree.body)
     if not isinstance(kwargs, dict):
         raise ValueError(f"policy_kwargs {text!r} must be a dict, got {type(kwargs).__name__}")
     return kwargs
+
+
+class _PolicyKwargsReader:
+    """The value of an allowed ``policy_kwargs`` expression node, one method per node kind."""
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+        self._readers: dict[type, Callable[[Any], Any]] = {
+            ast.Constant: self._constant,
+            ast.UnaryOp: self._signed,
+            ast.List: self._sequence,
+            ast.Tuple: self._sequence,
+            ast.Dict: self._dict,
+            ast.Call: self._call,
+            ast.Attribute: self._activation,
+        }
+
+    def reject(self, node: ast.AST, why: str) -> ValueError:
+        return ValueError(
+            f"policy_kwargs {self.text!r}: {why} ({ast.unparse(node)!r}); allowed are dict(...), "
+            "{...}, lists, tuples, numbers, strings, booleans, None and nn.<activation>"
+        )
+
+    def value(self, node: ast.AST) -> Any:
+        reader = self._readers.get(type(node))
+        if reader is None:
+            raise self.reject(node, f"a {type(node).__name__} expression")
+        return reader(node)
+
+    def _constant(self, node: ast.Constant) -> Any:
+        if not isinstance(node.value, (int, float, str, bool, type(None))):
+            raise self.reject(node, f"a {type(node.value).__name__} constant")
+        return node.value
+
+    def _signed(self, node: ast.UnaryOp) -> Any:
+        if not isinstance(node.op, (ast.USub, ast.UAdd)):
+            raise self.reject(node, "an operator other than a sign")
+        inner = self.value(node.operand)
+        if isinstance(inner, bool) or not isinstance(inner, (int, float)):
+            raise self.reject(node, "a sign on something other than a number")
+        return -inner if isinstance(node.op, ast.USub) else inner
+
+    def _sequence(self, node: ast.List | ast.Tuple) -> list[Any] | tuple[Any, ...]:
+        items = [self.value(e) for e in node.elts]
+        return items if isinstance(node, ast.List) else tuple(items)
+
+    def _dict(self, node: ast.Dict) -> dict[str, Any]:
+        out = {}
+        for k, v in zip(node.keys, node.values, strict=True):
+            if not (isinstance(k, ast.Constant) and isinstance(k.value, str)):
+                raise self.reject(node, "a dict key that is not a string")
+            out[k.value] = self.value(v)
+        return out
+
+    def _call(self, node: ast.Call) -> dict[str, Any]:
+        if not (isinstance(node.func, ast.Name) and node.func.id == "dict") or node.args:
+            raise self.reject(node, "a call other than dict(key=value, ...)")
+        if any(kw.arg is None for kw in node.keywords):
+            raise self.reject(node, "a ** expansion")
+        return {kw.arg: self.value(kw.value) for kw in node.keywords}  # type: ignore[misc]
+
+    def _activation(self, node: ast.Attribute) -> type[torch.nn.Module]:
+        chain = ast.unparse(node.value)
+        if chain in ("nn", "torch.nn") and node.attr in POLICY_KWARGS_ACTIVATIONS:
+            return getattr(torch.nn, node.attr)
+        raise self.reject(node, "an attribute that is not a torch.nn activation")
 
 
 def load_hyperparams(settings: TrainSettings) -> dict[str, Any]:
@@ -371,112 +407,164 @@ def load_hyperparams(settings: TrainSettings) -> dict[str, Any]:
     return hp
 
 
+@dataclass(frozen=True)
+class EnvRole:
+    """Which of a run's envs :func:`make_env` builds: a training phase's or the evaluation form."""
+
+    evaluation: bool = False
+    """The evaluation form: the scenario's full duration (or ``max_episode_steps``),
+    collisions not terminal, no intervention penalty, no curriculum, no action repeat (a
+    :class:`TrainedPolicy` holds its decisions itself, so a rollout records every step)."""
+    use_filter: bool | None = None
+    """Overrides ``settings.use_filter`` (pre-training runs without the filter)."""
+    scenario: Any = None
+    """Overrides ``settings.scenario``."""
+    max_episode_steps: int | None = None
+    """Evaluation only: the time limit (None: the scenario's duration)."""
+    n_envs: int = 1
+    """Envs of the phase: the curriculum's schedules count steps per env."""
+    start_step: int = 0
+    """Env steps (all envs) taken by earlier phases: the curriculum goes on from there."""
+    total_timesteps: int | None = None
+    """The run's budget, for the fixed radius schedule (None: the settings', else the
+    hyperparams')."""
+    goal_tolerance: float | None = None
+    """With ``settings.goal_tolerance_adapt``: the radius where the success-driven curriculum
+    stands (None: ``goal_tolerance_start``)."""
+
+
 def make_env(
-    settings: TrainSettings,
-    rank: int = 0,
-    evaluation: bool = False,
-    scenario: Any = None,
-    max_episode_steps: int | None = None,
-    use_filter: bool | None = None,
-    n_envs: int = 1,
-    start_step: int = 0,
-    total_timesteps: int | None = None,
-    goal_tolerance: float | None = None,
+    settings: TrainSettings, rank: int = 0, role: EnvRole | None = None
 ) -> Callable[[], gym.Env]:
     """A thunk building one (filtered) env; called inside the worker that steps it.
 
     The stack, inner to outer: ``AUVObstacle-v0`` -> :class:`~safety.filter.SafetyFilter`
     -> :class:`~agents.wrappers.Curriculum` (training only) -> :class:`GoToGoalResidual`
     -> :class:`~agents.wrappers.CurrentObservation` -> :class:`~agents.wrappers.ActionRepeat`
-    (training only: at evaluation :class:`TrainedPolicy` holds its decisions itself, so that a
-    rollout records every 0.05 s step) -> Monitor (training only).
-
-    ``evaluation=True`` builds the evaluation form: the scenario's full duration (or
-    ``max_episode_steps``), collisions not terminal, no intervention penalty.
-    ``use_filter`` overrides ``settings.use_filter`` (pre-training runs without it).
-    ``start_step`` (env steps of all envs taken by earlier phases) and ``total_timesteps``
-    (the run's budget; None: the settings', else the hyperparams') place a training env on
-    the curriculum's schedule (the disturbance ramp and the shrinking success radius).
-    ``goal_tolerance``: with ``settings.goal_tolerance_adapt``, the radius where the
-    success-driven curriculum stands (None: ``goal_tolerance_start``).
+    (training only) -> Monitor (training only). ``role`` (an :class:`EnvRole`) says which
+    env: a training phase's (the default) or the evaluation form.
     """
-    filtered = settings.use_filter if use_filter is None else use_filter
-    pretraining = (
-        not evaluation and not filtered and settings.use_filter and settings.pretrain_fraction > 0
-    )  # the pre-training phase of a filtered run
-    ghost_obstacles = pretraining and settings.pretrain_ignore_obstacles
-    goal_steps = 0
-    adaptive = settings.goal_tolerance_adapt is not None and not evaluation
-    if settings.goal_tolerance_start is not None and not evaluation and not adaptive:
-        if total_timesteps is None:
-            total_timesteps = settings.total_timesteps
-        if total_timesteps is None:
-            total_timesteps = int(load_hyperparams(settings)["n_timesteps"])
-        goal_steps = int(round(settings.goal_tolerance_fraction * total_timesteps))
-    curriculum = bool(
-        settings.curriculum_steps or settings.random_layout_fraction or goal_steps or adaptive
-    )
-    goal_end = settings.goal_tolerance_end() if goal_steps else 0.2
+    return _EnvBuilder(settings, rank, role or EnvRole())
 
-    def thunk() -> gym.Env:
-        terminate = False if evaluation else settings.resolved_terminate_on_collision(filtered)
-        weights = dict(settings.reward_weights)
-        if ghost_obstacles:
+
+@dataclass(frozen=True)
+class _EnvBuilder:
+    """The thunk of :func:`make_env`: one method per layer of the stack."""
+
+    settings: TrainSettings
+    rank: int
+    role: EnvRole
+
+    @property
+    def filtered(self) -> bool:
+        return self.settings.use_filter if self.role.use_filter is None else self.role.use_filter
+
+    @property
+    def pretraining(self) -> bool:
+        """The pre-training phase of a filtered run."""
+        s = self.settings
+        return (
+            not self.role.evaluation
+            and not self.filtered
+            and s.use_filter
+            and s.pretrain_fraction > 0
+        )
+
+    def __call__(self) -> gym.Env:
+        s, evaluation = self.settings, self.role.evaluation
+        env = self._filter(gym.make(ENV_ID, **self._env_kwargs()))
+        if not evaluation:
+            env = self._curriculum(env)
+        env = wrap_policy_side(env, s, true_current=self.pretraining and s.pretrain_true_current)
+        if not evaluation:
+            if s.action_repeat > 1:
+                env = ActionRepeat(env, s.action_repeat)
+            env = Monitor(env)
+        env.action_space.seed(s.seed + self.rank)
+        return env
+
+    def _env_kwargs(self) -> dict[str, Any]:
+        s, role = self.settings, self.role
+        terminate = False if role.evaluation else s.resolved_terminate_on_collision(self.filtered)
+        weights = dict(s.reward_weights)
+        if self.pretraining and s.pretrain_ignore_obstacles:  # obstacles are ghosts
             terminate, weights["collision"] = False, 0.0
         kwargs: dict[str, Any] = dict(
-            terminate_on_goal=True if evaluation else settings.terminate_on_goal,
-            scenario=settings.scenario if scenario is None else scenario,
-            disturbance=settings.disturbance,
-            disturbance_scale=settings.disturbance_scale,
+            terminate_on_goal=True if role.evaluation else s.terminate_on_goal,
+            scenario=s.scenario if role.scenario is None else role.scenario,
+            disturbance=s.disturbance,
+            disturbance_scale=s.disturbance_scale,
             terminate_on_collision=terminate,
             reward_weights=RewardWeights(**weights),
         )
-        if settings.filter_speed_max is not None:
-            kwargs["bounds"] = InputBounds(speed_max=float(settings.filter_speed_max))
-        steps = max_episode_steps if evaluation else settings.max_episode_steps
+        if s.filter_speed_max is not None:
+            kwargs["bounds"] = InputBounds(speed_max=float(s.filter_speed_max))
+        steps = role.max_episode_steps if role.evaluation else s.max_episode_steps
         if steps is not None:
             kwargs["max_episode_steps"] = steps
-        env = gym.make(ENV_ID, **kwargs)
-        if filtered:
-            from safety import SafetyFilter
-            from safety.mpc import MPCConfig
+        return kwargs
 
-            env = SafetyFilter(
-                env,
-                method=settings.filter_method,
-                mpc_config=MPCConfig(compile=settings.compile),
-                intervention_penalty=0.0 if evaluation else settings.intervention_penalty,
-            )
-        if not evaluation and curriculum:
-            per_env = max(n_envs, 1)
-            env = Curriculum(
-                env,
-                scenario=settings.scenario,
-                disturbance=settings.disturbance,
-                scale=settings.disturbance_scale,
-                ramp_steps=settings.curriculum_steps // per_env,
-                random_fraction=settings.random_layout_fraction,
-                seed=settings.seed + rank,
-                goal_tolerance_start=settings.goal_tolerance_start if goal_steps else None,
-                goal_tolerance_end=goal_end,
-                goal_tolerance_steps=goal_steps // per_env,
-                start_step=start_step // per_env,
-            )
-            if adaptive:
-                env.set_goal_tolerance(
-                    settings.goal_tolerance_start if goal_tolerance is None else goal_tolerance
-                )
-        env = wrap_policy_side(
-            env, settings, true_current=pretraining and settings.pretrain_true_current
+    def _filter(self, env: gym.Env) -> gym.Env:
+        if not self.filtered:
+            return env
+        from safety import SafetyFilter
+        from safety.mpc import MPCConfig
+
+        s = self.settings
+        return SafetyFilter(
+            env,
+            method=s.filter_method,
+            mpc_config=MPCConfig(compile=s.compile),
+            intervention_penalty=0.0 if self.role.evaluation else s.intervention_penalty,
         )
-        if not evaluation:
-            if settings.action_repeat > 1:
-                env = ActionRepeat(env, settings.action_repeat)
-            env = Monitor(env)
-        env.action_space.seed(settings.seed + rank)
-        return env
 
-    return thunk
+    def _radius_schedule_steps(self) -> int:
+        """Env steps (all envs) of the fixed radius schedule; 0: none."""
+        s = self.settings
+        if s.goal_tolerance_start is None or s.goal_tolerance_adapt is not None:
+            return 0
+        total = self.role.total_timesteps
+        if total is None:
+            total = s.total_timesteps
+        if total is None:
+            total = int(load_hyperparams(s)["n_timesteps"])
+        return int(round(s.goal_tolerance_fraction * total))
+
+    def _curriculum(self, env: gym.Env) -> gym.Env:
+        s, role = self.settings, self.role
+        adaptive = s.goal_tolerance_adapt is not None
+        goal_steps = self._radius_schedule_steps()
+        wanted = (
+            s.curriculum_steps,
+            s.random_layout_fraction,
+            s.random_start_fraction,
+            goal_steps,
+            adaptive,
+        )
+        if not any(wanted):
+            return env
+        per_env = max(role.n_envs, 1)
+        schedule = CurriculumSchedule(
+            disturbance=s.disturbance,
+            scale=s.disturbance_scale,
+            ramp_steps=s.curriculum_steps // per_env,
+            random_fraction=s.random_layout_fraction,
+            random_start_fraction=s.random_start_fraction,
+            goal_tolerance_start=s.goal_tolerance_start if goal_steps else None,
+            goal_tolerance_end=s.goal_tolerance_end() if goal_steps else 0.2,
+            goal_tolerance_steps=goal_steps // per_env,
+        )
+        env = Curriculum(
+            env,
+            scenario=s.scenario,
+            schedule=schedule,
+            seed=s.seed + self.rank,
+            start_step=role.start_step // per_env,
+        )
+        if adaptive:
+            radius = role.goal_tolerance
+            env.set_goal_tolerance(s.goal_tolerance_start if radius is None else radius)
+        return env
 
 
 def wrap_policy_side(env: gym.Env, settings: TrainSettings, true_current: bool = False) -> gym.Env:
@@ -676,26 +764,9 @@ class GoalToleranceCallback(BaseCallback):
         self.logger.record("curriculum/goal_tolerance", self.tolerance)
 
 
-def _make_vec_env(
-    settings: TrainSettings,
-    n_envs: int,
-    use_filter: bool,
-    start_step: int,
-    total: int,
-    goal_tolerance: float | None = None,
-) -> VecEnv:
-    thunks = [
-        make_env(
-            settings,
-            rank=i,
-            use_filter=use_filter,
-            n_envs=n_envs,
-            start_step=start_step,
-            total_timesteps=total,
-            goal_tolerance=goal_tolerance,
-        )
-        for i in range(n_envs)
-    ]
+def _make_vec_env(settings: TrainSettings, role: EnvRole) -> VecEnv:
+    """``role.n_envs`` envs of one training phase, ranks 0 to n - 1."""
+    thunks = [make_env(settings, rank=i, role=role) for i in range(role.n_envs)]
     if settings.vec_env == "subproc":
         return SubprocVecEnv(thunks, start_method="forkserver")
     if settings.vec_env == "dummy":
@@ -703,63 +774,141 @@ def _make_vec_env(
     raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {settings.vec_env!r}")
 
 
-def _learn_phase(
-    model: PPO | None,
-    settings: TrainSettings,
-    hp: dict[str, Any],
-    policy: str,
-    n_envs: int,
-    normalize: bool,
-    env_steps: int,
-    use_filter: bool,
-    run_dir: Path,
-    log_dir: Path,
-    previous_env: VecNormalize | None,
-    start_step: int = 0,
-    total: int = 0,
-    goal_cb: GoalToleranceCallback | None = None,
-) -> tuple[PPO, VecEnv, SafetyMetricsCallback, float]:
-    """One training phase (``env_steps`` control steps) on a fresh vector env; a given model
-    goes on learning, with the previous phase's VecNormalize statistics carried over.
-    ``start_step``: env steps of the earlier phases; ``total``: the run's budget (both place
-    the envs on the curriculum's schedule); ``goal_cb``: the success-driven curriculum, which
-    goes on across phases."""
-    radius = goal_cb.tolerance if goal_cb is not None else None
-    env: VecEnv = _make_vec_env(settings, n_envs, use_filter, start_step, total, radius)
-    env.seed(settings.seed)
-    if normalize:
-        env = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=hp.get("gamma", 0.99))
-        if previous_env is not None:
-            env.obs_rms = previous_env.obs_rms.copy()
-            env.ret_rms = previous_env.ret_rms.copy()
-    if model is None:
-        model = PPO(
-            policy, env, seed=settings.seed, device=settings.device, verbose=settings.verbose, **hp
+@dataclass
+class _Run:
+    """What every phase of one training run shares: the settings as resolved against the
+    hyperparameters file."""
+
+    settings: TrainSettings
+    hp: dict[str, Any]
+    """PPO's keyword arguments (the file's entries less the ones read here)."""
+    policy: str
+    n_envs: int
+    normalize: bool
+    total: int
+    """The budget in env steps, all phases together."""
+    run_dir: Path
+    goal_cb: GoalToleranceCallback | None
+    """The success-driven curriculum, which goes on across phases."""
+
+    @classmethod
+    def resolve(cls, settings: TrainSettings) -> _Run:
+        hp = load_hyperparams(settings)
+        n_envs = hp.pop("n_envs", 1) if settings.n_envs is None else settings.n_envs
+        total = hp.pop("n_timesteps", None)
+        total = total if settings.total_timesteps is None else settings.total_timesteps
+        normalize = hp.pop("normalize", False) if settings.normalize is None else settings.normalize
+        hp.pop("n_envs", None), hp.pop("n_timesteps", None), hp.pop("normalize", None)
+        policy = hp.pop("policy", "MlpPolicy")
+        settings.validate()
+        goal_cb = None
+        if settings.goal_tolerance_adapt is not None:
+            goal_cb = GoalToleranceCallback(
+                settings.goal_tolerance_start,  # type: ignore[arg-type]  (validated)
+                settings.goal_tolerance_end(),
+                settings.goal_tolerance_adapt,
+            )
+        return cls(
+            settings=settings,
+            hp=hp,
+            policy=policy,
+            n_envs=int(n_envs),
+            normalize=bool(normalize),  # rl-zoo3 also allows a kwargs string: normalise
+            total=int(total),
+            run_dir=Path(settings.out) / settings.run_name(int(total)),
+            goal_cb=goal_cb,
         )
+
+    def phases(self) -> list[tuple[int, bool, Path]]:
+        """(env steps, filtered, log folder) of each phase: pre-training without the filter
+        (``pretrain_fraction``, logs under ``pretrain/``) and the rest as the settings say."""
+        s = self.settings
+        pretrain = int(round(s.pretrain_fraction * self.total)) if s.use_filter else 0
+        if not pretrain:
+            return [(self.total, s.use_filter, self.run_dir)]
+        return [
+            (pretrain, False, self.run_dir / "pretrain"),
+            (self.total - pretrain, True, self.run_dir),
+        ]
+
+    def callbacks(self, log_dir: Path) -> tuple[SafetyMetricsCallback, CallbackList]:
+        """The safety metrics (a fresh count per phase), the curriculum, the checkpoints."""
+        s = self.settings
+        safety_cb = SafetyMetricsCallback()
+        callbacks: list[BaseCallback] = [safety_cb]
+        if self.goal_cb is not None:
+            callbacks.append(self.goal_cb)
+        if s.checkpoint_freq > 0:
+            decisions = s.checkpoint_freq // s.action_repeat
+            callbacks.append(
+                CheckpointCallback(
+                    save_freq=max(decisions // self.n_envs, 1),
+                    save_path=str(log_dir / "checkpoints"),
+                    name_prefix="ppo",
+                    save_vecnormalize=self.normalize,
+                )
+            )
+        return safety_cb, CallbackList(callbacks)
+
+    def vec_env(self, use_filter: bool, start_step: int, previous: VecEnv | None) -> VecEnv:
+        """A phase's vector env, normalised with the previous phase's statistics carried."""
+        s = self.settings
+        radius = self.goal_cb.tolerance if self.goal_cb is not None else None
+        role = EnvRole(
+            use_filter=use_filter,
+            n_envs=self.n_envs,
+            start_step=start_step,
+            total_timesteps=self.total,
+            goal_tolerance=radius,
+        )
+        env: VecEnv = _make_vec_env(s, role)
+        env.seed(s.seed)
+        if not self.normalize:
+            return env
+        env = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=self.hp.get("gamma", 0.99))
+        if isinstance(previous, VecNormalize):
+            env.obs_rms = previous.obs_rms.copy()
+            env.ret_rms = previous.ret_rms.copy()
+        return env
+
+
+def _learn_phase(
+    run: _Run,
+    model: PPO | None,
+    phase: tuple[int, bool, Path],
+    start_step: int,
+    previous: VecEnv | None,
+) -> tuple[PPO, VecEnv, dict[str, Any]]:
+    """One training phase on a fresh vector env; a given model goes on learning. Returns the
+    model, the phase's env and its record for ``settings.json``."""
+    s = run.settings
+    env_steps, use_filter, log_dir = phase
+    env = run.vec_env(use_filter, start_step, previous)
+    if model is None:
+        model = PPO(run.policy, env, seed=s.seed, device=s.device, verbose=s.verbose, **run.hp)
     else:
         model.set_env(env)
-    formats = ["csv", "tensorboard"] + (["stdout"] if settings.verbose else [])
+    formats = ["csv", "tensorboard"] + (["stdout"] if s.verbose else [])
     model.set_logger(configure(str(log_dir), formats))
-    safety_cb = SafetyMetricsCallback()
-    callbacks: list[BaseCallback] = [safety_cb] + ([goal_cb] if goal_cb is not None else [])
-    decisions_per_env_step = 1.0 / settings.action_repeat
-    if settings.checkpoint_freq > 0:
-        callbacks.append(
-            CheckpointCallback(
-                save_freq=max(int(settings.checkpoint_freq * decisions_per_env_step) // n_envs, 1),
-                save_path=str(log_dir / "checkpoints"),
-                name_prefix="ppo",
-                save_vecnormalize=bool(normalize),
-            )
-        )
+    safety_cb, callbacks = run.callbacks(log_dir)
     start = time.perf_counter()
     model.learn(
-        total_timesteps=max(int(env_steps * decisions_per_env_step), 1),
-        callback=CallbackList(callbacks),
-        progress_bar=settings.progress_bar,
+        total_timesteps=max(env_steps // s.action_repeat, 1),
+        callback=callbacks,
+        progress_bar=s.progress_bar,
         reset_num_timesteps=False,
     )
-    return model, env, safety_cb, time.perf_counter() - start
+    record = {
+        "use_filter": use_filter,
+        "env_steps": safety_cb.env_steps,
+        "wall_s": time.perf_counter() - start,
+        "collision_episodes": safety_cb.collision_episodes_total,
+        "steps_inside_obstacles": safety_cb.cost_total,
+        "filter_time_s": safety_cb.filter_time_s,
+        "safety_metrics_last": safety_cb.history[-1] if safety_cb.history else {},
+        "goal_tolerance_at_end": run.goal_cb.tolerance if run.goal_cb is not None else None,
+    }
+    return model, env, record
 
 
 def train(settings: TrainSettings) -> Path:
@@ -775,93 +924,51 @@ def train(settings: TrainSettings) -> Path:
     (``progress.csv``, one row per rollout, with the safety metrics of
     :class:`SafetyMetricsCallback`).
     """
-    hp = load_hyperparams(settings)
-    n_envs = int(settings.n_envs if settings.n_envs is not None else hp.pop("n_envs", 1))
-    hp.pop("n_envs", None)
-    total = int(
-        settings.total_timesteps if settings.total_timesteps is not None else hp.pop("n_timesteps")
-    )
-    hp.pop("n_timesteps", None)
-    policy = hp.pop("policy", "MlpPolicy")
-    normalize = settings.normalize if settings.normalize is not None else hp.pop("normalize", False)
-    hp.pop("normalize", None)
-    if isinstance(normalize, str):  # rl-zoo3 also allows a kwargs string here
-        normalize = True
-    settings.validate()
-    pretrain = int(round(settings.pretrain_fraction * total)) if settings.use_filter else 0
-
+    run = _Run.resolve(settings)
     torch.set_num_threads(settings.torch_threads)
     set_random_seed(settings.seed)
-    run_dir = Path(settings.out) / settings.run_name(total)
-    run_dir.mkdir(parents=True, exist_ok=True)
-
-    phases = []
-    if pretrain:
-        phases.append((pretrain, False, run_dir / "pretrain"))
-        phases.append((total - pretrain, True, run_dir))
-    else:
-        phases.append((total, settings.use_filter, run_dir))
+    run.run_dir.mkdir(parents=True, exist_ok=True)
     model: PPO | None = None
     env: VecEnv | None = None
-    walls, phase_records = [], []
-    done_steps = 0
-    goal_cb = None
-    if settings.goal_tolerance_adapt is not None:
-        goal_cb = GoalToleranceCallback(
-            settings.goal_tolerance_start,  # type: ignore[arg-type]  (validated)
-            settings.goal_tolerance_end(),
-            settings.goal_tolerance_adapt,
-        )
-    for steps, use_filter, log_dir in phases:
-        previous = env if isinstance(env, VecNormalize) else None
-        model, new_env, safety_cb, wall = _learn_phase(
-            model, settings, dict(hp), policy, n_envs, bool(normalize), steps, use_filter,
-            run_dir, log_dir, previous, start_step=done_steps, total=total, goal_cb=goal_cb,
-        )  # fmt: skip
-        done_steps += safety_cb.env_steps
+    records: list[dict[str, Any]] = []
+    for phase in run.phases():
+        done = sum(r["env_steps"] for r in records)
+        model, new_env, record = _learn_phase(run, model, phase, done, env)
         if env is not None:
             env.close()
         env = new_env
-        walls.append(wall)
-        phase_records.append(
-            {
-                "use_filter": use_filter,
-                "env_steps": safety_cb.env_steps,
-                "wall_s": wall,
-                "collision_episodes": safety_cb.collision_episodes_total,
-                "steps_inside_obstacles": safety_cb.cost_total,
-                "filter_time_s": safety_cb.filter_time_s,
-                "safety_metrics_last": safety_cb.history[-1] if safety_cb.history else {},
-                "goal_tolerance_at_end": goal_cb.tolerance if goal_cb is not None else None,
-            }
-        )
+        records.append(record)
     assert model is not None and env is not None
-    wall = sum(walls)
-
-    model_path = run_dir / MODEL_FILE
+    model_path = run.run_dir / MODEL_FILE
     model.save(model_path)
-    if normalize:
-        env.save(str(run_dir / VECNORMALIZE_FILE))
-    env_steps = sum(p["env_steps"] for p in phase_records)
-    record = dataclasses.asdict(settings)
+    if run.normalize:
+        env.save(str(run.run_dir / VECNORMALIZE_FILE))
+    _write_settings(run, model, records)
+    env.close()
+    return model_path
+
+
+def _write_settings(run: _Run, model: PPO, records: list[dict[str, Any]]) -> None:
+    """``settings.json``: the settings, what they resolved to, and each phase's figures."""
+    wall = sum(r["wall_s"] for r in records)
+    env_steps = sum(r["env_steps"] for r in records)
+    record = dataclasses.asdict(run.settings)
     record.update(
-        run_name=run_dir.name,
-        resolved_total_timesteps=total,
-        resolved_n_envs=n_envs,
-        resolved_normalize=bool(normalize),
-        hyperparams_used={k: repr(v) if k == "policy_kwargs" else v for k, v in hp.items()},
+        run_name=run.run_dir.name,
+        resolved_total_timesteps=run.total,
+        resolved_n_envs=run.n_envs,
+        resolved_normalize=run.normalize,
+        hyperparams_used={k: repr(v) if k == "policy_kwargs" else v for k, v in run.hp.items()},
         train_wall_s=wall,
         env_steps=env_steps,
         policy_decisions=int(model.num_timesteps),
         env_steps_per_s=env_steps / wall if wall > 0 else None,
-        phases=phase_records,
-        safety_metrics_last=phase_records[-1]["safety_metrics_last"],
+        phases=records,
+        safety_metrics_last=records[-1]["safety_metrics_last"],
     )
-    if goal_cb is not None:
-        record["goal_tolerance_changes"] = goal_cb.changes
-    (run_dir / SETTINGS_FILE).write_text(json.dumps(record, indent=2, default=str))
-    env.close()
-    return model_path
+    if run.goal_cb is not None:
+        record["goal_tolerance_changes"] = run.goal_cb.changes
+    (run.run_dir / SETTINGS_FILE).write_text(json.dumps(record, indent=2, default=str))
 
 
 def _model_path(path: str | Path) -> Path:
@@ -936,13 +1043,13 @@ class TrainedPolicy:
     ) -> gym.Env:
         """The env this policy acts in: the filter of its training (or ``use_filter``), the
         scenario's full duration, collisions not terminal."""
-        return make_env(
-            self.settings,
+        role = EnvRole(
             evaluation=True,
             scenario=scenario,
             max_episode_steps=max_episode_steps,
             use_filter=use_filter,
-        )()
+        )
+        return make_env(self.settings, role=role)()
 
     def predict(
         self,
@@ -1116,6 +1223,7 @@ __all__ = [
     "TrainedPolicy",
     "add_parser",
     "DEFAULT_MODEL",
+    "EnvRole",
     "learner_bounds",
     "load_default_policy",
     "load_hyperparams",

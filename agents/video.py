@@ -22,7 +22,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -326,63 +326,66 @@ def tile_videos(
     return out
 
 
-def _frame_index(t: float, frame_skip: int, dt: float) -> int:
-    return int(round(t / (frame_skip * dt)))
+GIF_COLORS = 192
+"""Colours of a GIF's one palette (of 256 at most): enough for the scene's flat shading."""
 
 
-def _stacked(
-    videos: Sequence[str | os.PathLike],
-    indices: Sequence[int],
-    crop: tuple[int, int, int, int] | None,
-):
-    """(index, image) for each wanted frame index: the videos' frames, cropped to
-    ``crop = (left, top, right, bottom)`` pixels, one above the other."""
-    import imageio.v2 as imageio
+@dataclass(frozen=True)
+class Footage:
+    """Videos of one length to show one above the other, and how a simulated time maps to a
+    frame of them (they were filmed every ``frame_skip`` steps of ``dt`` seconds)."""
 
-    wanted = sorted(set(indices))
-    readers = [imageio.get_reader(v) for v in videos]
-    try:
-        iters = [enumerate(r) for r in readers]
-        current = [None] * len(readers)
-        for k in wanted:
-            for i, it in enumerate(iters):
-                while current[i] is None or current[i][0] < k:
-                    nxt = next(it, None)
-                    if nxt is None:
-                        raise ValueError(f"{videos[i]} has no frame {k}")
-                    current[i] = nxt
-            parts = [c[1][..., :3] for c in current]
-            if crop is not None:
-                x0, y0, x1, y1 = crop
-                parts = [p[y0:y1, x0:x1] for p in parts]
-            yield k, np.concatenate(parts, axis=0)
-    finally:
-        for r in readers:
-            r.close()
+    videos: tuple[str | os.PathLike, ...]
+    crop: tuple[int, int, int, int] | None = None
+    """Pixels (left, top, right, bottom) kept of every frame; None: the whole frame."""
+    frame_skip: int = DEFAULT_FRAME_SKIP
+    dt: float = 0.05
+
+    def index(self, t: float) -> int:
+        """The frame filmed at simulated time ``t`` (s)."""
+        return int(round(t / (self.frame_skip * self.dt)))
+
+    def frames(self, indices: Sequence[int]) -> Iterator[tuple[int, np.ndarray]]:
+        """(index, image) for each wanted frame index, in increasing order: the videos'
+        frames, cropped, one above the other."""
+        import imageio.v2 as imageio
+
+        wanted = sorted(set(indices))
+        readers = [imageio.get_reader(v) for v in self.videos]
+        try:
+            iters = [enumerate(r) for r in readers]
+            current = [None] * len(readers)
+            for k in wanted:
+                for i, it in enumerate(iters):
+                    while current[i] is None or current[i][0] < k:
+                        nxt = next(it, None)
+                        if nxt is None:
+                            raise ValueError(f"{self.videos[i]} has no frame {k}")
+                        current[i] = nxt
+                parts = [c[1][..., :3] for c in current]
+                if self.crop is not None:
+                    x0, y0, x1, y1 = self.crop
+                    parts = [p[y0:y1, x0:x1] for p in parts]
+                yield k, np.concatenate(parts, axis=0)
+        finally:
+            for r in readers:
+                r.close()
 
 
 def make_gif(
-    videos: Sequence[str | os.PathLike],
+    footage: Footage,
     out: str | os.PathLike,
-    start: float,
-    stop: float,
-    step: float,
+    times: Sequence[float],
     *,
-    crop: tuple[int, int, int, int] | None = None,
     scale: float = 1.0,
     fps: float = 8.0,
-    colors: int = 192,
-    frame_skip: int = DEFAULT_FRAME_SKIP,
-    dt: float = 0.05,
 ) -> Path:
-    """A looping GIF of the videos one above the other, from simulated time ``start`` to
-    ``stop`` every ``step`` seconds (videos filmed every ``frame_skip`` steps of ``dt``)."""
+    """A looping GIF of ``footage`` at the simulated ``times`` (s), one GIF frame each, shown
+    at ``fps`` frames a second, resized by ``scale``."""
     from PIL import Image
 
-    times = np.arange(start, stop + 1e-9, step)
-    indices = [_frame_index(t, frame_skip, dt) for t in times]
     frames = []
-    for _, image in _stacked(videos, indices, crop):
+    for _, image in footage.frames([footage.index(t) for t in times]):
         img = Image.fromarray(image)
         if scale != 1.0:
             img = img.resize((round(img.width * scale), round(img.height * scale)), Image.LANCZOS)
@@ -392,7 +395,7 @@ def make_gif(
     sample = Image.new("RGB", (3 * frames[0].width, frames[0].height))
     for i, f in enumerate((frames[0], frames[len(frames) // 2], frames[-1])):
         sample.paste(f, (i * f.width, 0))
-    palette = sample.quantize(colors=colors, method=Image.Quantize.MEDIANCUT)
+    palette = sample.quantize(colors=GIF_COLORS, method=Image.Quantize.MEDIANCUT)
     frames = [f.quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -404,27 +407,25 @@ def make_gif(
 
 
 def make_stills(
-    videos: Sequence[str | os.PathLike],
-    out: str | os.PathLike,
-    times: Sequence[float],
-    *,
-    crop: tuple[int, int, int, int] | None = None,
-    frame_skip: int = DEFAULT_FRAME_SKIP,
-    dt: float = 0.05,
-    prefix: str = "still",
+    footage: Footage, out: str | os.PathLike, times: Sequence[float], *, prefix: str = "still"
 ) -> list[Path]:
-    """PNGs of the videos one above the other at simulated times ``times`` (s)."""
+    """PNGs ``<out>/<prefix>_t<time>s.png`` of ``footage`` at the simulated ``times`` (s)."""
     import imageio.v2 as imageio
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    by_index = {_frame_index(t, frame_skip, dt): t for t in times}
+    by_index = {footage.index(t): t for t in times}
     paths = []
-    for k, image in _stacked(videos, list(by_index), crop):
+    for k, image in footage.frames(list(by_index)):
         path = out / f"{prefix}_t{by_index[k]:05.1f}s.png"
         imageio.imwrite(path, image)
         paths.append(path)
     return paths
+
+
+def gif_times(start: float, stop: float, step: float) -> np.ndarray:
+    """Simulated times from ``start`` to ``stop`` (both included) every ``step`` seconds."""
+    return np.arange(start, stop + 1e-9, step)
 
 
 # -------------------------------------------------------------------------------------------
@@ -456,8 +457,13 @@ def sandwich(
         batch = BatchOptions(progress=False, video=str(runs / "videos"))
         run_paper(["cbf", "rcbf"], [seed], batch=batch, out=runs)
     out = Path(out)
-    gif = make_gif(videos, out / "sandwich.gif", 46.0, 102.0, 0.8, crop=SANDWICH_CROP, scale=0.8)
-    stills = make_stills(videos, out, SANDWICH_STILLS, prefix="sandwich")
+    gif = make_gif(
+        Footage(tuple(videos), crop=SANDWICH_CROP),
+        out / "sandwich.gif",
+        gif_times(46.0, 102.0, 0.8),
+        scale=0.8,
+    )
+    stills = make_stills(Footage(tuple(videos)), out, SANDWICH_STILLS, prefix="sandwich")
     table = out / "table.md"  # what the two filmed runs gave
     table.write_text((runs / "table.md").read_text())
     return [gif, *stills, table]
@@ -500,16 +506,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     sw.add_argument("--no-rerun", action="store_true", help="reuse the runs' videos")
     args = parser.parse_args(argv)
     if args.command == "gif":
-        paths = [
-            make_gif(
-                args.videos, args.out, args.start, args.stop, args.step, crop=args.crop,
-                scale=args.scale, fps=args.fps, frame_skip=args.frame_skip,
-            )
-        ]  # fmt: skip
+        footage = Footage(tuple(args.videos), crop=args.crop, frame_skip=args.frame_skip)
+        times = gif_times(args.start, args.stop, args.step)
+        paths = [make_gif(footage, args.out, times, scale=args.scale, fps=args.fps)]
     elif args.command == "stills":
-        paths = make_stills(
-            args.videos, args.out, args.at, crop=args.crop, frame_skip=args.frame_skip
-        )
+        footage = Footage(tuple(args.videos), crop=args.crop, frame_skip=args.frame_skip)
+        paths = make_stills(footage, args.out, args.at)
     else:
         paths = sandwich(args.out, args.runs, args.seed, rerun=not args.no_rerun)
     for p in paths:

@@ -16,15 +16,18 @@ They keep Gymnasium's API (spaces, ``info``) and compose in the order
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from auv_gym.disturbances import make_disturbance
+from auv_gym.disturbances import TimeShiftedDisturbance, make_disturbance
 from auv_gym.env import AUVObstacleEnv
+from auv_gym.scenario import Scenario, make_scenario, random_scenario
 
 CURRENT_CLIP = 3.0
 """Bound of the appended current estimate (m/s^2, rad/s^2); the paper's current peaks at
@@ -172,22 +175,85 @@ class CurrentObservation(gym.Wrapper):
         )
 
 
-class Curriculum(gym.Wrapper):
-    """Draw each episode's disturbance scale, layout and success radius at reset.
+def _check_radius(name: str, value: float | None, optional: bool = False) -> None:
+    if value is None and optional:
+        return
+    if value is None or not (math.isfinite(value) and value > 0):
+        kind = "a positive number (m) or None" if optional else "positive (m)"
+        raise ValueError(f"{name} must be {kind}, got {value!r}")
 
-    * The disturbance scale ramps linearly from ``start_scale`` to ``scale`` over the first
-      ``ramp_steps`` control steps this env takes (per env: divide a total budget by the
-      number of envs), then stays at ``scale``.
-    * With probability ``random_fraction`` an episode runs on a random layout
-      (``scenario="random"``, drawn from the env's seed), otherwise on ``scenario``.
-    * With ``goal_tolerance_start`` the radius around B that counts as reaching it (the env's
-      ``goal_tolerance`` reset option) starts at that value and shrinks geometrically to
-      ``goal_tolerance_end`` over the first ``goal_tolerance_steps`` control steps (per env),
-      ``r = r0 (r1 / r0)^(k / K)``; after that the scenario's own tolerance applies.
-      :meth:`set_goal_tolerance` replaces that schedule by a radius chosen from outside (the
-      training's success-driven curriculum, :class:`~agents.train_ppo.GoalToleranceCallback`).
-    * ``start_step``: control steps this env's schedule has already run (a later training
-      phase goes on where the earlier one stopped, instead of starting the ramps again).
+
+@dataclass(frozen=True)
+class CurriculumSchedule:
+    """What :class:`Curriculum` draws at each reset. Step counts are control steps of one env
+    (divide a total budget by the number of envs)."""
+
+    disturbance: str = "paper"
+    """The disturbance preset whose scale ramps (:func:`~auv_gym.disturbances.make_disturbance`)."""
+    scale: float = 1.0
+    """The disturbance scale once the ramp is over."""
+    start_scale: float = 0.0
+    """The disturbance scale at step 0 of the ramp."""
+    ramp_steps: int = 0
+    """Length of the linear ramp from ``start_scale`` to ``scale`` (0: no ramp)."""
+    random_fraction: float = 0.0
+    """Share of episodes on a random layout instead of the wrapper's scenario."""
+    goal_tolerance_start: float | None = None
+    """First success radius around B (m) of the geometric schedule (None: no schedule)."""
+    goal_tolerance_end: float = 0.2
+    """Last success radius of the schedule (m)."""
+    goal_tolerance_steps: int = 0
+    """Length of the radius schedule; after it the scenario's own radius applies."""
+    random_start_fraction: float = 0.0
+    """Share of episodes that start at rest somewhere on the way from A to B (a random point
+    near the segment, clear of every obstacle by the scenario's margin, with a random heading
+    within 90 degrees of A's) and at a random time of the current (a shift of up to the
+    scenario's duration): the policy sees the end of the task in every such episode instead
+    of only once it has learnt the way there."""
+
+    def __post_init__(self) -> None:
+        for name in ("ramp_steps", "goal_tolerance_steps"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("random_fraction", "random_start_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
+        _check_radius("goal_tolerance_start", self.goal_tolerance_start, optional=True)
+        _check_radius("goal_tolerance_end", self.goal_tolerance_end)
+
+    def scale_at(self, step: int) -> float:
+        """The disturbance scale of an episode starting at ``step``."""
+        if self.ramp_steps == 0 or step >= self.ramp_steps:
+            return self.scale
+        return self.start_scale + (self.scale - self.start_scale) * step / self.ramp_steps
+
+    def goal_tolerance_at(self, step: int) -> float | None:
+        """``r0 (r1 / r0)^(k / K)`` at step k < K; None (the scenario's radius) after it."""
+        r0, r1, k_end = (
+            self.goal_tolerance_start,
+            self.goal_tolerance_end,
+            self.goal_tolerance_steps,
+        )
+        if r0 is None or k_end == 0 or step >= k_end:
+            return None
+        return r0 * (r1 / r0) ** (step / k_end)
+
+
+class Curriculum(gym.Wrapper):
+    """Draw each episode's disturbance, layout, start and success radius at reset, as
+    ``schedule`` (a :class:`CurriculumSchedule`) says.
+
+    * The disturbance scale ramps linearly over the first ``schedule.ramp_steps`` steps.
+    * With probability ``random_fraction`` an episode runs on a random layout (drawn from
+      this wrapper's ``seed``), otherwise on ``scenario``.
+    * With probability ``random_start_fraction`` it starts on the way to B, at a random time
+      of the current (the current's time is shifted; the env's ``t`` still starts at 0).
+    * The radius around B that counts as reaching it (the env's ``goal_tolerance`` reset
+      option) follows the schedule's geometric shrink, or a radius set from outside with
+      :meth:`set_goal_tolerance` (the training's success-driven curriculum,
+      :class:`~agents.train_ppo.GoalToleranceCallback`).
+    * ``start_step``: steps this env's schedule has already run (a later training phase goes
+      on where the earlier one stopped, instead of starting the ramps again).
 
     ``info["curriculum"]`` at reset says what was drawn; every step's ``info`` carries the
     episode's ``goal_tolerance`` (None: the scenario's).
@@ -197,57 +263,26 @@ class Curriculum(gym.Wrapper):
         self,
         env: gym.Env,
         scenario: Any = "paper",
-        disturbance: str = "paper",
-        scale: float = 1.0,
-        start_scale: float = 0.0,
-        ramp_steps: int = 0,
-        random_fraction: float = 0.0,
+        schedule: CurriculumSchedule | None = None,
         seed: int | None = None,
-        goal_tolerance_start: float | None = None,
-        goal_tolerance_end: float = 0.2,
-        goal_tolerance_steps: int = 0,
         start_step: int = 0,
     ) -> None:
-        if ramp_steps < 0:
-            raise ValueError(f"ramp_steps must be >= 0, got {ramp_steps}")
-        if not 0.0 <= random_fraction <= 1.0:
-            raise ValueError(f"random_fraction must lie in [0, 1], got {random_fraction}")
-        if goal_tolerance_start is not None and not (
-            math.isfinite(goal_tolerance_start) and goal_tolerance_start > 0
-        ):
-            raise ValueError(
-                f"goal_tolerance_start must be a positive number (m) or None, got "
-                f"{goal_tolerance_start!r}"
-            )
-        if not (math.isfinite(goal_tolerance_end) and goal_tolerance_end > 0):
-            raise ValueError(f"goal_tolerance_end must be positive (m), got {goal_tolerance_end!r}")
-        if goal_tolerance_steps < 0:
-            raise ValueError(f"goal_tolerance_steps must be >= 0, got {goal_tolerance_steps}")
         if start_step < 0:
             raise ValueError(f"start_step must be >= 0, got {start_step}")
         super().__init__(env)
         self._base = _auv(env)
         self.scenario = scenario
-        self.disturbance = disturbance
-        self.scale = float(scale)
-        self.start_scale = float(start_scale)
-        self.ramp_steps = int(ramp_steps)
-        self.random_fraction = float(random_fraction)
-        self.goal_tolerance_start = (
-            None if goal_tolerance_start is None else float(goal_tolerance_start)
-        )
-        self.goal_tolerance_end = float(goal_tolerance_end)
-        self.goal_tolerance_steps = int(goal_tolerance_steps)
+        self.schedule = schedule or CurriculumSchedule()
         self.steps = int(start_step)
         self._goal_tolerance: float | None = None
         self._set_tolerance: float | None = None
         self._tolerance_is_set = False
         self._rng = np.random.default_rng(seed)
+        self._moved = False
 
     def current_scale(self) -> float:
-        if self.ramp_steps == 0 or self.steps >= self.ramp_steps:
-            return self.scale
-        return self.start_scale + (self.scale - self.start_scale) * self.steps / self.ramp_steps
+        """The disturbance scale of an episode starting now."""
+        return self.schedule.scale_at(self.steps)
 
     def set_goal_tolerance(self, tolerance: float | None) -> None:
         """Use ``tolerance`` (m; None: the scenario's own) from the next reset on, instead of
@@ -261,18 +296,50 @@ class Curriculum(gym.Wrapper):
         """The success radius (m) of an episode starting now; None: the scenario's own."""
         if self._tolerance_is_set:
             return self._set_tolerance
-        r0, r1 = self.goal_tolerance_start, self.goal_tolerance_end
-        k_end = self.goal_tolerance_steps
-        if r0 is None or k_end == 0 or self.steps >= k_end:
-            return None
-        return r0 * (r1 / r0) ** (self.steps / k_end)
+        return self.schedule.goal_tolerance_at(self.steps)
+
+    def _scenario(self) -> Scenario:
+        """This episode's layout, moved to a start on the way to B when drawn so."""
+        sch = self.schedule
+        if self._rng.random() < sch.random_fraction:
+            scenario = random_scenario(self._rng)
+        else:
+            scenario = make_scenario(self.scenario)
+        moved = (
+            self._start_on_the_way(scenario)
+            if self._rng.random() < sch.random_start_fraction
+            else None
+        )
+        self._moved = moved is not None
+        return moved or scenario
+
+    def _start_on_the_way(self, scenario: Scenario, tries: int = 100) -> Scenario | None:
+        a, b = np.array(scenario.start[:3]), np.array(scenario.goal)
+        spread = np.array([1.0, 1.0, 0.5])  # m: about the vehicle's drift off the line
+        for _ in range(tries):
+            p = a + self._rng.uniform(0.0, 1.0) * (b - a) + self._rng.normal(0.0, 1.0, 3) * spread
+            if np.linalg.norm(p - b) < 2.0 * scenario.goal_tolerance:
+                continue
+            psi = scenario.start[3] + self._rng.uniform(-math.pi / 2, math.pi / 2)
+            try:
+                return dataclasses.replace(scenario, start=(*p.tolist(), psi))
+            except ValueError:  # inside, or too close to, an obstacle: draw again
+                continue
+        return None
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         scale = self.current_scale()
-        self._base.disturbance = make_disturbance(self.disturbance, scale)
-        layout = "random" if self._rng.random() < self.random_fraction else self.scenario
         options = dict(kwargs.pop("options", None) or {})
-        options.setdefault("scenario", layout)
+        moved = False
+        if "scenario" not in options:
+            options["scenario"] = self._scenario()
+            moved = self._moved
+        disturbance = make_disturbance(self.schedule.disturbance, scale)
+        shift = 0.0
+        if moved:
+            shift = float(self._rng.uniform(0.0, options["scenario"].duration))
+            disturbance = TimeShiftedDisturbance(disturbance, shift)
+        self._base.disturbance = disturbance
         tolerance = self.current_goal_tolerance()
         if tolerance is not None:
             options.setdefault("goal_tolerance", tolerance)
@@ -280,8 +347,10 @@ class Curriculum(gym.Wrapper):
         obs, info = self.env.reset(options=options, **kwargs)
         info["curriculum"] = {
             "disturbance_scale": scale,
-            "random_layout": layout == "random",
+            "random_layout": info["scenario"].name == "random",
             "goal_tolerance": self._goal_tolerance,
+            "start": info["scenario"].start if moved else None,
+            "current_time_shift": shift,
         }
         info["goal_tolerance"] = self._goal_tolerance
         return obs, info
@@ -293,4 +362,10 @@ class Curriculum(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
-__all__ = ["ActionRepeat", "CURRENT_CLIP", "CurrentObservation", "Curriculum"]
+__all__ = [
+    "ActionRepeat",
+    "CURRENT_CLIP",
+    "CurrentObservation",
+    "Curriculum",
+    "CurriculumSchedule",
+]

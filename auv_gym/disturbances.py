@@ -148,6 +148,31 @@ class ScaledDisturbance(Disturbance):
         return (s * f[0], s * f[1], s * f[2], s * f[3])
 
 
+@dataclass
+class TimeShiftedDisturbance(Disturbance):
+    """``base`` as it would be ``offset`` seconds later: ``force(t) = base.force(t + offset)``.
+
+    A training curriculum uses it to start episodes at another phase of a periodic current
+    (the env's t still counts from reset).
+    """
+
+    base: Disturbance = field(default_factory=NoDisturbance)
+    offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.offset):
+            raise ValueError(f"offset must be a finite number of seconds, got {self.offset!r}")
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self.base.reset(rng)
+
+    def begin_step(self, t: float, rng: np.random.Generator) -> None:
+        self.base.begin_step(t + self.offset, rng)
+
+    def force(self, t: float) -> tuple[float, float, float, float]:
+        return self.base.force(t + self.offset)
+
+
 DISTURBANCES = {
     "paper": SinusoidalDisturbance,
     "none": NoDisturbance,

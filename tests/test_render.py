@@ -356,5 +356,52 @@ def test_auv_safe_paper_video_writes_playable_files(tmp_path: Path) -> None:
     assert not list((out / "videos").glob("*.partial*"))
 
 
+def _numbered_video(path: Path, n: int, shade: int) -> Path:
+    """``n`` frames of 32 x 48 px whose first pixel row carries the frame number."""
+    with imageio.get_writer(path, fps=20, macro_block_size=1) as writer:
+        for k in range(n):
+            frame = np.full((32, 48, 3), shade, dtype=np.uint8)
+            frame[:8] = 10 * k
+            writer.append_data(frame)
+    return path
+
+
+def test_gif_and_stills_stack_the_videos_at_the_asked_simulated_times(tmp_path: Path) -> None:
+    """python -m agents.video gif / stills: the videos one above the other, cropped, the frame
+    of each simulated time (frame k filmed at k * frame_skip * 0.05 s)."""
+    from PIL import Image
+
+    top = _numbered_video(tmp_path / "a.mp4", 12, shade=40)
+    bottom = _numbered_video(tmp_path / "b.mp4", 12, shade=200)
+    run = [sys.executable, "-m", "agents.video"]
+    common = ["--crop", "0,0,40,30", "--frame-skip", "2"]  # a frame every 0.1 s
+    gif = tmp_path / "out.gif"
+    subprocess.run(
+        [*run, "gif", str(top), str(bottom), "--out", str(gif), "--start", "0.2",
+         "--stop", "0.8", "--step", "0.3", *common],
+        check=True, capture_output=True, timeout=120,
+    )  # fmt: skip
+    with Image.open(gif) as image:
+        assert image.n_frames == 3 and image.size == (40, 60)  # 0.2, 0.5, 0.8 s
+        image.seek(1)
+        rgb = np.asarray(image.convert("RGB"), dtype=float)
+    assert abs(rgb[2, 5].mean() - 50) < 8  # frame 5 (0.5 s): row 0-7 reads 10 * 5
+    assert abs(rgb[20, 5].mean() - 40) < 8 and abs(rgb[50, 5].mean() - 200) < 8
+    subprocess.run(
+        [*run, "stills", str(top), str(bottom), "--out", str(tmp_path / "st"), "--at", "0.3,1.0",
+         *common],
+        check=True, capture_output=True, timeout=120,
+    )  # fmt: skip
+    stills = sorted((tmp_path / "st").glob("*.png"))
+    assert [p.name for p in stills] == ["still_t000.3s.png", "still_t001.0s.png"]
+    last = imageio.imread(stills[1])
+    assert last.shape == (60, 40, 3) and abs(float(last[2, 5].mean()) - 100) < 8
+    past = subprocess.run(  # frame 20 (2.0 s) is past the end
+        [*run, "stills", str(top), "--out", str(tmp_path / "x"), "--at", "2.0", *common],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert past.returncode != 0 and "has no frame 20" in past.stderr
+
+
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))

@@ -9,6 +9,7 @@ import re
 import types
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from stable_baselines3.common.logger import configure
@@ -24,6 +25,7 @@ from agents.train_ppo import (
     settings_from_args,
     train,
 )
+from auv_gym.scenario import make_scenario
 
 TINY = {
     "name": "tiny",
@@ -278,6 +280,7 @@ NON_DEFAULT = {
     "goal_tolerance_start": ("1.5", 1.5),
     "goal_tolerance_fraction": ("0.3", 0.3),
     "goal_tolerance_adapt": ("0.6", 0.6),
+    "random_start_fraction": ("0.4", 0.4),
     "terminate_on_goal": (None, not TrainSettings().terminate_on_goal),
 }
 
@@ -465,9 +468,10 @@ def test_current_observation_reads_the_filter_estimate():
 
 
 def test_curriculum_ramps_the_disturbance_and_mixes_layouts():
-    from agents.wrappers import Curriculum
+    from agents.wrappers import Curriculum, CurriculumSchedule
 
-    env = Curriculum(_tiny_env(), scenario=TINY, ramp_steps=10, start_scale=0.0, seed=0)
+    ramp = CurriculumSchedule(ramp_steps=10, start_scale=0.0)
+    env = Curriculum(_tiny_env(), scenario=TINY, schedule=ramp, seed=0)
     _, info = env.reset(seed=0)
     assert info["curriculum"]["disturbance_scale"] == 0.0
     assert env.unwrapped.disturbance.force(20.0)[0] == 0.0
@@ -480,24 +484,22 @@ def test_curriculum_ramps_the_disturbance_and_mixes_layouts():
     _, info = env.reset()
     assert info["curriculum"]["disturbance_scale"] == 1.0
     assert env.unwrapped.disturbance.force(20.0)[0] == pytest.approx(20 * np.sin(0.08 * 20))
-    mixed = Curriculum(_tiny_env(), scenario=TINY, random_fraction=1.0, seed=0)
+    mixed = Curriculum(
+        _tiny_env(), scenario=TINY, schedule=CurriculumSchedule(random_fraction=1.0), seed=0
+    )
     _, info = mixed.reset(seed=0)
     assert info["curriculum"]["random_layout"] and info["scenario"].name == "random"
     with pytest.raises(ValueError, match="random_fraction"):
-        Curriculum(_tiny_env(), random_fraction=1.5)
+        CurriculumSchedule(random_fraction=1.5)
 
 
 def test_curriculum_shrinks_the_success_radius_geometrically():
-    from agents.wrappers import Curriculum
+    from agents.wrappers import Curriculum, CurriculumSchedule
 
-    env = Curriculum(
-        _tiny_env(max_episode_steps=400),
-        scenario=TINY,
-        goal_tolerance_start=1.6,
-        goal_tolerance_end=0.2,
-        goal_tolerance_steps=30,
-        seed=0,
+    shrink = CurriculumSchedule(
+        goal_tolerance_start=1.6, goal_tolerance_end=0.2, goal_tolerance_steps=30
     )
+    env = Curriculum(_tiny_env(max_episode_steps=400), scenario=TINY, schedule=shrink, seed=0)
     _, info = env.reset(seed=0)
     assert info["curriculum"]["goal_tolerance"] == pytest.approx(1.6)
     assert info["scenario"].goal_tolerance == pytest.approx(1.6)
@@ -512,13 +514,7 @@ def test_curriculum_shrinks_the_success_radius_geometrically():
     assert info["curriculum"]["goal_tolerance"] is None  # the schedule is over: 0.2 m, TINY's
     assert info["scenario"].goal_tolerance == pytest.approx(0.2)
     # a later phase goes on where the earlier one stopped
-    later = Curriculum(
-        _tiny_env(),
-        scenario=TINY,
-        goal_tolerance_start=1.6,
-        goal_tolerance_steps=30,
-        start_step=20,
-    )
+    later = Curriculum(_tiny_env(), scenario=TINY, schedule=shrink, start_step=20)
     assert later.reset(seed=0)[1]["curriculum"]["goal_tolerance"] == pytest.approx(0.4)
     for bad, match in (
         (dict(goal_tolerance_start=0.0), "goal_tolerance_start"),
@@ -528,7 +524,49 @@ def test_curriculum_shrinks_the_success_radius_geometrically():
         (dict(start_step=-5), "start_step"),
     ):
         with pytest.raises(ValueError, match=match):
-            Curriculum(_tiny_env(), **bad)
+            if "start_step" in bad:
+                Curriculum(_tiny_env(), **bad)
+            else:
+                CurriculumSchedule(**bad)
+
+
+def test_random_starts_lie_on_the_way_clear_of_obstacles_at_a_shifted_current_time():
+    """random_start_fraction=1: every episode starts at rest between A and B (clear of every
+    sphere by the scenario's margin, not at B) and the current runs from a random time."""
+    from agents.wrappers import Curriculum, CurriculumSchedule
+    from auv_gym.disturbances import SinusoidalDisturbance, TimeShiftedDisturbance
+
+    env = Curriculum(
+        gym.make("AUVObstacle-v0"),
+        schedule=CurriculumSchedule(scale=1.0, random_start_fraction=1.0, random_fraction=0.5),
+        seed=3,
+    )
+    starts, shifts = [], []
+    for k in range(20):
+        _, info = env.reset(seed=k)
+        scenario = info["scenario"]
+        start = np.array(scenario.start[:3])
+        assert info["curriculum"]["start"] == scenario.start
+        assert np.array_equal(info["state"][:3], start) and not info["state"][4:].any()
+        assert min(info["clearance"]) >= scenario.min_clearance
+        assert np.linalg.norm(start - np.array(scenario.goal)) >= 2 * scenario.goal_tolerance
+        shift = info["curriculum"]["current_time_shift"]
+        assert 0.0 <= shift <= scenario.duration
+        dist = env.unwrapped.disturbance
+        assert isinstance(dist, TimeShiftedDisturbance)
+        expected = SinusoidalDisturbance().force(shift + 1.0)[:3]
+        assert dist.force(1.0)[:3] == pytest.approx(expected)
+        starts.append(start)
+        shifts.append(shift)
+    assert np.ptp(np.array(starts), axis=0)[:2].min() > 1.0  # spread along the way
+    assert np.ptp(shifts) > 30.0
+    # the default: every episode from A at t = 0 of the current
+    plain = Curriculum(gym.make("AUVObstacle-v0"), schedule=CurriculumSchedule(), seed=3)
+    _, info = plain.reset(seed=0)
+    assert info["curriculum"]["start"] is None and info["curriculum"]["current_time_shift"] == 0
+    assert info["scenario"].start == make_scenario("paper").start
+    with pytest.raises(ValueError, match="random_start_fraction"):
+        CurriculumSchedule(random_start_fraction=-0.1)
 
 
 def test_a_larger_success_radius_ends_the_episode_sooner():
@@ -600,13 +638,13 @@ def test_settings_name_the_bad_value():
 
 
 def test_training_episodes_may_go_on_past_b_but_evaluation_ends_there(tmp_path):
-    from agents.train_ppo import make_env
+    from agents.train_ppo import EnvRole, make_env
 
     settings = _settings(tmp_path, use_filter=False)
     assert make_env(settings)().unwrapped.terminate_on_goal  # the env's default
     settings.terminate_on_goal = False
     assert not make_env(settings)().unwrapped.terminate_on_goal
-    assert make_env(settings, evaluation=True)().unwrapped.terminate_on_goal
+    assert make_env(settings, role=EnvRole(evaluation=True))().unwrapped.terminate_on_goal
     assert "_no-goalterm_" in settings.run_name(10)
 
 
@@ -621,18 +659,27 @@ def _curriculum_of(env):
 def test_the_success_radius_schedule_spans_both_training_phases(tmp_path):
     """Budget 1000, radius shrinking over 40 %: each of 2 envs shrinks over 200 of its steps;
     the filtered phase's envs start where pre-training stopped; evaluation uses 0.2 m."""
-    from agents.train_ppo import make_env
+    from agents.train_ppo import EnvRole, make_env
 
     settings = _settings(tmp_path, use_filter=True)
     settings.goal_tolerance_start, settings.goal_tolerance_fraction = 1.0, 0.4
     settings.pretrain_fraction = 0.5
-    pre = _curriculum_of(make_env(settings, use_filter=False, n_envs=2, total_timesteps=1000)())
-    assert (pre.goal_tolerance_steps, pre.steps, pre.goal_tolerance_end) == (200, 0, 0.2)
+    pre = _curriculum_of(
+        make_env(settings, role=EnvRole(use_filter=False, n_envs=2, total_timesteps=1000))()
+    )
+    assert (pre.schedule.goal_tolerance_steps, pre.steps, pre.schedule.goal_tolerance_end) == (
+        200,
+        0,
+        0.2,
+    )
     fine = _curriculum_of(
-        make_env(settings, use_filter=True, n_envs=2, start_step=500, total_timesteps=1000)()
+        make_env(
+            settings,
+            role=EnvRole(use_filter=True, n_envs=2, start_step=500, total_timesteps=1000),
+        )()
     )
     assert fine.steps == 250 and fine.current_goal_tolerance() is None
-    evaluation = make_env(settings, evaluation=True)()
+    evaluation = make_env(settings, role=EnvRole(evaluation=True))()
     _, info = evaluation.reset(seed=0)
     assert info["scenario"].goal_tolerance == 0.2
 
@@ -748,12 +795,13 @@ def test_pretraining_without_the_filter_then_fine_tuning_with_it(tmp_path):
     rows = _progress(model.parent)  # the fine-tuning phase's log, with the filter's counts
     assert max(float(r["safety/intervention_rate"]) for r in rows) > 0.0
     # pre-training envs: obstacles are ghosts (no termination, no collision cost)
-    from agents.train_ppo import make_env
+    from agents.train_ppo import EnvRole, make_env
 
-    pre = make_env(settings, use_filter=False)().unwrapped
+    pre = make_env(settings, role=EnvRole(use_filter=False))().unwrapped
     assert not pre.terminate_on_collision and pre.reward_weights.collision == 0.0
     strict = make_env(
-        dataclasses.replace(settings, pretrain_ignore_obstacles=False), use_filter=False
+        dataclasses.replace(settings, pretrain_ignore_obstacles=False),
+        role=EnvRole(use_filter=False),
     )
     assert strict().unwrapped.terminate_on_collision
     with pytest.raises(ValueError, match="pretrain_fraction"):
