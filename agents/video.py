@@ -145,14 +145,7 @@ class VideoRecorder(gym.Wrapper):
         base = self.env.unwrapped
         if self._renderer is None:
             self._renderer = Renderer()
-        frame = self._renderer.draw(
-            scenario=base.scenario,
-            path=base.path,
-            state=base.state,
-            t=base.t,
-            disturbance=info["disturbance"],
-            collisions=info["collisions"],
-        )
+        frame = self._renderer.draw(base.snapshot())
         view = self._view(info) if self.draw_overlay else None
         if view is None:
             return frame

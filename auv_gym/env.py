@@ -7,7 +7,7 @@ import math
 import numbers
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -18,6 +18,9 @@ from auv_gym.dynamics import PlantConstants, earth_to_body, plant_step, ssa
 from auv_gym.geometry import sphere_safety
 from auv_gym.params import InputBounds, VehicleParams, get_vehicle
 from auv_gym.scenario import Scenario, Sphere, make_scenario
+
+if TYPE_CHECKING:
+    from auv_gym.render import Snapshot
 
 DT = 0.05
 """Control period (s), the paper's sampling time."""
@@ -438,6 +441,21 @@ class AUVObstacleEnv(gym.Env):
         return out.clip(self._obs_low, self._obs_high, out=out)
 
     # ----------------------------------------------------------------------------------------
+    def snapshot(self) -> Snapshot:
+        """What a frame of the present moment shows (:class:`~auv_gym.render.Snapshot`): the
+        scenario, the path so far, the true state, t, the current's force and the obstacles
+        entered."""
+        from auv_gym.render import Snapshot
+
+        return Snapshot(
+            scenario=self.scenario,
+            path=self.path,
+            state=self.state,
+            t=self._t,
+            disturbance=np.array(self._last_p),
+            collisions=sorted(self._collisions),
+        )
+
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode to make()")
@@ -446,14 +464,7 @@ class AUVObstacleEnv(gym.Env):
 
         if self._renderer is None:
             self._renderer = Renderer(human=self.render_mode == "human")
-        frame = self._renderer.draw(
-            scenario=self.scenario,
-            path=self.path,
-            state=self.state,
-            t=self._t,
-            disturbance=np.array(self._last_p),
-            collisions=sorted(self._collisions),
-        )
+        frame = self._renderer.draw(self.snapshot())
         return frame if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:

@@ -56,6 +56,23 @@ FRAME_INCHES = (14.0, 5.6)
 _W, _H = FRAME_INCHES[0] * FRAME_DPI, FRAME_INCHES[1] * FRAME_DPI
 
 
+@dataclass(frozen=True)
+class Snapshot:
+    """What one frame shows: the scene and the vehicle at one moment of an episode."""
+
+    scenario: Scenario
+    path: np.ndarray
+    """(N, 3) positions so far, the present one last (m, earth frame)."""
+    state: np.ndarray
+    """The true state x = [eta, eta_dot] (the first four entries are drawn)."""
+    t: float
+    """Seconds since reset."""
+    disturbance: np.ndarray
+    """The earth-frame force p of eq. (31) acting now (N)."""
+    collisions: Sequence[int] = ()
+    """Indices of the obstacles entered so far (drawn red)."""
+
+
 def _px_rect(left: float, bottom: float, width: float, height: float) -> tuple[float, ...]:
     return (left / _W, bottom / _H, width / _W, height / _H)
 
@@ -779,17 +796,11 @@ class Renderer:
         self._key = (scenario, hit, g.scene_key)
         self._scenario_name.text = f"AUVObstacle-v0, scenario {scenario.name!r}"
 
-    def draw(
-        self,
-        scenario: Scenario,
-        path: np.ndarray,
-        state: np.ndarray,
-        t: float,
-        disturbance: np.ndarray,
-        collisions: Sequence[int],
-    ) -> np.ndarray:
-        """One frame as an (H, W, 3) uint8 array."""
-        hit = frozenset(int(i) for i in collisions)
+    def draw(self, snap: Snapshot) -> np.ndarray:
+        """One frame of ``snap`` as an (H, W, 3) uint8 array."""
+        scenario, t, disturbance = snap.scenario, snap.t, snap.disturbance
+        path, state = snap.path, snap.state
+        hit = frozenset(int(i) for i in snap.collisions)
         path = np.asarray(path, dtype=float).reshape(-1, 3)
         x, y, z, psi = (float(v) for v in state[:4])
         g = frame_geometry(scenario, path, (x, y, z))
@@ -1137,17 +1148,11 @@ class Renderer3D:
         self.ax_top.legend(loc="lower left", fontsize=8)
         self._key = (scenario, hit)
 
-    def draw(
-        self,
-        scenario: Scenario,
-        path: np.ndarray,
-        state: np.ndarray,
-        t: float,
-        disturbance: np.ndarray,
-        collisions: Sequence[int],
-    ) -> np.ndarray:
-        """One frame as an (H, W, 3) uint8 array."""
-        hit = frozenset(int(i) for i in collisions)
+    def draw(self, snap: Snapshot) -> np.ndarray:
+        """One frame of ``snap`` as an (H, W, 3) uint8 array."""
+        scenario, t, disturbance = snap.scenario, snap.t, snap.disturbance
+        path, state = snap.path, snap.state
+        hit = frozenset(int(i) for i in snap.collisions)
         if self._key != (scenario, hit):
             self._setup(scenario, hit)
         for artist in self._dynamic:
@@ -1224,6 +1229,7 @@ __all__ = [
     "OverlayLayer",
     "Renderer",
     "Renderer3D",
+    "Snapshot",
     "blend",
     "circles_path",
     "frame_geometry",

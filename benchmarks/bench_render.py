@@ -97,15 +97,25 @@ def _rates(draw, n: int, repeats: int) -> tuple[float, float]:
     return statistics.median(wall), statistics.median(cpu)
 
 
-def frames_per_second(renderer, scenario, snaps, repeats: int) -> tuple[float, float]:
-    """Frames / second (wall, CPU) drawing every snapshot once."""
-    renderer.draw(scenario=scenario, **snaps[0])  # the figure is built outside the timing
+def frames_per_second(draw_one, snaps, repeats: int) -> tuple[float, float]:
+    """Frames / second (wall, CPU) of ``draw_one(snapshot)`` over every snapshot once."""
+    draw_one(snaps[0])  # the figure is built outside the timing
 
     def draw() -> None:
         for s in snaps:
-            renderer.draw(scenario=scenario, **s)
+            draw_one(s)
 
     return _rates(draw, len(snaps), repeats)
+
+
+def _drawer(renderer, scenario, keywords: bool = False):
+    """``renderer.draw`` of one snapshot: a :class:`Snapshot`, or the old renderer's keyword
+    arguments (``keywords``)."""
+    from auv_gym.render import Snapshot
+
+    if keywords:
+        return lambda s: renderer.draw(scenario=scenario, **s)
+    return lambda s: renderer.draw(Snapshot(scenario=scenario, **s))
 
 
 def overlay_fps(n: int, repeats: int) -> tuple[float, float]:
@@ -206,12 +216,15 @@ def main() -> None:
     old = _old_renderer(args.before)
     if old is not None:
         rows["before (3-D + top)"] = frames_per_second(
-            old.Renderer(), scenario, snaps, args.repeats
+            _drawer(old.Renderer(), scenario, keywords=True), snaps, args.repeats
         )
     else:
         print(f"(no git history: commit {args.before} not found, 'before' left out)")
-    rows["3-D view (Renderer3D)"] = frames_per_second(Renderer3D(), scenario, snaps, args.repeats)
-    rows["default (Renderer)"] = frames_per_second(Renderer(), scenario, snaps, args.repeats)
+    for name, renderer in (
+        ("3-D view (Renderer3D)", Renderer3D()),
+        ("default (Renderer)", Renderer()),
+    ):
+        rows[name] = frames_per_second(_drawer(renderer, scenario), snaps, args.repeats)
     rows["default + filter overlay"] = overlay_fps(args.frames, args.repeats)
     for name, (fps, cpu) in rows.items():
         print(f"{name:<28} {fps:9.1f} {1e3 / fps:9.2f} {cpu:13.1f}")

@@ -23,6 +23,7 @@ from auv_gym.render import (
     OverlayLayer,
     Renderer,
     Renderer3D,
+    Snapshot,
     TextLayer,
     blend,
     frame_geometry,
@@ -78,12 +79,7 @@ def test_the_3d_view_draws_the_same_kind_of_frame() -> None:
     env.reset(seed=0)
     base = env.unwrapped
     frame = Renderer3D().draw(
-        scenario=base.scenario,
-        path=base.path,
-        state=base.state,
-        t=base.t,
-        disturbance=np.zeros(4),
-        collisions=[],
+        Snapshot(base.scenario, base.path, base.state, base.t, disturbance=np.zeros(4))
     )
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 50
@@ -103,7 +99,7 @@ def test_labels_do_not_overlap(spec: str) -> None:
         scenario = make_scenario(spec)
     renderer = Renderer()
     start = np.array([*scenario.start, 0, 0, 0, 0])
-    renderer.draw(scenario, start[None, :3], start, 0.0, np.zeros(4), [])
+    renderer.draw(Snapshot(scenario, start[None, :3], start, 0.0, np.zeros(4)))
     for view in ("top", "side"):
         boxes = _label_boxes(renderer, view)
         names = sorted(name for name, _ in boxes)
