@@ -118,6 +118,10 @@ class TrainSettings:
     ``goal_tolerance_start`` and shrinks by a fifth (down to the scenario's) each time this share
     of the last 10 training episodes at the current radius reached B; it goes on across the
     pre-training and the filtered phase. None: the fixed schedule."""
+    goal_tolerance_min: float | None = None
+    """The smallest success radius (m) the curriculum shrinks to, tighter than the scenario's
+    own if smaller (train tighter than the test, so that the deterministic policy passes
+    within the evaluation's radius); None: the scenario's radius."""
     residual: bool = False
     """Add the policy's action to the GoToGoalPolicy's (residual RL) instead of acting alone."""
     residual_scale: float = 0.5
@@ -237,20 +241,21 @@ class TrainSettings:
     def _goal_label(self, d: TrainSettings) -> str:
         """``gtol1.5`` (``gtol1.5-0.3``: shrinking over 30 percent of the budget) when the success
         radius differs from the recipe's."""
-        mine = (self.goal_tolerance_start, self.goal_tolerance_fraction, self.goal_tolerance_adapt)
-        same = mine == (d.goal_tolerance_start, d.goal_tolerance_fraction, d.goal_tolerance_adapt)
-        if same:
+        fields = ("goal_tolerance_start", "goal_tolerance_fraction", "goal_tolerance_adapt")
+        fields += ("goal_tolerance_min",)
+        if all(getattr(self, f) == getattr(d, f) for f in fields):
             return ""
+        low = "" if self.goal_tolerance_min is None else f"-min{self.goal_tolerance_min:g}"
         if self.goal_tolerance_start is None:
             return "gtol-scenario"
         if self.goal_tolerance_adapt is not None:
-            return f"gtol{self.goal_tolerance_start:g}-s{self.goal_tolerance_adapt:g}"
+            return f"gtol{self.goal_tolerance_start:g}-s{self.goal_tolerance_adapt:g}{low}"
         fraction = (
             f"-{self.goal_tolerance_fraction:g}"
             if self.goal_tolerance_fraction != d.goal_tolerance_fraction
             else ""
         )
-        return f"gtol{self.goal_tolerance_start:g}{fraction}"
+        return f"gtol{self.goal_tolerance_start:g}{fraction}{low}"
 
     def validate(self) -> None:
         """Raise a ValueError naming the first setting that cannot be trained with."""
@@ -271,6 +276,11 @@ class TrainSettings:
             raise ValueError(
                 f"goal_tolerance_fraction must lie in (0, 1], got {self.goal_tolerance_fraction}"
             )
+        low = self.goal_tolerance_min
+        if low is not None and not (math.isfinite(low) and low > 0):
+            raise ValueError(f"goal_tolerance_min must be a positive number of metres, got {low!r}")
+        if low is not None and start is None:
+            raise ValueError("goal_tolerance_min needs goal_tolerance_start (the first radius)")
         adapt = self.goal_tolerance_adapt
         if adapt is not None:
             if not 0.0 < adapt <= 1.0:
@@ -290,7 +300,10 @@ class TrainSettings:
         RewardWeights(**self.reward_weights)  # its own checks name the weight
 
     def goal_tolerance_end(self) -> float:
-        """The training scenario's success radius (m), where the curriculum ends."""
+        """Where the success-radius curriculum ends (m): ``goal_tolerance_min``, else the
+        training scenario's own radius."""
+        if self.goal_tolerance_min is not None:
+            return float(self.goal_tolerance_min)
         if self.scenario == "random":
             return float(Scenario.__dataclass_fields__["goal_tolerance"].default)
         return float(make_scenario(self.scenario).goal_tolerance)

@@ -281,6 +281,7 @@ NON_DEFAULT = {
     "goal_tolerance_fraction": ("0.3", 0.3),
     "goal_tolerance_adapt": ("0.6", 0.6),
     "random_start_fraction": ("0.4", 0.4),
+    "goal_tolerance_min": ("0.1", 0.1),
     "terminate_on_goal": (None, not TrainSettings().terminate_on_goal),
 }
 
@@ -634,6 +635,16 @@ def test_settings_name_the_bad_value():
     s = TrainSettings(goal_tolerance_start=1.5, goal_tolerance_fraction=0.3)
     assert s.run_name(10) == "ppo_rcbf-filter_gtol1.5-0.3_paper_s0_10"
     assert TrainSettings().goal_tolerance_end() == 0.2
+    tighter = TrainSettings(
+        goal_tolerance_start=2.0, goal_tolerance_adapt=0.5, goal_tolerance_min=0.1
+    )
+    assert tighter.goal_tolerance_end() == 0.1 and "_gtol2-s0.5-min0.1_" in tighter.run_name(10)
+    for bad, match in (
+        (dict(goal_tolerance_min=0.0, goal_tolerance_start=1.0), "goal_tolerance_min"),
+        (dict(goal_tolerance_min=0.1), "needs goal_tolerance_start"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            TrainSettings(**bad).validate()
     assert TrainSettings(scenario="random").goal_tolerance_end() == 0.2
 
 
