@@ -103,17 +103,19 @@ class TrainSettings:
     episodes always end at B."""
     intervention_penalty: float = 0.1
     """Reward penalty per unit ||a_applied - a_proposed||^2 (SafetyFilter option)."""
-    reward_weights: dict[str, float] = field(default_factory=dict)
+    reward_weights: dict[str, float] = field(default_factory=lambda: {"distance": 0.01})
     """Overrides of :class:`~auv_gym.env.RewardWeights` (progress, effort, collision, success,
-    distance: a penalty per step and metre of distance to B)."""
-    goal_tolerance_start: float | None = None
-    """Success radius (m) around B of the first training episodes; it shrinks geometrically to
-    the scenario's own (0.2 m) over ``goal_tolerance_fraction`` of the budget (a curriculum;
-    evaluation always uses the scenario's); None: the scenario's from the start."""
+    distance: a penalty per step and metre of distance to B); the recipe adds the distance
+    penalty 0.01 (``{}``: the env's own weights)."""
+    goal_tolerance_start: float | None = 3.0
+    """Success radius (m) around B of the first training episodes; it shrinks to the
+    scenario's own (0.2 m), as ``goal_tolerance_adapt`` or, without it, geometrically over
+    ``goal_tolerance_fraction`` of the budget (a curriculum; evaluation always uses the
+    scenario's); None: the scenario's from the start."""
     goal_tolerance_fraction: float = 0.5
     """Share of ``total_timesteps`` over which the success radius shrinks (with
     ``goal_tolerance_start``)."""
-    goal_tolerance_adapt: float | None = None
+    goal_tolerance_adapt: float | None = 0.5
     """Success-driven curriculum instead of the fixed schedule: the radius starts at
     ``goal_tolerance_start`` and shrinks by a fifth (down to the scenario's) each time this share
     of the last 10 training episodes at the current radius reached B; it goes on across the
@@ -135,7 +137,7 @@ class TrainSettings:
     ``disturbance_scale``; 0: no ramp."""
     random_layout_fraction: float = 0.5
     """Share of training episodes on a random layout (the rest on ``scenario``)."""
-    random_start_fraction: float = 0.0
+    random_start_fraction: float = 0.5
     """Share of training episodes that start at rest on the way from A to B, at a random time
     of the current (:class:`~agents.wrappers.CurriculumSchedule`); evaluation always starts
     at A at t = 0."""
@@ -143,7 +145,7 @@ class TrainSettings:
     """Body speed bound (m/s) the filter enforces on the learner; None: the planner's 0.2 m/s
     (README, "PPO behind the filter": the bound is the planner's preference, the obstacles
     are kept by the CBF rows)."""
-    pretrain_fraction: float = 0.7
+    pretrain_fraction: float = 0.9
     """Share of ``total_timesteps`` trained without the filter first; the filtered phase goes
     on from that policy and its VecNormalize statistics (0: no pre-training)."""
     pretrain_true_current: bool = True
@@ -263,6 +265,19 @@ class TrainSettings:
             raise ValueError(f"action_repeat must be a positive integer, got {self.action_repeat}")
         if not 0.0 <= self.pretrain_fraction < 1.0:
             raise ValueError(f"pretrain_fraction must lie in [0, 1), got {self.pretrain_fraction}")
+        self._validate_goal_tolerance()
+        if not 0.0 <= self.random_start_fraction <= 1.0:
+            raise ValueError(
+                f"random_start_fraction must lie in [0, 1], got {self.random_start_fraction}"
+            )
+        known = {f.name for f in dataclasses.fields(RewardWeights)}
+        unknown = sorted(set(self.reward_weights) - known)
+        if unknown:
+            raise ValueError(f"reward_weights: unknown weights {unknown}; known: {sorted(known)}")
+        RewardWeights(**self.reward_weights)  # its own checks name the weight
+
+    def _validate_goal_tolerance(self) -> None:
+        """The success-radius curriculum's settings (part of :meth:`validate`)."""
         start = self.goal_tolerance_start
         if start is not None and (
             isinstance(start, bool)
@@ -289,15 +304,6 @@ class TrainSettings:
                 raise ValueError(
                     "goal_tolerance_adapt needs goal_tolerance_start (the first radius)"
                 )
-        if not 0.0 <= self.random_start_fraction <= 1.0:
-            raise ValueError(
-                f"random_start_fraction must lie in [0, 1], got {self.random_start_fraction}"
-            )
-        known = {f.name for f in dataclasses.fields(RewardWeights)}
-        unknown = sorted(set(self.reward_weights) - known)
-        if unknown:
-            raise ValueError(f"reward_weights: unknown weights {unknown}; known: {sorted(known)}")
-        RewardWeights(**self.reward_weights)  # its own checks name the weight
 
     def goal_tolerance_end(self) -> float:
         """Where the success-radius curriculum ends (m): ``goal_tolerance_min``, else the

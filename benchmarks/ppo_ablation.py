@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import math
 import time
@@ -455,6 +456,77 @@ def table(lines: list[dict[str, Any]]) -> str:
     return head + "\n".join(rows) + "\n"
 
 
+def probe_episodes(policy: TrainedPolicy, n_random: int = 12) -> list[tuple]:
+    """The deterministic ``policy`` in the pre-training's conditions (no filter, ghost
+    obstacles, the true current observed): seeds 0-2 of the default scenario and layouts
+    ``random:0`` to ``random:{n_random - 1}``, 120 s each. One (label, reached, closest
+    approach, final distance, t) per episode."""
+    import gymnasium as gym
+
+    import auv_gym  # noqa: F401
+    from agents.episode import load_scenario
+    from agents.train_ppo import ENV_ID, wrap_policy_side
+    from auv_gym.env import RewardWeights
+
+    episodes = [("paper", "paper", k) for k in range(3)]
+    episodes += [(f"random:{k}", load_scenario(f"random:{k}"), k) for k in range(n_random)]
+    res = []
+    for label, scenario, seed in episodes:
+        env = gym.make(ENV_ID, scenario=scenario, reward_weights=RewardWeights(collision=0.0))
+        env = wrap_policy_side(env, policy.settings, true_current=True)
+        obs, info = env.reset(seed=seed)
+        policy.reset()
+        d_min, reached = math.inf, False
+        for _ in range(2400):
+            action, _ = policy.predict(obs)
+            obs, _, terminated, truncated, info = env.step(action)
+            d_min = min(d_min, info["distance_to_goal"])
+            if terminated or truncated:
+                reached = bool(info["is_success"])
+                break
+        res.append((label, reached, d_min, info["distance_to_goal"], info["t"]))
+    return res
+
+
+def cmd_checkpoints(args: argparse.Namespace) -> None:
+    """Probe a run's pre-training checkpoints (``probe_episodes``): how the deterministic
+    policy improved along the way. Works on a run still training or stopped (no model.zip
+    yet): the settings are the run's ``settings.json`` if written, else ``--settings``."""
+    import re
+    import shutil
+    import tempfile
+
+    run = Path(args.run)
+    folder = run / "pretrain" / "checkpoints"
+    found = sorted(
+        (int(m.group(1)), path)
+        for path in folder.glob("ppo_*_steps.zip")
+        if (m := re.fullmatch(r"ppo_(\d+)_steps\.zip", path.name))
+    )
+    if not found:
+        raise SystemExit(f"no checkpoints in {folder}")
+    if (run / "settings.json").is_file():
+        settings = json.loads((run / "settings.json").read_text())
+    else:
+        settings = dataclasses.asdict(TrainSettings(**json.loads(args.settings)))
+    wanted = set(args.decisions) if args.decisions else {found[-1][0]}
+    for decisions, path in found:
+        if decisions not in wanted:
+            continue
+        with tempfile.TemporaryDirectory() as tmp:
+            shutil.copy(path, Path(tmp) / "model.zip")
+            stats = folder / f"ppo_vecnormalize_{decisions}_steps.pkl"
+            shutil.copy(stats, Path(tmp) / "vecnormalize.pkl")
+            (Path(tmp) / "settings.json").write_text(json.dumps(settings, default=str))
+            res = probe_episodes(TrainedPolicy(tmp), n_random=args.random)
+        env_steps = decisions * int(settings["action_repeat"])
+        print(
+            f"{run.name}: {env_steps:,} env steps: B reached {sum(r[1] for r in res)}/{len(res)},"
+            f" median closest approach {float(np.median([r[2] for r in res])):.2f} m",
+            flush=True,
+        )
+
+
 def cmd_probe(args: argparse.Namespace) -> None:
     """A short lever probe: the pre-training phase alone (no filter, ghost obstacles, the true
     current; ``pretrain_fraction=0.995``, so the filtered phase is one rollout), then the
@@ -462,12 +534,7 @@ def cmd_probe(args: argparse.Namespace) -> None:
     layouts random:0-11 (full 120 s episodes). Appends a line to ``<out>/probes.jsonl``."""
     import csv as _csv
 
-    import gymnasium as gym
-
     import auv_gym  # noqa: F401
-    from agents.episode import load_scenario
-    from agents.train_ppo import ENV_ID, wrap_policy_side
-    from auv_gym.env import RewardWeights
 
     over = json.loads(args.settings)
     hp = over.pop("hp", {})
@@ -492,24 +559,7 @@ def cmd_probe(args: argparse.Namespace) -> None:
         v = [float(r[key]) for r in rows[-n:] if r.get(key)]
         return float(np.mean(v)) if v else float("nan")
 
-    policy = TrainedPolicy(model)
-    episodes = [("paper", "paper", k) for k in range(3)]
-    episodes += [(f"random:{k}", load_scenario(f"random:{k}"), k) for k in range(12)]
-    res = []
-    for label, scenario, seed in episodes:
-        env = gym.make(ENV_ID, scenario=scenario, reward_weights=RewardWeights(collision=0.0))
-        env = wrap_policy_side(env, policy.settings, true_current=True)
-        obs, info = env.reset(seed=seed)
-        policy.reset()
-        d_min, reached = math.inf, False
-        for _ in range(2400):
-            action, _ = policy.predict(obs)
-            obs, _, terminated, truncated, info = env.step(action)
-            d_min = min(d_min, info["distance_to_goal"])
-            if terminated or truncated:
-                reached = bool(info["is_success"])
-                break
-        res.append((label, reached, d_min, info["distance_to_goal"], info["t"]))
+    res = probe_episodes(TrainedPolicy(model))
     saved = json.loads((model.parent / "settings.json").read_text())
     line = {
         "name": args.name,
@@ -590,6 +640,16 @@ def main() -> None:
     p = sub.add_parser("plot", help="learning curves and the table of <out>/ablation.jsonl")
     p.add_argument("--out", default="docs/ppo")
     p.set_defaults(func=cmd_plot)
+    c = sub.add_parser("checkpoints", help="probe a run's pre-training checkpoints")
+    c.add_argument("--run", required=True, help="the run folder")
+    c.add_argument(
+        "--decisions", type=int, nargs="*", help="checkpoints (PPO decisions; default: the last)"
+    )
+    c.add_argument("--random", type=int, default=10, help="random layouts 0..N-1")
+    c.add_argument(
+        "--settings", default="{}", help="JSON TrainSettings of a run without settings.json"
+    )
+    c.set_defaults(func=cmd_checkpoints)
     q = sub.add_parser("probe", help="a short pre-training-only probe of one setting")
     q.add_argument("--name", required=True)
     q.add_argument("--timesteps", type=int, default=300_000)

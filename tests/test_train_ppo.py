@@ -42,6 +42,10 @@ PLAIN = dict(  # the recipe's levers off: plain PPO at 0.05 s decisions (fast te
     pretrain_fraction=0.0,
     intervention_penalty=0.0,
     filter_speed_max=None,
+    random_start_fraction=0.0,
+    goal_tolerance_start=None,
+    goal_tolerance_adapt=None,
+    reward_weights={},
 )
 
 
@@ -74,7 +78,7 @@ def no_filter_run(tmp_path_factory) -> Path:
 def test_training_without_filter_writes_model_settings_and_logs(no_filter_run):
     run_dir = no_filter_run.parent
     assert no_filter_run.name == "model.zip" and no_filter_run.is_file()
-    assert run_dir.name == "ppo_no-filter_ar1_no-wf_rl0_tiny_s0_256"
+    assert run_dir.name == "ppo_no-filter_ar1_no-wf_rl0_rs0_gtol-scenario_wenv_tiny_s0_256"
     saved = json.loads((run_dir / "settings.json").read_text())
     assert saved["use_filter"] is False and saved["seed"] == 0 and saved["env_steps"] == 256
     assert saved["scenario"] == TINY
@@ -116,7 +120,8 @@ def test_training_with_the_filter_records_interventions(tmp_path):
     path = train(settings)
     assert (
         path.is_file()
-        and path.parent.name == "ppo_rcbf-filter_ip0_ar1_no-wf_rl0_vmaxplanner_pre0_tiny_s0_256"
+        and path.parent.name
+        == "ppo_rcbf-filter_ip0_ar1_no-wf_rl0_rs0_vmaxplanner_pre0_gtol-scenario_wenv_tiny_s0_256"
     )
     saved = json.loads((path.parent / "settings.json").read_text())
     assert saved["use_filter"] is True and saved["filter_method"] == "rcbf"
@@ -198,9 +203,11 @@ def test_hyperparams_file_is_rl_zoo_format():
 def test_run_name_says_what_ran():
     assert TrainSettings().run_name(1000) == "ppo_rcbf-filter_paper_s0_1000"  # the recipe
     plain = TrainSettings(**PLAIN)
-    assert plain.run_name(9) == "ppo_rcbf-filter_ip0_ar1_no-wf_rl0_vmaxplanner_pre0_paper_s0_9"
+    assert plain.run_name(9) == (
+        "ppo_rcbf-filter_ip0_ar1_no-wf_rl0_rs0_vmaxplanner_pre0_gtol-scenario_wenv_paper_s0_9"
+    )
     s = TrainSettings(use_filter=False, seed=3, residual=True, **PLAIN)
-    assert s.run_name(5) == "ppo_residual_no-filter_ar1_no-wf_rl0_paper_s3_5"
+    assert s.run_name(5) == "ppo_residual_no-filter_ar1_no-wf_rl0_rs0_gtol-scenario_wenv_paper_s3_5"
     assert s.resolved_terminate_on_collision() is True
     assert TrainSettings().resolved_terminate_on_collision() is False
 
@@ -630,18 +637,18 @@ def test_settings_name_the_bad_value():
         with pytest.raises(ValueError, match=match):
             TrainSettings(**bad).validate()
     TrainSettings().validate()
-    s = TrainSettings(goal_tolerance_start=1.5, reward_weights={"distance": 0.01})
-    assert s.run_name(10) == "ppo_rcbf-filter_gtol1.5_wdistance0.01_paper_s0_10"
-    s = TrainSettings(goal_tolerance_start=1.5, goal_tolerance_fraction=0.3)
+    s = TrainSettings(goal_tolerance_start=1.5, reward_weights={})
+    assert s.run_name(10) == "ppo_rcbf-filter_gtol1.5-s0.5_wenv_paper_s0_10"
+    s = TrainSettings(goal_tolerance_adapt=None, goal_tolerance_start=1.5)
+    s.goal_tolerance_fraction = 0.3
     assert s.run_name(10) == "ppo_rcbf-filter_gtol1.5-0.3_paper_s0_10"
     assert TrainSettings().goal_tolerance_end() == 0.2
-    tighter = TrainSettings(
-        goal_tolerance_start=2.0, goal_tolerance_adapt=0.5, goal_tolerance_min=0.1
-    )
-    assert tighter.goal_tolerance_end() == 0.1 and "_gtol2-s0.5-min0.1_" in tighter.run_name(10)
+    tighter = TrainSettings(goal_tolerance_min=0.1)
+    assert tighter.goal_tolerance_end() == 0.1 and "_gtol3-s0.5-min0.1_" in tighter.run_name(10)
     for bad, match in (
-        (dict(goal_tolerance_min=0.0, goal_tolerance_start=1.0), "goal_tolerance_min"),
-        (dict(goal_tolerance_min=0.1), "needs goal_tolerance_start"),
+        (dict(goal_tolerance_min=0.0), "goal_tolerance_min"),
+        (dict(goal_tolerance_min=0.1, goal_tolerance_start=None), "needs goal_tolerance_start"),
+        (dict(goal_tolerance_start=None), "goal_tolerance_adapt needs goal_tolerance_start"),
     ):
         with pytest.raises(ValueError, match=match):
             TrainSettings(**bad).validate()
@@ -712,7 +719,7 @@ def test_training_logs_the_shrinking_success_radius(tmp_path):
     assert distances and all(0.0 <= d < 5.0 for d in distances)
     saved = json.loads((model.parent / "settings.json").read_text())
     assert saved["goal_tolerance_start"] == 1.5 and saved["reward_weights"] == {"distance": 0.01}
-    assert "_gtol1.5-1_wdistance0.01_" in model.parent.name
+    assert "_gtol1.5-1_tiny_" in model.parent.name  # the distance penalty is the recipe's
 
 
 def test_the_success_driven_curriculum_shrinks_after_enough_successes():
@@ -762,9 +769,9 @@ def test_training_with_the_success_driven_curriculum_goes_on_across_phases(tmp_p
     assert pre["goal_tolerance_at_end"] <= 2.4 and fine["goal_tolerance_at_end"] == radii[-1]
     logged = [float(r["curriculum/goal_tolerance"]) for r in _progress(model.parent)]
     assert logged[0] <= pre["goal_tolerance_at_end"]  # the filtered phase went on from there
-    assert "_gtol3-s0.5_" in model.parent.name
+    assert "_gtol" not in model.parent.name  # 3 m, success-driven: the recipe's
     with pytest.raises(ValueError, match="needs goal_tolerance_start"):
-        TrainSettings(goal_tolerance_adapt=0.5).validate()
+        TrainSettings(goal_tolerance_start=None).validate()
     with pytest.raises(ValueError, match="goal_tolerance_adapt must lie"):
         TrainSettings(goal_tolerance_start=1.0, goal_tolerance_adapt=1.5).validate()
 
@@ -802,7 +809,7 @@ def test_pretraining_without_the_filter_then_fine_tuning_with_it(tmp_path):
     assert [p["use_filter"] for p in saved["phases"]] == [False, True]
     assert [p["env_steps"] for p in saved["phases"]] == [128, 128]
     assert (model.parent / "pretrain" / "progress.csv").is_file()
-    assert model.parent.name.endswith("_pre0.5_tiny_s0_256")
+    assert model.parent.name.endswith("_pre0.5_gtol-scenario_wenv_tiny_s0_256")
     rows = _progress(model.parent)  # the fine-tuning phase's log, with the filter's counts
     assert max(float(r["safety/intervention_rate"]) for r in rows) > 0.0
     # pre-training envs: obstacles are ghosts (no termination, no collision cost)
@@ -846,9 +853,14 @@ def test_the_shipped_policy_loads_with_one_call_and_was_trained_by_the_recipe():
     recipe = dataclasses.asdict(TrainSettings())
     for key in ("action_repeat", "observe_current", "random_layout_fraction", "pretrain_fraction",
                 "intervention_penalty", "filter_speed_max", "use_filter", "filter_method",
-                "residual", "scenario"):  # fmt: skip
+                "residual", "scenario", "random_start_fraction", "goal_tolerance_start",
+                "goal_tolerance_adapt", "reward_weights"):  # fmt: skip
         assert saved[key] == recipe[key], key
-    assert saved["env_steps"] <= 1_050_000 and saved["seed"] == 100
+    # goal_tolerance_min came later than this model (its settings.json has no such key): the
+    # default, None, is what it was trained with
+    assert saved.get("goal_tolerance_min") is None and recipe["goal_tolerance_min"] is None
+    assert saved["env_steps"] <= 1.01 * load_hyperparams(TrainSettings())["n_timesteps"]
+    assert saved["seed"] == 100 and saved["total_timesteps"] in (None, 3_300_000)
     assert sum(p["collision_episodes"] for p in saved["phases"] if p["use_filter"]) == 0
     env = policy.make_eval_env("paper")
     obs, _ = env.reset(seed=0)

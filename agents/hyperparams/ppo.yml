@@ -3,11 +3,13 @@
 # stable_baselines3.PPO. policy_kwargs is a Python expression string, as in rl-zoo3 (parsed by
 # agents.train_ppo.parse_policy_kwargs: dict(...), lists, numbers, strings, nn.<activation>;
 # never eval'd). The task side of the recipe (action repeat, current observation, layouts,
-# pre-training, intervention penalty) is in agents/train_ppo.py's TrainSettings defaults.
+# random starts, success-radius curriculum, distance penalty, pre-training, intervention
+# penalty) is in agents/train_ppo.py's TrainSettings defaults.
 #
 # Why these values (README, "PPO behind the filter", gives the ablation):
 # * n_timesteps counts 0.05 s control steps (all envs together); with the action repeat of 5
-#   PPO sees a fifth as many decisions.
+#   PPO sees a fifth as many decisions. 3.3M: 2.97M without the filter (~28 min here), then
+#   0.33M behind it (~12 min); 1M did not reach B (docs/ppo/README.md).
 # * n_steps 256 decisions x 4 envs = 1024 decisions (5120 control steps, ~3 training
 #   episodes per env) per update: more updates per sample than 512, which the short budget
 #   needs.
@@ -19,7 +21,7 @@
 #   model and carried from pre-training into the filtered phase).
 AUVObstacle-v0:
   n_envs: 4
-  n_timesteps: 1000000
+  n_timesteps: 3300000
   policy: MlpPolicy
   normalize: true
   n_steps: 256
