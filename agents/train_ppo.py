@@ -813,12 +813,16 @@ class _Run:
     @classmethod
     def resolve(cls, settings: TrainSettings) -> _Run:
         hp = load_hyperparams(settings)
-        n_envs = hp.pop("n_envs", 1) if settings.n_envs is None else settings.n_envs
-        total = hp.pop("n_timesteps", None)
-        total = total if settings.total_timesteps is None else settings.total_timesteps
-        normalize = hp.pop("normalize", False) if settings.normalize is None else settings.normalize
-        hp.pop("n_envs", None), hp.pop("n_timesteps", None), hp.pop("normalize", None)
-        policy = hp.pop("policy", "MlpPolicy")
+
+        def take(key: str, default: Any, setting: Any = None) -> Any:
+            """An entry this script reads, not PPO (the setting wins where it is given)."""
+            value = hp.pop(key, default)
+            return value if setting is None else setting
+
+        n_envs = take("n_envs", 1, settings.n_envs)
+        total = take("n_timesteps", None, settings.total_timesteps)
+        normalize = take("normalize", False, settings.normalize)
+        policy = take("policy", "MlpPolicy")
         settings.validate()
         goal_cb = None
         if settings.goal_tolerance_adapt is not None:

@@ -278,7 +278,6 @@ class Curriculum(gym.Wrapper):
         self._set_tolerance: float | None = None
         self._tolerance_is_set = False
         self._rng = np.random.default_rng(seed)
-        self._moved = False
 
     def current_scale(self) -> float:
         """The disturbance scale of an episode starting now."""
@@ -298,20 +297,18 @@ class Curriculum(gym.Wrapper):
             return self._set_tolerance
         return self.schedule.goal_tolerance_at(self.steps)
 
-    def _scenario(self) -> Scenario:
-        """This episode's layout, moved to a start on the way to B when drawn so."""
+    def _scenario(self) -> tuple[Scenario, bool]:
+        """This episode's layout, and whether its start was moved on the way to B."""
         sch = self.schedule
         if self._rng.random() < sch.random_fraction:
             scenario = random_scenario(self._rng)
         else:
             scenario = make_scenario(self.scenario)
-        moved = (
-            self._start_on_the_way(scenario)
-            if self._rng.random() < sch.random_start_fraction
-            else None
-        )
-        self._moved = moved is not None
-        return moved or scenario
+        if self._rng.random() < sch.random_start_fraction:
+            moved = self._start_on_the_way(scenario)
+            if moved is not None:
+                return moved, True
+        return scenario, False
 
     def _start_on_the_way(self, scenario: Scenario, tries: int = 100) -> Scenario | None:
         a, b = np.array(scenario.start[:3]), np.array(scenario.goal)
@@ -332,8 +329,7 @@ class Curriculum(gym.Wrapper):
         options = dict(kwargs.pop("options", None) or {})
         moved = False
         if "scenario" not in options:
-            options["scenario"] = self._scenario()
-            moved = self._moved
+            options["scenario"], moved = self._scenario()
         disturbance = make_disturbance(self.schedule.disturbance, scale)
         shift = 0.0
         if moved:
