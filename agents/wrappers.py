@@ -286,8 +286,7 @@ class Curriculum(gym.Wrapper):
     def set_goal_tolerance(self, tolerance: float | None) -> None:
         """Use ``tolerance`` (m; None: the scenario's own) from the next reset on, instead of
         the step schedule."""
-        if tolerance is not None and not (math.isfinite(tolerance) and tolerance > 0):
-            raise ValueError(f"goal tolerance must be a positive number (m), got {tolerance!r}")
+        _check_radius("goal tolerance", tolerance, optional=True)
         self._set_tolerance = None if tolerance is None else float(tolerance)
         self._tolerance_is_set = True
 

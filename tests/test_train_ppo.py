@@ -524,6 +524,8 @@ def test_curriculum_shrinks_the_success_radius_geometrically():
     # a later phase goes on where the earlier one stopped
     later = Curriculum(_tiny_env(), scenario=TINY, schedule=shrink, start_step=20)
     assert later.reset(seed=0)[1]["curriculum"]["goal_tolerance"] == pytest.approx(0.4)
+    with pytest.raises(ValueError, match="goal tolerance must be a positive number"):
+        later.set_goal_tolerance(0.0)
     for bad, match in (
         (dict(goal_tolerance_start=0.0), "goal_tolerance_start"),
         (dict(goal_tolerance_start=float("nan")), "goal_tolerance_start"),
