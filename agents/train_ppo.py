@@ -145,7 +145,7 @@ class TrainSettings:
     """Body speed bound (m/s) the filter enforces on the learner; None: the planner's 0.2 m/s
     (README, "PPO behind the filter": the bound is the planner's preference, the obstacles
     are kept by the CBF rows)."""
-    pretrain_fraction: float = 0.9
+    pretrain_fraction: float = 0.8
     """Share of ``total_timesteps`` trained without the filter first; the filtered phase goes
     on from that policy and its VecNormalize statistics (0: no pre-training)."""
     pretrain_true_current: bool = True

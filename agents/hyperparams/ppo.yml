@@ -8,8 +8,8 @@
 #
 # Why these values (README, "PPO behind the filter", gives the ablation):
 # * n_timesteps counts 0.05 s control steps (all envs together); with the action repeat of 5
-#   PPO sees a fifth as many decisions. 3.3M: 2.97M without the filter (~28 min here), then
-#   0.33M behind it (~12 min); 1M did not reach B (docs/ppo/README.md).
+#   PPO sees a fifth as many decisions. 3.3M: 2.64M without the filter (~16 min here), then
+#   0.66M behind it (~16 min); 1M did not reach B (docs/ppo/README.md).
 # * n_steps 256 decisions x 4 envs = 1024 decisions (5120 control steps, ~3 training
 #   episodes per env) per update: more updates per sample than 512, which the short budget
 #   needs.
