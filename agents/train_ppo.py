@@ -570,7 +570,7 @@ class _EnvBuilder:
             random_fraction=s.random_layout_fraction,
             random_start_fraction=s.random_start_fraction,
             goal_tolerance_start=s.goal_tolerance_start if goal_steps else None,
-            goal_tolerance_end=s.goal_tolerance_end() if goal_steps else 0.2,
+            goal_tolerance_end=s.goal_tolerance_end(),
             goal_tolerance_steps=goal_steps // per_env,
         )
         env = Curriculum(
