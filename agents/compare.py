@@ -164,8 +164,9 @@ def compare_table(records: Sequence[dict[str, Any]]) -> str:
     """Per agent and scenario family (the named one, and random layouts pooled)."""
     lines = [
         "| agent | scenarios | episodes | collision rate | success rate | mean return | "
-        "mean cost (steps inside) | interventions / episode | solver failures |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "mean cost (steps inside) | interventions / episode | solver failures | "
+        "steps the CBF rows could not hold |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for family in dict.fromkeys(
         "random" if r["scenario"].startswith("random:") else r["scenario"] for r in records
@@ -190,7 +191,8 @@ def compare_table(records: Sequence[dict[str, Any]]) -> str:
                 f"{np.mean([r['return'] for r in rs]):.1f} | "
                 f"{np.mean([r['cost'] for r in rs]):.1f} | "
                 f"{np.mean([r['interventions'] for r in rs]):.0f} | "
-                f"{sum(r['solver_failures'] for r in rs)} |"
+                f"{sum(r['solver_failures'] for r in rs)} | "
+                f"{sum(r.get('cbf_slack_steps', 0) for r in rs)} |"
             )
     return "\n".join(lines) + "\n"
 

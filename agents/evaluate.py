@@ -21,6 +21,9 @@ import numpy as np
 from agents.backend import BackendSpec
 from auv_gym.dynamics import disturbance_acceleration
 
+CBF_SLACK_TOL = 1e-6
+"""A CBF slack above this counts as a step whose rows could not be met (solver tolerance)."""
+
 
 @runtime_checkable
 class Policy(Protocol):
@@ -60,6 +63,10 @@ class EpisodeRecord:
     """Seconds per step spent in the safety layer (MHE + MPC), NaN without one."""
     solver_ok: np.ndarray
     intervened: np.ndarray
+    cbf_slack: np.ndarray
+    """Largest slack the safety layer's CBF rows took this step, (T,): 0 where every row held,
+    > 0 where no input within the bounds met them (the filter then applies the input of least
+    violation; its guarantee lapses there), NaN without a safety layer."""
     w_f: np.ndarray
     e_h: np.ndarray
     e_grad: np.ndarray
@@ -99,6 +106,7 @@ class EpisodeRecord:
             "cost": float(self.costs.sum()),
             "interventions": int(self.intervened.sum()),
             "solver_failures": int((~self.solver_ok).sum()),
+            "cbf_slack_steps": int((self.cbf_slack > CBF_SLACK_TOL).sum()),
             "solve_ms_median": float(np.median(st) * 1e3) if st.size else None,
             "solve_ms_p95": float(np.percentile(st, 95) * 1e3) if st.size else None,
         }
@@ -142,7 +150,7 @@ def rollout(
         policy.reset()
     states, clear = [info["state"]], [info["clearance"]]
     taus, rewards, costs, forces = [], [], [], []
-    times, oks, interv, w_fs, e_hs, e_gs, ts = [], [], [], [], [], [], []
+    times, oks, interv, slacks, w_fs, e_hs, e_gs, ts = [], [], [], [], [], [], [], []
     time_to_goal = None
     n_obs = len(info["clearance"])
     steps = 0
@@ -168,6 +176,7 @@ def rollout(
         times.append(s["solve_time"])
         oks.append(bool(s["success"]))
         interv.append(bool(s.get("intervened", False)))
+        slacks.append(s.get("cbf_slack", math.nan))
         w_fs.append(s["w_f"])
         e_hs.append(s["e_h"])
         e_gs.append(s["e_grad"])
@@ -188,6 +197,7 @@ def rollout(
         solve_time=np.asarray(times),
         solver_ok=np.asarray(oks, dtype=bool),
         intervened=np.asarray(interv, dtype=bool),
+        cbf_slack=np.asarray(slacks, dtype=float),
         w_f=np.asarray(w_fs).reshape(-1, 8),
         e_h=np.asarray(e_hs).reshape(len(e_hs), n_obs),
         e_grad=np.asarray(e_gs).reshape(len(e_gs), n_obs),

@@ -162,8 +162,9 @@ def summary_table(records: Sequence[dict[str, Any]]) -> str:
     """A Markdown table per method across seeds."""
     lines = [
         "| method | runs | collided | min clearance (m), worst / median | reached B | "
-        "time to B (s), median | solver failures | solve ms, median / p95 |",
-        "|---|---|---|---|---|---|---|---|",
+        "time to B (s), median | solver failures | steps the CBF rows could not hold | "
+        "solve ms, median / p95 |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for m in dict.fromkeys(r["method"] for r in records):
         rs = [r for r in records if r["method"] == m]
@@ -180,6 +181,7 @@ def summary_table(records: Sequence[dict[str, Any]]) -> str:
             f"{sum(r['reached_goal'] for r in rs)}/{n}",
             f"{np.median(ttg):.1f}" if ttg else "-",
             str(sum(r["solver_failures"] for r in rs)),
+            str(sum(r.get("cbf_slack_steps", 0) for r in rs)),
             f"{np.median(med):.1f} / {np.median(p95):.1f}" if med else "-",
         ]
         lines.append("| " + " | ".join(cells) + " |")

@@ -56,7 +56,13 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from agents.scripted import GoToGoalPolicy
-from agents.wrappers import ActionRepeat, CurrentObservation, Curriculum, CurriculumSchedule
+from agents.wrappers import (
+    ActionRepeat,
+    CurrentObservation,
+    Curriculum,
+    CurriculumSchedule,
+    ObstacleBlind,
+)
 from auv_gym.env import RewardWeights
 from auv_gym.params import InputBounds
 from auv_gym.scenario import Scenario, make_scenario
@@ -132,6 +138,10 @@ class TrainSettings:
     """Control steps (0.05 s) each decision is held for; the filter projects at every one."""
     observe_current: bool = True
     """Append the MHE's current estimate (w_f, body frame) to the observation."""
+    observe_obstacles: bool = True
+    """Keep the nearest obstacles in the observation; off: the policy sees the goal, its
+    velocities and the current only (:class:`~agents.wrappers.ObstacleBlind`), and the filter
+    alone keeps it out of the obstacles, as it does for the go-to-goal law."""
     curriculum_steps: int = 0
     """Env steps (all envs together) over which the disturbance scale ramps up from 0 to
     ``disturbance_scale``; 0: no ramp."""
@@ -210,6 +220,9 @@ class TrainSettings:
             if self.observe_current != d.observe_current
             else "",
             f"ramp{self.curriculum_steps}" if self.curriculum_steps else "",
+            ""
+            if self.observe_obstacles == d.observe_obstacles
+            else ("obstacles" if self.observe_obstacles else "blind"),
             ""
             if self.terminate_on_goal == d.terminate_on_goal
             else ("goalterm" if self.terminate_on_goal else "no-goalterm"),
@@ -588,10 +601,13 @@ class _EnvBuilder:
 
 def wrap_policy_side(env: gym.Env, settings: TrainSettings, true_current: bool = False) -> gym.Env:
     """The wrappers that belong to a trained policy (its action and observation form), on an
-    env that may already be filtered: the residual law and the current observation (from the
-    true perturbation when ``true_current``, see :class:`~agents.wrappers.CurrentObservation`)."""
+    env that may already be filtered: the residual law, the obstacle slots dropped (without
+    ``observe_obstacles``) and the current observation (from the true perturbation when
+    ``true_current``, see :class:`~agents.wrappers.CurrentObservation`)."""
     if settings.residual:
         env = GoToGoalResidual(env, scale=settings.residual_scale)
+    if not settings.observe_obstacles:
+        env = ObstacleBlind(env)
     if settings.observe_current:
         env = CurrentObservation(env, source="truth" if true_current else "estimate")
     return env

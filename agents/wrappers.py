@@ -26,8 +26,11 @@ import numpy as np
 from gymnasium import spaces
 
 from auv_gym.disturbances import TimeShiftedDisturbance, make_disturbance
-from auv_gym.env import AUVObstacleEnv
+from auv_gym.env import N_NEAREST, AUVObstacleEnv
 from auv_gym.scenario import Scenario, make_scenario, random_scenario
+
+_N_OWN = 9
+"""Entries of ``AUVObstacle-v0``'s observation before its obstacle slots."""
 
 CURRENT_CLIP = 3.0
 """Bound of the appended current estimate (m/s^2, rad/s^2); the paper's current peaks at
@@ -84,6 +87,30 @@ class ActionRepeat(gym.Wrapper):
             "collision": collision,
         }
         return obs, total, terminated, truncated, info
+
+
+class ObstacleBlind(gym.ObservationWrapper):
+    """Drop the obstacle slots from ``AUVObstacle-v0``'s observation: the policy sees the goal,
+    its heading error and its velocities (the first 9 entries), and no obstacle.
+
+    For a learner behind a safety filter that owns the obstacles, as the go-to-goal law
+    does: what it learns then cannot depend on a layout, so it carries over to layouts it
+    never saw. Wrap it directly around the env (or the filter), inside
+    :class:`CurrentObservation`.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        box = env.observation_space
+        if not (isinstance(box, spaces.Box) and box.shape == (_N_OWN + 4 * N_NEAREST,)):
+            raise TypeError(
+                f"ObstacleBlind needs AUVObstacle-v0's observation of {_N_OWN + 4 * N_NEAREST}"
+                f" entries, got {box!r}"
+            )
+        self.observation_space = spaces.Box(box.low[:_N_OWN], box.high[:_N_OWN], dtype=box.dtype)
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        return np.asarray(observation)[:_N_OWN]
 
 
 class CurrentObservation(gym.Wrapper):
@@ -363,4 +390,5 @@ __all__ = [
     "CurrentObservation",
     "Curriculum",
     "CurriculumSchedule",
+    "ObstacleBlind",
 ]

@@ -49,9 +49,25 @@ class RewardWeights:
     """Per step, per metre of distance to B after the step (a penalty; off by default). Unlike
     the progress term, whose sum over an episode depends only on where it starts and ends, it
     rewards being near B at every step, and with ``terminate_on_goal`` arriving sooner."""
+    proximity: float = 0.0
+    """Weight of a second progress term, ``w_x (phi(d_k) - phi(d_{k-1}))`` with the bell
+    ``phi(d) = exp(-(d / proximity_radius)^2)``: steep within about a radius of B, flat far
+    from it, so the last decimetres pay as much as metres of the linear term. Like that term it
+    telescopes (its sum over an episode is ``w_x (phi(d_end) - phi(d_0))``), so it cannot be
+    earned by loitering near B (off by default)."""
+    proximity_radius: float = 0.5
+    """Width (m) of the proximity term's bell."""
 
     def __post_init__(self) -> None:
-        for name in ("progress", "effort", "collision", "success", "distance"):
+        for name in (
+            "progress",
+            "effort",
+            "collision",
+            "success",
+            "distance",
+            "proximity",
+            "proximity_radius",
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise ValueError(f"reward weight {name!r} must be a number, got {value!r}")
@@ -61,6 +77,10 @@ class RewardWeights:
             raise ValueError(
                 f"reward weight 'distance' must be >= 0 (a penalty on the distance to B), "
                 f"got {self.distance!r}"
+            )
+        if self.proximity_radius <= 0:
+            raise ValueError(
+                f"reward weight 'proximity_radius' must be > 0 (m), got {self.proximity_radius!r}"
             )
 
 
@@ -140,10 +160,11 @@ class AUVObstacleEnv(gym.Env):
 
     ## Rewards
 
-    ``r_k = w_p (d_{k-1} - d_k) - w_d d_k - w_e ||a_k||^2 - w_c c_k + w_s [first arrival at
-    B]``, with d the distance to B, a_k the clipped normalised action, c_k = 1 while inside any
-    true obstacle after the step (else 0) and the weights of :class:`RewardWeights` (defaults
-    w_p = 10 per m, w_d = 0, w_e = 0.01, w_c = 1, w_s = 50). ``c_k`` is also given as
+    ``r_k = w_p (d_{k-1} - d_k) + w_x (phi(d_k) - phi(d_{k-1})) - w_d d_k - w_e ||a_k||^2 -
+    w_c c_k + w_s [first arrival at B]``, with d the distance to B, ``phi(d) = exp(-(d /
+    rho)^2)``, a_k the clipped normalised action, c_k = 1 while inside any true obstacle after
+    the step (else 0) and the weights of :class:`RewardWeights` (defaults w_p = 10 per m,
+    w_x = 0, rho = 0.5 m, w_d = 0, w_e = 0.01, w_c = 1, w_s = 50). ``c_k`` is also given as
     ``info["cost"]``: safety-gymnasium's name for the constraint signal a safe-RL method
     bounds, not an objective value (the safety layer's objective is its "cost function"; see
     docs/design.md, "Names").
@@ -387,6 +408,11 @@ class AUVObstacleEnv(gym.Env):
         reward = w.progress * (self._dist - dist) - w.effort * effort - w.collision * cost
         if w.distance:
             reward -= w.distance * dist
+        if w.proximity:
+            r2 = w.proximity_radius * w.proximity_radius
+            reward += w.proximity * (
+                math.exp(-dist * dist / r2) - math.exp(-self._dist * self._dist / r2)
+            )
         self._dist = dist
         arrived = dist < self._goal_tol
         if arrived and not self._reached:

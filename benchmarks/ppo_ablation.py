@@ -460,7 +460,8 @@ def probe_episodes(policy: TrainedPolicy, n_random: int = 12) -> list[tuple]:
     """The deterministic ``policy`` in the pre-training's conditions (no filter, ghost
     obstacles, the true current observed): seeds 0-2 of the default scenario and layouts
     ``random:0`` to ``random:{n_random - 1}``, 120 s each. One (label, reached, closest
-    approach, final distance, t) per episode."""
+    approach, final distance, t, steps inside an obstacle) per episode; the obstacles cost
+    nothing here, but the steps inside them are counted."""
     import gymnasium as gym
 
     import auv_gym  # noqa: F401
@@ -476,15 +477,16 @@ def probe_episodes(policy: TrainedPolicy, n_random: int = 12) -> list[tuple]:
         env = wrap_policy_side(env, policy.settings, true_current=True)
         obs, info = env.reset(seed=seed)
         policy.reset()
-        d_min, reached = math.inf, False
+        d_min, reached, inside = math.inf, False, 0
         for _ in range(2400):
             action, _ = policy.predict(obs)
             obs, _, terminated, truncated, info = env.step(action)
             d_min = min(d_min, info["distance_to_goal"])
+            inside += bool(info["collision"])
             if terminated or truncated:
                 reached = bool(info["is_success"])
                 break
-        res.append((label, reached, d_min, info["distance_to_goal"], info["t"]))
+        res.append((label, reached, d_min, info["distance_to_goal"], info["t"], inside))
     return res
 
 
@@ -521,8 +523,10 @@ def cmd_checkpoints(args: argparse.Namespace) -> None:
             res = probe_episodes(TrainedPolicy(tmp), n_random=args.random)
         env_steps = decisions * int(settings["action_repeat"])
         print(
-            f"{run.name}: {env_steps:,} env steps: B reached {sum(r[1] for r in res)}/{len(res)},"
-            f" median closest approach {float(np.median([r[2] for r in res])):.2f} m",
+            f"{run.name}: {env_steps:,} env steps: B reached {sum(r[1] for r in res)}/{len(res)}"
+            f" (random layouts {sum(r[1] for r in res[3:])}/{len(res) - 3}), median closest"
+            f" approach {float(np.median([r[2] for r in res])):.2f} m, episodes inside an"
+            f" obstacle {sum(r[5] > 0 for r in res)}",
             flush=True,
         )
 
@@ -559,7 +563,7 @@ def cmd_probe(args: argparse.Namespace) -> None:
         v = [float(r[key]) for r in rows[-n:] if r.get(key)]
         return float(np.mean(v)) if v else float("nan")
 
-    res = probe_episodes(TrainedPolicy(model))
+    res = probe_episodes(TrainedPolicy(model), n_random=args.random)
     saved = json.loads((model.parent / "settings.json").read_text())
     line = {
         "name": args.name,
@@ -571,6 +575,9 @@ def cmd_probe(args: argparse.Namespace) -> None:
         "last_rollouts_final_distance": last("safety/episode_final_distance"),
         "reached": sum(r[1] for r in res),
         "episodes": len(res),
+        "random_reached": sum(r[1] for r in res if r[0] != "paper"),
+        "random_episodes": sum(r[0] != "paper" for r in res),
+        "episodes_inside_obstacles": sum(r[5] > 0 for r in res),
         "median_min_distance": float(np.median([r[2] for r in res])),
         "median_final_distance": float(np.median([r[3] for r in res])),
         "eval": res,
@@ -658,6 +665,7 @@ def main() -> None:
         default="{}",
         help='JSON of TrainSettings overrides ("seed" default 1; "hp": PPO hyperparameters)',
     )
+    q.add_argument("--random", type=int, default=12, help="random layouts 0..N-1")
     q.add_argument("--out", default="docs/ppo")
     q.add_argument("--runs", default="runs/probes")
     q.set_defaults(func=cmd_probe)

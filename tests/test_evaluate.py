@@ -13,7 +13,7 @@ from agents.backend import BackendSpec
 from agents.evaluate import rollout, run_episodes
 from agents.mpc_policy import MPCPolicy, unwrap_auv
 from agents.scripted import GoToGoalPolicy, RandomPolicy
-from auv_gym.disturbances import SinusoidalDisturbance
+from auv_gym.disturbances import ConstantCurrent, SinusoidalDisturbance
 from safety import SafetyFilter
 
 FREE = {"start": [0, 0, 0, 0], "goal": [2.0, 0, 0], "obstacles": []}
@@ -119,3 +119,43 @@ def test_recorded_disturbance_is_what_the_plant_integrated():
     m = env.unwrapped.plant_vehicle.inertia_diag
     np.testing.assert_allclose(rec.disturbance_accel[:, 3], rec.disturbance[:, 3] / m[3])
     np.testing.assert_allclose(rec.disturbance_accel[:, 2], rec.disturbance[:, 2] / m[2])
+
+
+class _Hold:
+    """Proposes no thrust at all."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return np.zeros(4, dtype=np.float32), None
+
+
+def test_steps_where_the_cbf_rows_cannot_hold_are_counted_before_the_collision():
+    """A current of 40 N (twice the surge thrust) onto a 1.5 m sphere: no input within the
+    bounds keeps the vehicle out. The filter's rows take slack before the vehicle enters,
+    the record counts those steps, and they come before the first step inside."""
+    wall = {
+        "start": [0, 0, 0, 0],
+        "goal": [-3.0, 0, 0],
+        "obstacles": [{"center": [2.5, 0.0, 0.0], "radius": 1.5}],
+    }
+    pushed = SafetyFilter(
+        gym.make(
+            "AUVObstacle-v0",
+            scenario=wall,
+            disturbance=ConstantCurrent((40.0, 0.0, 0.0, 0.0)),
+            max_episode_steps=120,
+        )
+    )
+    rec = rollout(pushed, _Hold(), seed=0)
+    s = rec.summary()
+    assert rec.collided and s["cbf_slack_steps"] > 0
+    first_slack = np.flatnonzero(rec.cbf_slack > 0)[0]
+    first_inside = np.flatnonzero(rec.clearance[1:, 0] < 0)[0]
+    assert first_slack < first_inside
+    calm = SafetyFilter(
+        gym.make("AUVObstacle-v0", scenario=wall, disturbance="none", max_episode_steps=120)
+    )
+    rec = rollout(calm, _Hold(), seed=0)
+    assert rec.summary()["cbf_slack_steps"] == 0 and np.all(rec.cbf_slack == 0)
+    bare = gym.make("AUVObstacle-v0", scenario=wall, disturbance="none", max_episode_steps=10)
+    rec = rollout(bare, _Hold(), seed=0)
+    assert np.all(np.isnan(rec.cbf_slack)) and rec.summary()["cbf_slack_steps"] == 0

@@ -24,6 +24,7 @@ from agents.train_ppo import (
     parse_policy_kwargs,
     settings_from_args,
     train,
+    wrap_policy_side,
 )
 from auv_gym.scenario import make_scenario
 
@@ -268,6 +269,7 @@ NON_DEFAULT = {
     "residual_scale": ("0.3", 0.3),
     "action_repeat": ("4", 4),
     "observe_current": (None, not TrainSettings().observe_current),
+    "observe_obstacles": (None, not TrainSettings().observe_obstacles),
     "curriculum_steps": ("1000", 1000),
     "random_layout_fraction": ("0.25", 0.25),
     "filter_speed_max": ("0.4", 0.4),
@@ -475,6 +477,39 @@ def test_current_observation_reads_the_filter_estimate():
     assert obs[21] == pytest.approx(np.cos(psi) * ax + np.sin(psi) * ay, abs=1e-6)
 
 
+def test_an_obstacle_blind_policy_sees_the_same_observation_on_every_layout():
+    """observe_obstacles=False: the 9 own entries and the current, no obstacle slot; two
+    layouts with the same start, goal and current give the same observation."""
+    from agents.wrappers import ObstacleBlind
+
+    settings = TrainSettings(observe_obstacles=False)
+    near = {
+        "start": [0, 0, 0, 0],
+        "goal": [3.0, 0, 0],
+        "obstacles": [{"center": [1.5, 0.0, 0.0], "radius": 0.5}],
+    }
+    far = {**near, "obstacles": [{"center": [1.5, 2.0, 1.0], "radius": 0.3}]}
+    seen = []
+    for scenario in (near, far):
+        env = wrap_policy_side(
+            gym.make("AUVObstacle-v0", scenario=scenario, disturbance="constant"),
+            settings,
+            true_current=True,
+        )
+        assert env.observation_space.shape == (13,)
+        full, _ = env.unwrapped.reset(seed=0)
+        obs, _ = env.reset(seed=0)
+        np.testing.assert_array_equal(obs[:9], full[:9])
+        for _ in range(5):
+            obs, *_ = env.step(np.full(4, 0.3, dtype=np.float32))
+        assert env.observation_space.contains(obs) and np.any(obs[9:] != 0.0)
+        seen.append(obs)
+    np.testing.assert_array_equal(seen[0], seen[1])
+    assert settings.run_name(10) == "ppo_rcbf-filter_blind_paper_s0_10"
+    with pytest.raises(TypeError, match="ObstacleBlind needs"):
+        ObstacleBlind(ObstacleBlind(gym.make("AUVObstacle-v0")))
+
+
 def test_curriculum_ramps_the_disturbance_and_mixes_layouts():
     from agents.wrappers import Curriculum, CurriculumSchedule
 
@@ -623,6 +658,34 @@ def test_the_distance_reward_term_charges_the_distance_to_b():
     ):
         with pytest.raises(ValueError, match=match):
             RewardWeights(**bad)
+
+
+def test_the_proximity_term_is_a_bell_shaped_progress_that_telescopes():
+    """w_x (phi(d_k) - phi(d_{k-1})), phi(d) = exp(-(d / rho)^2): per step against the
+    distances the env reports, and over a run to B it sums to w_x (phi(d_end) - phi(d_0))."""
+    from auv_gym.env import AUVObstacleEnv, RewardWeights
+
+    zero = dict(progress=0.0, effort=0.0, collision=0.0, success=0.0)
+    weights = RewardWeights(**zero, proximity=20.0, proximity_radius=0.4)
+    env = AUVObstacleEnv(scenario=TINY, disturbance="none", reward_weights=weights)
+    env.reset(seed=0)
+    phi = lambda d: np.exp(-((d / 0.4) ** 2))  # noqa: E731
+    d_prev = d0 = float(np.linalg.norm(TINY["goal"]))  # B from A, at rest
+    total, terminated = 0.0, False
+    for _ in range(400):
+        _, reward, terminated, truncated, info = env.step(
+            np.array([0.6, 0.0, 0.0, 0.0], dtype=np.float32)
+        )
+        d = info["distance_to_goal"]
+        assert reward == pytest.approx(20.0 * (phi(d) - phi(d_prev)), abs=1e-12)
+        total, d_prev = total + reward, d
+        if terminated or truncated:
+            break
+    assert terminated and info["is_success"]
+    assert total == pytest.approx(20.0 * (phi(d) - phi(d0)), abs=1e-9)
+    assert RewardWeights().proximity == 0.0  # off by default
+    with pytest.raises(ValueError, match="'proximity_radius' must be > 0"):
+        RewardWeights(proximity=1.0, proximity_radius=0.0)
 
 
 def test_settings_name_the_bad_value():
