@@ -55,6 +55,7 @@ from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
+from agents.evaluate import CBF_SLACK_TOL
 from agents.scripted import GoToGoalPolicy
 from agents.wrappers import (
     ActionRepeat,
@@ -657,6 +658,8 @@ class SafetyMetricsCallback(BaseCallback):
     * ``safety/episodes``: episodes finished in the rollout;
     * ``safety/collision_episodes_total``, ``safety/cost_total``: collided episodes and
       steps inside an obstacle since training began (the "0 collisions in training" count);
+    * ``safety/cbf_slack_steps_total``: steps since training began where the filter's CBF
+      rows could not hold (no input within the bounds met them; its guarantee lapsed);
     * ``safety/env_steps``: control steps since training began;
     * ``safety/filter_time_s``: seconds spent in the filter (MHE + projection) since then.
     """
@@ -666,6 +669,7 @@ class SafetyMetricsCallback(BaseCallback):
         self._reset_counts()
         self.collision_episodes_total = 0
         self.cost_total = 0.0
+        self.cbf_slack_steps_total = 0
         self.env_steps = 0
         self.filter_time_s = 0.0
         """Seconds spent in the filter (MHE + projection) since training began."""
@@ -678,6 +682,7 @@ class SafetyMetricsCallback(BaseCallback):
         self._filter_steps = 0
         self._interventions = 0
         self._failures = 0
+        self._slack_steps = 0
         self._episodes = 0
         self._successes = 0
         self._collided_episodes = 0
@@ -694,11 +699,17 @@ class SafetyMetricsCallback(BaseCallback):
             if repeat is not None:
                 n, cost = int(repeat["steps"]), float(repeat["cost"])
                 interventions, failures = repeat["interventions"], repeat["solver_failures"]
+                slack_steps = int(repeat.get("cbf_slack_steps", 0))
                 solve_time = float(repeat.get("solve_time", 0.0))
             else:
                 n, cost = 1, float(info.get("cost", 0.0))
                 interventions = bool(report["intervened"]) if report is not None else 0
                 failures = (not bool(report["success"])) if report is not None else 0
+                slack_steps = (
+                    int(float(report.get("cbf_slack", 0.0)) > CBF_SLACK_TOL)
+                    if report is not None
+                    else 0
+                )
                 solve_time = float(report.get("solve_time", 0.0)) if report is not None else 0.0
             self.filter_time_s += solve_time
             self._steps += n
@@ -707,6 +718,7 @@ class SafetyMetricsCallback(BaseCallback):
                 self._filter_steps += n
                 self._interventions += int(interventions)
                 self._failures += int(failures)
+                self._slack_steps += slack_steps
             if done:
                 self._episodes += 1
                 self._successes += bool(info.get("is_success", False))
@@ -723,6 +735,7 @@ class SafetyMetricsCallback(BaseCallback):
             return
         self.collision_episodes_total += self._collided_episodes
         self.cost_total += self._cost
+        self.cbf_slack_steps_total += self._slack_steps
         self.env_steps += self._steps
         metrics = {
             "safety/cost_rate": self._cost / self._steps,
@@ -731,6 +744,7 @@ class SafetyMetricsCallback(BaseCallback):
             "safety/episodes": float(self._episodes),
             "safety/collision_episodes_total": float(self.collision_episodes_total),
             "safety/cost_total": float(self.cost_total),
+            "safety/cbf_slack_steps_total": float(self.cbf_slack_steps_total),
             "safety/env_steps": float(self.env_steps),
             "safety/filter_time_s": self.filter_time_s,
         }
@@ -943,6 +957,7 @@ def _learn_phase(
         "wall_s": time.perf_counter() - start,
         "collision_episodes": safety_cb.collision_episodes_total,
         "steps_inside_obstacles": safety_cb.cost_total,
+        "cbf_slack_steps": safety_cb.cbf_slack_steps_total,
         "filter_time_s": safety_cb.filter_time_s,
         "safety_metrics_last": safety_cb.history[-1] if safety_cb.history else {},
         "goal_tolerance_at_end": run.goal_cb.tolerance if run.goal_cb is not None else None,

@@ -25,6 +25,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from agents.evaluate import CBF_SLACK_TOL
 from auv_gym.disturbances import TimeShiftedDisturbance, make_disturbance
 from auv_gym.env import N_NEAREST, AUVObstacleEnv
 from auv_gym.scenario import Scenario, make_scenario, random_scenario
@@ -48,9 +49,9 @@ class ActionRepeat(gym.Wrapper):
     """Apply each action for ``repeat`` steps (or until the episode ends); sum the rewards.
 
     ``info`` is the last step's, with ``info["repeat"]``: ``steps`` taken, and over them
-    ``cost`` (steps inside an obstacle), ``interventions``, ``solver_failures`` and
-    ``solve_time`` (s) of a safety filter inside (0 without one), and ``collision`` (any step
-    inside).
+    ``cost`` (steps inside an obstacle), ``interventions``, ``solver_failures``,
+    ``cbf_slack_steps`` (steps whose CBF rows could not hold) and ``solve_time`` (s) of a
+    safety filter inside (0 without one), and ``collision`` (any step inside).
     """
 
     def __init__(self, env: gym.Env, repeat: int) -> None:
@@ -62,7 +63,7 @@ class ActionRepeat(gym.Wrapper):
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         total = 0.0
         cost = 0.0
-        interventions = failures = steps = 0
+        interventions = failures = slack_steps = steps = 0
         solve_time = 0.0
         collision = False
         for _ in range(self.repeat):
@@ -75,6 +76,7 @@ class ActionRepeat(gym.Wrapper):
             if report is not None:
                 interventions += bool(report["intervened"])
                 failures += not bool(report["success"])
+                slack_steps += float(report.get("cbf_slack", 0.0)) > CBF_SLACK_TOL
                 solve_time += float(report.get("solve_time", 0.0))
             if terminated or truncated:
                 break
@@ -83,6 +85,7 @@ class ActionRepeat(gym.Wrapper):
             "cost": cost,
             "interventions": interventions,
             "solver_failures": failures,
+            "cbf_slack_steps": slack_steps,
             "solve_time": solve_time,
             "collision": collision,
         }

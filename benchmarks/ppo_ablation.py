@@ -460,8 +460,10 @@ def probe_episodes(policy: TrainedPolicy, n_random: int = 12) -> list[tuple]:
     """The deterministic ``policy`` in the pre-training's conditions (no filter, ghost
     obstacles, the true current observed): seeds 0-2 of the default scenario and layouts
     ``random:0`` to ``random:{n_random - 1}``, 120 s each. One (label, reached, closest
-    approach, final distance, t, steps inside an obstacle) per episode; the obstacles cost
-    nothing here, but the steps inside them are counted."""
+    approach, final distance, t, steps inside an obstacle, horizontal and vertical parts of
+    the miss at the closest approach) per episode; the obstacles cost nothing here, but the
+    steps inside them are counted. (Lines of ``probes.jsonl`` written before 2026-12-15 03:00
+    carry the first five or six fields.)"""
     import gymnasium as gym
 
     import auv_gym  # noqa: F401
@@ -477,16 +479,29 @@ def probe_episodes(policy: TrainedPolicy, n_random: int = 12) -> list[tuple]:
         env = wrap_policy_side(env, policy.settings, true_current=True)
         obs, info = env.reset(seed=seed)
         policy.reset()
-        d_min, reached, inside = math.inf, False, 0
+        d_min, reached, inside, miss = math.inf, False, 0, np.zeros(3)
+        goal = np.asarray(env.unwrapped.scenario.goal, dtype=float)
         for _ in range(2400):
             action, _ = policy.predict(obs)
             obs, _, terminated, truncated, info = env.step(action)
-            d_min = min(d_min, info["distance_to_goal"])
+            if info["distance_to_goal"] < d_min:
+                d_min, miss = info["distance_to_goal"], goal - info["state"][:3]
             inside += bool(info["collision"])
             if terminated or truncated:
                 reached = bool(info["is_success"])
                 break
-        res.append((label, reached, d_min, info["distance_to_goal"], info["t"], inside))
+        res.append(
+            (
+                label,
+                reached,
+                d_min,
+                info["distance_to_goal"],
+                info["t"],
+                inside,
+                float(np.hypot(miss[0], miss[1])),
+                float(miss[2]),
+            )
+        )
     return res
 
 
@@ -529,6 +544,22 @@ def cmd_checkpoints(args: argparse.Namespace) -> None:
             f" obstacle {sum(r[5] > 0 for r in res)}",
             flush=True,
         )
+
+
+def cmd_inspect(args: argparse.Namespace) -> None:
+    """Each episode of ``probe_episodes`` for a trained model folder (a run's, or the shipped
+    one): reached, closest approach and its horizontal and vertical parts, steps inside."""
+    res = probe_episodes(TrainedPolicy(args.model), n_random=args.random)
+    for label, reached, d_min, final, t, inside, across, depth in res:
+        print(
+            f"{label:10s} {'reached' if reached else 'missed '} at {t:5.1f} s: closest"
+            f" {d_min:.2f} m ({across:.2f} m across, {depth:+.2f} m in depth), final"
+            f" {final:.2f} m, {inside} steps inside an obstacle"
+        )
+    print(
+        f"B reached: default {sum(r[1] for r in res[:3])}/3, random layouts"
+        f" {sum(r[1] for r in res[3:])}/{len(res) - 3}"
+    )
 
 
 def cmd_probe(args: argparse.Namespace) -> None:
@@ -657,6 +688,10 @@ def main() -> None:
         "--settings", default="{}", help="JSON TrainSettings of a run without settings.json"
     )
     c.set_defaults(func=cmd_checkpoints)
+    i = sub.add_parser("inspect", help="a trained model in the pre-training's conditions")
+    i.add_argument("--model", required=True, help="a model folder (model.zip, settings.json)")
+    i.add_argument("--random", type=int, default=20, help="random layouts 0..N-1")
+    i.set_defaults(func=cmd_inspect)
     q = sub.add_parser("probe", help="a short pre-training-only probe of one setting")
     q.add_argument("--name", required=True)
     q.add_argument("--timesteps", type=int, default=300_000)

@@ -13,6 +13,7 @@ from agents.backend import BackendSpec
 from agents.evaluate import rollout, run_episodes
 from agents.mpc_policy import MPCPolicy, unwrap_auv
 from agents.scripted import GoToGoalPolicy, RandomPolicy
+from agents.wrappers import ActionRepeat
 from auv_gym.disturbances import ConstantCurrent, SinusoidalDisturbance
 from safety import SafetyFilter
 
@@ -151,6 +152,14 @@ def test_steps_where_the_cbf_rows_cannot_hold_are_counted_before_the_collision()
     first_slack = np.flatnonzero(rec.cbf_slack > 0)[0]
     first_inside = np.flatnonzero(rec.clearance[1:, 0] < 0)[0]
     assert first_slack < first_inside
+    # training counts the same steps through an action repeat (decisions of 5 steps)
+    held = ActionRepeat(pushed, 5)
+    held.reset(seed=0)
+    counted = 0
+    for _ in range(24):
+        *_, info = held.step(np.zeros(4, dtype=np.float32))
+        counted += info["repeat"]["cbf_slack_steps"]
+    assert counted == s["cbf_slack_steps"]
     calm = SafetyFilter(
         gym.make("AUVObstacle-v0", scenario=wall, disturbance="none", max_episode_steps=120)
     )

@@ -139,7 +139,7 @@ def test_safety_callback_computes_the_rates():
     step = {"cost": 0.0, "filter": {"intervened": True, "success": True}, "collisions": []}
     hit = {
         "cost": 1.0,
-        "filter": {"intervened": False, "success": False, "interventions": 3},
+        "filter": {"intervened": False, "success": False, "interventions": 3, "cbf_slack": 0.2},
         "collisions": [0],
     }
     goal = {
@@ -161,6 +161,7 @@ def test_safety_callback_computes_the_rates():
     assert got["safety/episode_interventions"] == pytest.approx(2.0)
     assert cb.history[-1]["safety/episodes"] == 2.0
     assert got["safety/collision_episodes_total"] == 1.0 and got["safety/env_steps"] == 4.0
+    assert got["safety/cbf_slack_steps_total"] == 1.0  # the step whose rows took slack
     # a decision held for 5 steps (ActionRepeat) counts its 5 steps
     held = dict(
         step,
@@ -169,6 +170,7 @@ def test_safety_callback_computes_the_rates():
             "cost": 2.0,
             "interventions": 4,
             "solver_failures": 1,
+            "cbf_slack_steps": 2,
             "solve_time": 0.5,
         },
     )
@@ -180,6 +182,7 @@ def test_safety_callback_computes_the_rates():
     assert got["safety/solver_failure_rate"] == pytest.approx(0.2)
     assert got["safety/cost_total"] == 3.0 and got["safety/env_steps"] == 9.0
     assert got["safety/filter_time_s"] == pytest.approx(0.5)
+    assert got["safety/cbf_slack_steps_total"] == 3.0
 
 
 def test_hyperparams_file_is_rl_zoo_format():
