@@ -678,6 +678,18 @@ def main() -> None:
     p = sub.add_parser("plot", help="learning curves and the table of <out>/ablation.jsonl")
     p.add_argument("--out", default="docs/ppo")
     p.set_defaults(func=cmd_plot)
+    _add_probe_parsers(sub)
+    b = sub.add_parser("speed-bound", help="the go-to-goal law behind filters of several bounds")
+    b.add_argument("--bounds", type=float, nargs="+", default=[0.2, 0.5])
+    b.add_argument("--v-ref", type=float, default=0.5, help="the controller's reference speed")
+    b.add_argument("--seeds", type=int, default=3)
+    b.set_defaults(func=cmd_speed_bound)
+    args = ap.parse_args()
+    args.func(args)
+
+
+def _add_probe_parsers(sub: argparse._SubParsersAction) -> None:
+    """The commands that check a policy in the pre-training's conditions."""
     c = sub.add_parser("checkpoints", help="probe a run's pre-training checkpoints")
     c.add_argument("--run", required=True, help="the run folder")
     c.add_argument(
@@ -704,13 +716,6 @@ def main() -> None:
     q.add_argument("--out", default="docs/ppo")
     q.add_argument("--runs", default="runs/probes")
     q.set_defaults(func=cmd_probe)
-    b = sub.add_parser("speed-bound", help="the go-to-goal law behind filters of several bounds")
-    b.add_argument("--bounds", type=float, nargs="+", default=[0.2, 0.5])
-    b.add_argument("--v-ref", type=float, default=0.5, help="the controller's reference speed")
-    b.add_argument("--seeds", type=int, default=3)
-    b.set_defaults(func=cmd_speed_bound)
-    args = ap.parse_args()
-    args.func(args)
 
 
 if __name__ == "__main__":

@@ -953,3 +953,21 @@ def test_compare_uses_the_shipped_policy_without_model(tmp_path):
         out=tmp_path,
     )
     assert [r["agent"] for r in records] == ["ppo"] and records[0]["steps"] == 20
+
+
+def test_the_probe_splits_each_closest_approach_into_across_and_depth():
+    """benchmarks/ppo_ablation.py's probe episodes (``inspect``): the shipped policy in the
+    pre-training's conditions; the two parts of the miss make up the closest approach."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from ppo_ablation import probe_episodes
+
+    from agents.train_ppo import load_default_policy
+
+    res = probe_episodes(load_default_policy(), n_random=1)
+    assert [r[0] for r in res] == ["paper", "paper", "paper", "random:0"]
+    for _label, reached, closest, final, t, inside, across, depth in res:
+        assert np.hypot(across, depth) == pytest.approx(closest, abs=1e-9)
+        assert closest <= final + 1e-12 and 0 < t <= 120.0 + 1e-9 and inside >= 0
+        assert reached == (closest < 0.2)
