@@ -25,6 +25,12 @@ CBF_SLACK_TOL = 1e-6
 """A CBF slack above this counts as a step whose rows could not be met (solver tolerance)."""
 
 
+def cbf_rows_infeasible(report: dict[str, Any]) -> bool:
+    """Whether a safety layer's step report (``info["filter"]``) says its CBF rows could not
+    all hold: their largest slack is above :data:`CBF_SLACK_TOL`."""
+    return float(report.get("cbf_slack", 0.0)) > CBF_SLACK_TOL
+
+
 @runtime_checkable
 class Policy(Protocol):
     """Anything that maps an observation to an action, SB3-style."""

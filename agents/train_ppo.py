@@ -55,7 +55,7 @@ from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
-from agents.evaluate import CBF_SLACK_TOL
+from agents.evaluate import cbf_rows_infeasible
 from agents.scripted import GoToGoalPolicy
 from agents.wrappers import (
     ActionRepeat,
@@ -705,11 +705,7 @@ class SafetyMetricsCallback(BaseCallback):
                 n, cost = 1, float(info.get("cost", 0.0))
                 interventions = bool(report["intervened"]) if report is not None else 0
                 failures = (not bool(report["success"])) if report is not None else 0
-                slack_steps = (
-                    int(float(report.get("cbf_slack", 0.0)) > CBF_SLACK_TOL)
-                    if report is not None
-                    else 0
-                )
+                slack_steps = int(cbf_rows_infeasible(report)) if report is not None else 0
                 solve_time = float(report.get("solve_time", 0.0)) if report is not None else 0.0
             self.filter_time_s += solve_time
             self._steps += n

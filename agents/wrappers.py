@@ -25,13 +25,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.evaluate import CBF_SLACK_TOL
+from agents.evaluate import cbf_rows_infeasible
 from auv_gym.disturbances import TimeShiftedDisturbance, make_disturbance
-from auv_gym.env import N_NEAREST, AUVObstacleEnv
+from auv_gym.env import N_NEAREST, N_OWN, AUVObstacleEnv
 from auv_gym.scenario import Scenario, make_scenario, random_scenario
-
-_N_OWN = 9
-"""Entries of ``AUVObstacle-v0``'s observation before its obstacle slots."""
 
 CURRENT_CLIP = 3.0
 """Bound of the appended current estimate (m/s^2, rad/s^2); the paper's current peaks at
@@ -76,7 +73,7 @@ class ActionRepeat(gym.Wrapper):
             if report is not None:
                 interventions += bool(report["intervened"])
                 failures += not bool(report["success"])
-                slack_steps += float(report.get("cbf_slack", 0.0)) > CBF_SLACK_TOL
+                slack_steps += cbf_rows_infeasible(report)
                 solve_time += float(report.get("solve_time", 0.0))
             if terminated or truncated:
                 break
@@ -105,15 +102,15 @@ class ObstacleBlind(gym.ObservationWrapper):
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
         box = env.observation_space
-        if not (isinstance(box, spaces.Box) and box.shape == (_N_OWN + 4 * N_NEAREST,)):
+        if not (isinstance(box, spaces.Box) and box.shape == (N_OWN + 4 * N_NEAREST,)):
             raise TypeError(
-                f"ObstacleBlind needs AUVObstacle-v0's observation of {_N_OWN + 4 * N_NEAREST}"
+                f"ObstacleBlind needs AUVObstacle-v0's observation of {N_OWN + 4 * N_NEAREST}"
                 f" entries, got {box!r}"
             )
-        self.observation_space = spaces.Box(box.low[:_N_OWN], box.high[:_N_OWN], dtype=box.dtype)
+        self.observation_space = spaces.Box(box.low[:N_OWN], box.high[:N_OWN], dtype=box.dtype)
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
-        return np.asarray(observation)[:_N_OWN]
+        return np.asarray(observation)[:N_OWN]
 
 
 class CurrentObservation(gym.Wrapper):

@@ -28,6 +28,9 @@ DT = 0.05
 N_NEAREST = 3
 """Obstacles described in the observation, nearest first."""
 
+N_OWN = 9
+"""Entries of the observation about the vehicle and B, before the obstacle slots."""
+
 POS_CLIP = 20.0
 VEL_CLIP = 2.0
 CLEARANCE_CLIP = 20.0
@@ -80,7 +83,8 @@ class RewardWeights:
             )
         if self.proximity_radius <= 0:
             raise ValueError(
-                f"reward weight 'proximity_radius' must be > 0 (m), got {self.proximity_radius!r}"
+                f"'proximity_radius' must be > 0 (m, the proximity term's width), "
+                f"got {self.proximity_radius!r}"
             )
 
 
@@ -280,7 +284,7 @@ class AUVObstacleEnv(gym.Env):
         self._tau_scale = tuple(float(v) for v in bounds.tau_max)
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float32)
-        n_obs = 9 + 4 * N_NEAREST
+        n_obs = N_OWN + 4 * N_NEAREST
         high = np.full(n_obs, POS_CLIP, dtype=np.float32)
         high[3:5] = 1.0
         high[5:9] = VEL_CLIP

@@ -687,7 +687,7 @@ def test_the_proximity_term_is_a_bell_shaped_progress_that_telescopes():
     assert terminated and info["is_success"]
     assert total == pytest.approx(20.0 * (phi(d) - phi(d0)), abs=1e-9)
     assert RewardWeights().proximity == 0.0  # off by default
-    with pytest.raises(ValueError, match="'proximity_radius' must be > 0"):
+    with pytest.raises(ValueError, match="'proximity_radius' must be > 0 \\(m"):
         RewardWeights(proximity=1.0, proximity_radius=0.0)
 
 
