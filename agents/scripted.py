@@ -24,6 +24,7 @@ soft speed bound (0.2 m/s) so that, on free water, the filter has nothing to cor
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -55,6 +56,59 @@ class GoToGoalGains:
     """Integration step of the integrators (s): the env's control period."""
 
 
+class VelocityLoop:
+    """The PI velocity loop of the scripted law, batched over envs and axes.
+
+    Per axis i::
+
+        tau_i  = k_v_i (v_ref_i - v_i) + I_i
+        I_i   += k_i_i (v_ref_i - v_i) dt,   |I_i| <= tau_max_i   (anti-windup clamp)
+
+    The integrators converge to the opposite of a slowly varying disturbance force, which is
+    what holds a vehicle still in the current. :class:`GoToGoalPolicy` runs it on the three
+    translational axes; :class:`~agents.wrappers.VelocityCommand` on all four, with a
+    yaw-rate reference.
+    """
+
+    def __init__(
+        self,
+        k_v: np.ndarray | Sequence[float],
+        k_i: np.ndarray | Sequence[float],
+        tau_max: np.ndarray | Sequence[float],
+        dt: float = DT,
+    ) -> None:
+        self.k_v = np.asarray(k_v, dtype=np.float64)
+        self.k_i = np.asarray(k_i, dtype=np.float64)
+        self.tau_max = np.asarray(tau_max, dtype=np.float64)
+        if not (self.k_v.shape == self.k_i.shape == self.tau_max.shape and self.k_v.ndim == 1):
+            raise ValueError(
+                f"k_v, k_i and tau_max must be vectors of one length, got shapes "
+                f"{self.k_v.shape}, {self.k_i.shape}, {self.tau_max.shape}"
+            )
+        if not (dt > 0 and np.all(self.tau_max > 0)):
+            raise ValueError(f"dt and tau_max must be positive, got {dt} and {self.tau_max}")
+        self.dt = float(dt)
+        self.integral: np.ndarray | None = None
+        """The integrators I, shape (envs, axes); None before the first call."""
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Zero the integrators of the envs in ``mask`` (a bool per env), or forget them all."""
+        if mask is None or self.integral is None:
+            self.integral = None
+        elif mask.size == self.integral.shape[0]:
+            self.integral[mask] = 0.0
+
+    def __call__(self, v_ref: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The force of each axis (N, N m; shape of ``v``, (envs, axes)), before saturation."""
+        error = np.asarray(v_ref, dtype=np.float64) - np.asarray(v, dtype=np.float64)
+        if self.integral is None or self.integral.shape != error.shape:
+            self.integral = np.zeros_like(error)
+        self.integral = np.clip(
+            self.integral + self.k_i * error * self.dt, -self.tau_max, self.tau_max
+        )
+        return self.k_v * error + self.integral
+
+
 class GoToGoalPolicy:
     """Drive straight at B from the observation alone, ignoring obstacles.
 
@@ -70,16 +124,22 @@ class GoToGoalPolicy:
     """
 
     def __init__(self, env: gym.Env | None = None, gains: GoToGoalGains | None = None) -> None:
-        self.gains = gains or GoToGoalGains()
+        self.gains = g = gains or GoToGoalGains()
         base = getattr(env, "unwrapped", None) if env is not None else None
         bounds = getattr(base, "bounds", None)
         tau_max = bounds.tau_max if bounds is not None else (20.0, 15.0, 20.0, 1.0)
         self.tau_max = np.asarray(tau_max, dtype=np.float64)
-        self._integral: np.ndarray | None = None
+        self.velocity_loop = VelocityLoop(
+            np.full(3, g.k_v), np.full(3, g.k_i), self.tau_max[:3], dt=g.dt
+        )
+        self.heading_loop = VelocityLoop([g.k_psi], [g.k_i_psi], self.tau_max[3:], dt=g.dt)
+        """The heading law's PI part on the heading error (its reference is 0 error); the
+        yaw-rate damping is added to it."""
 
     def reset(self) -> None:
         """Forget the integrators (a new episode)."""
-        self._integral = None
+        self.velocity_loop.reset()
+        self.heading_loop.reset()
 
     def predict(
         self,
@@ -92,34 +152,20 @@ class GoToGoalPolicy:
         obs = np.asarray(observation, dtype=np.float64)
         single = obs.ndim == 1
         obs = np.atleast_2d(obs)
-        n = obs.shape[0]
-        if self._integral is None or self._integral.shape[0] != n:
-            self._integral = np.zeros((n, 4))
         if episode_start is not None:
             starts = np.asarray(episode_start, dtype=bool).reshape(-1)
-            if starts.size == n:
-                self._integral[starts] = 0.0
+            self.velocity_loop.reset(starts)
+            self.heading_loop.reset(starts)
         g = self.gains
         e = obs[:, 0:3]
-        heading_error = np.arctan2(obs[:, 3], obs[:, 4])
-        vel = obs[:, 5:8]
-        r = obs[:, 8]
-
+        heading_error = np.arctan2(obs[:, 3], obs[:, 4])[:, None]
         norm = np.linalg.norm(e, axis=1, keepdims=True)
         v_ref = g.k_p * e
         speed = g.k_p * norm
         v_ref = np.where(speed > g.v_max, v_ref * (g.v_max / np.maximum(speed, 1e-12)), v_ref)
-        dv = v_ref - vel
-        integ = self._integral
-        integ[:, 0:3] = np.clip(
-            integ[:, 0:3] + g.k_i * dv * g.dt, -self.tau_max[:3], self.tau_max[:3]
-        )
-        integ[:, 3] = np.clip(
-            integ[:, 3] + g.k_i_psi * heading_error * g.dt, -self.tau_max[3], self.tau_max[3]
-        )
-        tau = np.empty((n, 4))
-        tau[:, 0:3] = g.k_v * dv + integ[:, 0:3]
-        tau[:, 3] = g.k_psi * heading_error - g.k_r * r + integ[:, 3]
+        tau = np.empty((obs.shape[0], 4))
+        tau[:, 0:3] = self.velocity_loop(v_ref, obs[:, 5:8])
+        tau[:, 3:] = self.heading_loop(heading_error, 0.0) - g.k_r * obs[:, 8:9]
         action = np.clip(tau / self.tau_max, -1.0, 1.0).astype(np.float32)
         return (action[0] if single else action), state
 
@@ -153,4 +199,4 @@ class RandomPolicy:
         return action, state
 
 
-__all__ = ["GoToGoalGains", "GoToGoalPolicy", "RandomPolicy"]
+__all__ = ["GoToGoalGains", "GoToGoalPolicy", "RandomPolicy", "VelocityLoop"]

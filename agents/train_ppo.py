@@ -62,7 +62,10 @@ from agents.wrappers import (
     CurrentObservation,
     Curriculum,
     CurriculumSchedule,
+    GoalDirection,
     ObstacleBlind,
+    VelocityCommand,
+    VelocityTracking,
 )
 from auv_gym.env import RewardWeights
 from auv_gym.params import InputBounds
@@ -73,6 +76,10 @@ DEFAULT_HYPERPARAMS = Path(__file__).parent / "hyperparams" / "ppo.yml"
 MODEL_FILE = "model.zip"
 SETTINGS_FILE = "settings.json"
 VECNORMALIZE_FILE = "vecnormalize.pkl"
+
+
+ACTIONS = ("thrust", "velocity")
+"""What a policy's action can be (:attr:`TrainSettings.action`)."""
 
 
 @dataclass
@@ -135,6 +142,12 @@ class TrainSettings:
     """Add the policy's action to the GoToGoalPolicy's (residual RL) instead of acting alone."""
     residual_scale: float = 0.5
     """Scale of the policy's action in residual mode (normalised action units)."""
+    action: str = "thrust"
+    """What the policy's action is: ``thrust`` (the env's normalised tau) or ``velocity`` (a
+    body-velocity and yaw-rate command that a fixed PI loop tracks at every 0.05 s step,
+    :class:`~agents.wrappers.VelocityCommand`; the loop knows nothing of B)."""
+    velocity_max: float = 0.25
+    """With ``action="velocity"``: the largest commanded speed (m/s)."""
     action_repeat: int = 5
     """Control steps (0.05 s) each decision is held for; the filter projects at every one."""
     observe_current: bool = True
@@ -143,6 +156,9 @@ class TrainSettings:
     """Keep the nearest obstacles in the observation; off: the policy sees the goal, its
     velocities and the current only (:class:`~agents.wrappers.ObstacleBlind`), and the filter
     alone keeps it out of the obstacles, as it does for the go-to-goal law."""
+    observe_goal_direction: bool = False
+    """Append the unit direction to B and the log of its distance
+    (:class:`~agents.wrappers.GoalDirection`): inputs that keep their size near B."""
     curriculum_steps: int = 0
     """Env steps (all envs together) over which the disturbance scale ramps up from 0 to
     ``disturbance_scale``; 0: no ramp."""
@@ -212,6 +228,10 @@ class TrainSettings:
         parts = [
             "ppo",
             "residual" if self.residual else "",
+            "" if self.action == d.action else self.action,
+            f"cmd{self.velocity_max:g}"
+            if self.action == "velocity" and self.velocity_max != d.velocity_max
+            else "",
             layer,
             f"ip{self.intervention_penalty:g}"
             if filtered and self.intervention_penalty != d.intervention_penalty
@@ -224,6 +244,9 @@ class TrainSettings:
             ""
             if self.observe_obstacles == d.observe_obstacles
             else ("obstacles" if self.observe_obstacles else "blind"),
+            ""
+            if self.observe_goal_direction == d.observe_goal_direction
+            else ("dir" if self.observe_goal_direction else "no-dir"),
             ""
             if self.terminate_on_goal == d.terminate_on_goal
             else ("goalterm" if self.terminate_on_goal else "no-goalterm"),
@@ -277,6 +300,14 @@ class TrainSettings:
         """Raise a ValueError naming the first setting that cannot be trained with."""
         if not (isinstance(self.action_repeat, int) and self.action_repeat >= 1):
             raise ValueError(f"action_repeat must be a positive integer, got {self.action_repeat}")
+        if self.action not in ACTIONS:
+            raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
+        if self.action == "velocity" and self.residual:
+            raise ValueError("action='velocity' and residual=True exclude each other")
+        if not (math.isfinite(self.velocity_max) and self.velocity_max > 0):
+            raise ValueError(
+                f"velocity_max must be a positive speed (m/s), got {self.velocity_max}"
+            )
         if not 0.0 <= self.pretrain_fraction < 1.0:
             raise ValueError(f"pretrain_fraction must lie in [0, 1), got {self.pretrain_fraction}")
         self._validate_goal_tolerance()
@@ -602,13 +633,18 @@ class _EnvBuilder:
 
 def wrap_policy_side(env: gym.Env, settings: TrainSettings, true_current: bool = False) -> gym.Env:
     """The wrappers that belong to a trained policy (its action and observation form), on an
-    env that may already be filtered: the residual law, the obstacle slots dropped (without
-    ``observe_obstacles``) and the current observation (from the true perturbation when
-    ``true_current``, see :class:`~agents.wrappers.CurrentObservation`)."""
+    env that may already be filtered: the residual law or the velocity loop (``action``), the
+    obstacle slots dropped (without ``observe_obstacles``) and the current observation (from
+    the true perturbation when ``true_current``, see
+    :class:`~agents.wrappers.CurrentObservation`)."""
     if settings.residual:
         env = GoToGoalResidual(env, scale=settings.residual_scale)
+    if settings.action == "velocity":
+        env = VelocityCommand(env, VelocityTracking(speed_max=settings.velocity_max))
     if not settings.observe_obstacles:
         env = ObstacleBlind(env)
+    if settings.observe_goal_direction:
+        env = GoalDirection(env)
     if settings.observe_current:
         env = CurrentObservation(env, source="truth" if true_current else "estimate")
     return env

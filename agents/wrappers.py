@@ -26,6 +26,7 @@ import numpy as np
 from gymnasium import spaces
 
 from agents.evaluate import cbf_rows_infeasible
+from agents.scripted import GoToGoalGains, VelocityLoop
 from auv_gym.disturbances import TimeShiftedDisturbance, make_disturbance
 from auv_gym.env import N_NEAREST, N_OWN, AUVObstacleEnv
 from auv_gym.scenario import Scenario, make_scenario, random_scenario
@@ -33,6 +34,12 @@ from auv_gym.scenario import Scenario, make_scenario, random_scenario
 CURRENT_CLIP = 3.0
 """Bound of the appended current estimate (m/s^2, rad/s^2); the paper's current peaks at
 about 1.2 m/s^2 on the default vehicle."""
+
+
+GOAL_DISTANCE_FLOOR = 0.01
+"""Distance (m) below which :class:`GoalDirection`'s log distance is held."""
+GOAL_LOG_DISTANCE_MAX = 3.0
+"""Bound of :class:`GoalDirection`'s log10 distance (1 km)."""
 
 
 def _auv(env: gym.Env) -> AUVObstacleEnv:
@@ -89,6 +96,103 @@ class ActionRepeat(gym.Wrapper):
         return obs, total, terminated, truncated, info
 
 
+@dataclass(frozen=True)
+class VelocityTracking:
+    """The command range and the fixed PI loop of :class:`VelocityCommand` (SI units)."""
+
+    speed_max: float = 0.25
+    """Largest norm of the commanded body velocity (u, v, w) (m/s)."""
+    yaw_rate_max: float = 0.1
+    """Largest commanded yaw rate (rad/s); the yaw moment (1 N m) turns the vehicle slowly."""
+    k_v: float = GoToGoalGains.k_v
+    """Proportional gain of surge, sway and heave (N per m/s): the go-to-goal law's."""
+    k_i: float = GoToGoalGains.k_i
+    """Integral gain of surge, sway and heave (N per m/s per s): the go-to-goal law's."""
+    k_r: float = 10.0
+    """Proportional gain of the yaw rate (N m per rad/s)."""
+    k_i_r: float = 2.0
+    """Integral gain of the yaw rate (N m per rad/s per s)."""
+
+    def __post_init__(self) -> None:
+        for name in ("speed_max", "yaw_rate_max", "k_v", "k_r"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"VelocityTracking.{name} must be positive, got {value!r}")
+        for name in ("k_i", "k_i_r"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"VelocityTracking.{name} must be >= 0, got {value!r}")
+
+
+class VelocityCommand(gym.Wrapper):
+    """The policy commands a body velocity; a fixed PI loop turns it into thrust.
+
+    The action a in [-1, 1]^4 is the reference ``[u, v, w]_ref = speed_max a[0:3]`` (scaled
+    back onto the ball of radius ``speed_max`` when longer) and ``r_ref = yaw_rate_max a[3]``.
+    At every 0.05 s step :class:`~agents.scripted.VelocityLoop` (the go-to-goal law's velocity
+    loop, with a yaw-rate axis) computes tau from the measured body velocities (entries 5-8 of
+    the observation) and passes ``tau / tau_max``, clipped to [-1, 1], to the env (or the
+    filter) inside. An :class:`ActionRepeat` outside holds the command, not the thrust: the
+    loop still runs at every step. Its integrators hold the vehicle against the current when
+    the command is zero.
+
+    The loop knows nothing of B or of the obstacles: where to go is the policy's to learn.
+    ``info["velocity_command"]`` holds the reference ``[u, v, w, r]`` of the step.
+
+    Example::
+
+        env = VelocityCommand(SafetyFilter(gym.make("AUVObstacle-v0")))
+        obs, info = env.reset(seed=0)
+        obs, reward, terminated, truncated, info = env.step(np.array([1.0, 0, 0, 0]))
+
+    Wrap it directly around the env or its filter, inside :class:`ObstacleBlind`,
+    :class:`CurrentObservation` and :class:`ActionRepeat`.
+    """
+
+    def __init__(self, env: gym.Env, tracking: VelocityTracking | None = None) -> None:
+        base = _auv(env)
+        box = env.observation_space
+        if not (isinstance(box, spaces.Box) and box.shape == (N_OWN + 4 * N_NEAREST,)):
+            raise TypeError(
+                f"VelocityCommand needs AUVObstacle-v0's observation of {N_OWN + 4 * N_NEAREST}"
+                f" entries (wrap it inside the observation wrappers), got {box!r}"
+            )
+        super().__init__(env)
+        self.tracking = t = tracking or VelocityTracking()
+        self.tau_max = np.asarray(base.bounds.tau_max, dtype=np.float64)
+        self.loop = VelocityLoop(
+            [t.k_v, t.k_v, t.k_v, t.k_r], [t.k_i, t.k_i, t.k_i, t.k_i_r], self.tau_max, dt=base.dt
+        )
+        self._velocity: np.ndarray | None = None
+
+    def command(self, action: Any) -> np.ndarray:
+        """The reference ``[u, v, w, r]`` (m/s, rad/s) of a normalised action."""
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(4), -1.0, 1.0)
+        t = self.tracking
+        v_ref = t.speed_max * a[:3]
+        speed = float(np.linalg.norm(v_ref))
+        if speed > t.speed_max:
+            v_ref *= t.speed_max / speed
+        return np.append(v_ref, t.yaw_rate_max * a[3])
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self.loop.reset()
+        self._velocity = np.asarray(obs[5:9], dtype=np.float64)
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        if self._velocity is None:
+            raise RuntimeError("VelocityCommand.step() called before reset()")
+        reference = self.command(action)
+        tau = self.loop(reference[None], self._velocity[None])[0]
+        thrust = np.clip(tau / self.tau_max, -1.0, 1.0).astype(np.float32)
+        obs, reward, terminated, truncated, info = self.env.step(thrust)
+        self._velocity = np.asarray(obs[5:9], dtype=np.float64)
+        info["velocity_command"] = reference
+        return obs, reward, terminated, truncated, info
+
+
 class ObstacleBlind(gym.ObservationWrapper):
     """Drop the obstacle slots from ``AUVObstacle-v0``'s observation: the policy sees the goal,
     its heading error and its velocities (the first 9 entries), and no obstacle.
@@ -111,6 +215,39 @@ class ObstacleBlind(gym.ObservationWrapper):
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
         return np.asarray(observation)[:N_OWN]
+
+
+class GoalDirection(gym.ObservationWrapper):
+    """Append the direction to B and the log of its distance to the observation.
+
+    The first three entries of ``AUVObstacle-v0``'s observation are e, B minus the position
+    in the body frame (m). Near B they shrink to a few centimetres, and a policy must act on
+    them with a steep gain to arrive; normalised by their spread over an episode (metres),
+    they all but vanish. This wrapper appends ``e / |e|`` (3 entries, unit length; zero at B)
+    and ``log10(max(|e|, 0.01 m))``, which keep their size at every distance.
+
+    Wrap it around the env, its filter or the policy-side action wrappers, before
+    :class:`CurrentObservation`.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        box = env.observation_space
+        if not (isinstance(box, spaces.Box) and len(box.shape) == 1 and box.shape[0] >= N_OWN):
+            raise TypeError(f"GoalDirection needs AUVObstacle-v0's observation, got {box!r}")
+        low = np.array([-1.0, -1.0, -1.0, math.log10(GOAL_DISTANCE_FLOOR)], dtype=box.dtype)
+        high = np.array([1.0, 1.0, 1.0, GOAL_LOG_DISTANCE_MAX], dtype=box.dtype)
+        self.observation_space = spaces.Box(
+            np.concatenate([box.low, low]), np.concatenate([box.high, high]), dtype=box.dtype
+        )
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observation, dtype=np.float32)
+        e = obs[:3].astype(np.float64)
+        d = float(np.linalg.norm(e))
+        direction = e / d if d > 0 else np.zeros(3)
+        log_d = min(math.log10(max(d, GOAL_DISTANCE_FLOOR)), GOAL_LOG_DISTANCE_MAX)
+        return np.concatenate([obs, np.append(direction, log_d).astype(np.float32)])
 
 
 class CurrentObservation(gym.Wrapper):

@@ -13,6 +13,7 @@ and return against env steps, from each run's ``progress.csv``) and writes the t
         --no-filter --eval no-filter
     python benchmarks/ppo_ablation.py plot        # docs/ppo/curves_*.png and table.md
     python benchmarks/ppo_ablation.py speed-bound # the filter's speed bound, scripted proposer
+    python benchmarks/ppo_ablation.py linear-law  # v_ref = sat(0.4 e) in the velocity action
 """
 
 from __future__ import annotations
@@ -620,6 +621,42 @@ def cmd_probe(args: argparse.Namespace) -> None:
         fh.write(json.dumps(line) + "\n")
 
 
+class LinearVelocityLaw:
+    """``v_ref = sat_{speed}(k_p e)``, no yaw rate, as the normalised action of the velocity
+    action (``TrainSettings(action="velocity")``): what a policy of three gains achieves
+    there. It has the :class:`~agents.train_ppo.TrainedPolicy` members ``probe_episodes``
+    uses (``settings``, ``reset``, ``predict``)."""
+
+    def __init__(self, k_p: float = 0.4, speed: float | None = None) -> None:
+        self.settings = TrainSettings(action="velocity", observe_current=False)
+        self.k_p = k_p
+        self.speed = self.settings.velocity_max if speed is None else speed
+
+    def reset(self) -> None:
+        """Nothing to forget."""
+
+    def predict(self, observation: np.ndarray, *args: Any, **kwargs: Any) -> tuple[Any, None]:
+        v_ref = self.k_p * np.asarray(observation[:3], dtype=np.float64)
+        norm = float(np.linalg.norm(v_ref))
+        if norm > self.speed:
+            v_ref *= self.speed / norm
+        action = np.append(v_ref / self.settings.velocity_max, 0.0)
+        return action.astype(np.float32), None
+
+
+def cmd_linear_law(args: argparse.Namespace) -> None:
+    """The probe's episodes (``probe_episodes``) for :class:`LinearVelocityLaw`."""
+    res = probe_episodes(LinearVelocityLaw(args.k_p, args.speed), n_random=args.random)
+    for label, reached, d_min, _final, t, inside, _across, _depth in res:
+        print(
+            f"{label:10s} {'reached' if reached else 'missed '} at {t:5.1f} s: closest"
+            f" {d_min:.2f} m, {inside} steps inside an obstacle (ghosts here)"
+        )
+    random = sum(r[1] for r in res[3:])
+    total = sum(r[1] for r in res)
+    print(f"B reached: {total}/{len(res)} (random layouts {random}/{len(res) - 3})")
+
+
 def cmd_speed_bound(args: argparse.Namespace) -> None:
     """What the filter's speed bound costs a proposer that wants to go faster: the go-to-goal
     controller with a 0.5 m/s reference behind the rcbf filter at several bounds."""
@@ -684,6 +721,13 @@ def main() -> None:
     b.add_argument("--v-ref", type=float, default=0.5, help="the controller's reference speed")
     b.add_argument("--seeds", type=int, default=3)
     b.set_defaults(func=cmd_speed_bound)
+    lin = sub.add_parser(
+        "linear-law", help="a linear velocity law on the goal error, in the probe's episodes"
+    )
+    lin.add_argument("--k-p", type=float, default=0.4, help="gain (1/s)")
+    lin.add_argument("--speed", type=float, default=None, help="its largest speed (m/s)")
+    lin.add_argument("--random", type=int, default=20, help="random layouts 0..N-1")
+    lin.set_defaults(func=cmd_linear_law)
     args = ap.parse_args()
     args.func(args)
 

@@ -124,3 +124,23 @@ def test_random_policy_is_reproducible_and_within_bounds():
 def test_random_policy_rejects_a_discrete_space():
     with pytest.raises(TypeError, match="Box"):
         RandomPolicy(gym.spaces.Discrete(3), seed=0)
+
+
+def test_the_velocity_loop_integrates_the_error_and_clamps_the_integrator():
+    """tau = k_v e + I, I += k_i e dt, |I| <= tau_max, per axis and per env of a batch."""
+    from agents.scripted import VelocityLoop
+
+    loop = VelocityLoop(k_v=[2.0, 4.0], k_i=[1.0, 10.0], tau_max=[3.0, 1.0], dt=0.5)
+    v_ref = np.array([[1.0, 1.0], [0.0, -1.0]])
+    v = np.zeros((2, 2))
+    first = loop(v_ref, v)  # I = 0.5 e k_i, second axis clamped at 1
+    np.testing.assert_allclose(first, [[2.5, 5.0], [0.0, -5.0]])
+    second = loop(v_ref, v)
+    np.testing.assert_allclose(second, [[3.0, 5.0], [0.0, -5.0]])
+    np.testing.assert_allclose(loop.integral, [[1.0, 1.0], [0.0, -1.0]])
+    loop.reset(np.array([True, False]))
+    np.testing.assert_allclose(loop.integral, [[0.0, 0.0], [0.0, -1.0]])
+    with pytest.raises(ValueError, match="vectors of one length"):
+        VelocityLoop(k_v=[1.0], k_i=[1.0, 1.0], tau_max=[1.0])
+    with pytest.raises(ValueError, match="must be positive"):
+        VelocityLoop(k_v=[1.0], k_i=[1.0], tau_max=[0.0])

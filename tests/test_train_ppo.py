@@ -26,6 +26,7 @@ from agents.train_ppo import (
     train,
     wrap_policy_side,
 )
+from auv_gym.env import N_NEAREST, N_OWN
 from auv_gym.scenario import make_scenario
 
 TINY = {
@@ -270,9 +271,12 @@ NON_DEFAULT = {
     "reward_weights": ("{progress: 5}", {"progress": 5}),
     "residual": (None, True),
     "residual_scale": ("0.3", 0.3),
+    "action": ("velocity", "velocity"),
+    "velocity_max": ("0.3", 0.3),
     "action_repeat": ("4", 4),
     "observe_current": (None, not TrainSettings().observe_current),
     "observe_obstacles": (None, not TrainSettings().observe_obstacles),
+    "observe_goal_direction": (None, True),
     "curriculum_steps": ("1000", 1000),
     "random_layout_fraction": ("0.25", 0.25),
     "filter_speed_max": ("0.4", 0.4),
@@ -511,6 +515,85 @@ def test_an_obstacle_blind_policy_sees_the_same_observation_on_every_layout():
     assert settings.run_name(10) == "ppo_rcbf-filter_blind_paper_s0_10"
     with pytest.raises(TypeError, match="ObstacleBlind needs"):
         ObstacleBlind(ObstacleBlind(gym.make("AUVObstacle-v0")))
+
+
+def test_a_velocity_command_is_tracked_and_held_against_a_constant_current():
+    """action="velocity": the loop brings the body velocities to the command (the speed
+    capped at velocity_max), holds the vehicle still under a constant current on a zero
+    command, and the filter inside sees the loop's thrust as the proposal."""
+    from agents.scripted import VelocityLoop
+    from agents.wrappers import ObstacleBlind, VelocityCommand, VelocityTracking
+
+    settings = TrainSettings(action="velocity", velocity_max=0.2, observe_current=False)
+    env = wrap_policy_side(gym.make("AUVObstacle-v0", disturbance="none"), settings)
+    assert env.action_space.shape == (4,)
+    assert env.observation_space.shape == (N_OWN + 4 * N_NEAREST,)
+    obs, _ = env.reset(seed=0)
+    for _ in range(400):  # 20 s at full command on every axis
+        obs, _, _, _, info = env.step(np.ones(4, dtype=np.float32))
+    expected = np.array([0.2 / np.sqrt(3)] * 3 + [0.1])  # the speed scaled onto its ball
+    np.testing.assert_allclose(info["velocity_command"], expected)
+    np.testing.assert_allclose(obs[5:9], expected, atol=2e-3)
+
+    still = VelocityCommand(gym.make("AUVObstacle-v0", disturbance="constant"))
+    obs, _ = still.reset(seed=0)
+    for _ in range(1200):  # a 7 N current (5 N, 5 N): the integrators take it over
+        obs, *_ = still.step(np.zeros(4, dtype=np.float32))
+    assert np.abs(obs[5:8]).max() < 1e-3
+    held = still.loop.integral[0, :2]  # the horizontal force the loop opposes the current with
+    np.testing.assert_allclose(np.hypot(*held), np.hypot(5.0, 5.0), rtol=0.01)
+
+    from safety import SafetyFilter
+
+    filtered = VelocityCommand(SafetyFilter(gym.make("AUVObstacle-v0")), VelocityTracking())
+    obs, _ = filtered.reset(seed=0)
+    velocity = obs[5:9].astype(np.float64)
+    loop = VelocityLoop([120.0] * 3 + [10.0], [60.0] * 3 + [2.0], filtered.tau_max)
+    for action in (np.array([0.5, -0.2, 0.1, 1.0]), np.array([1.0, 0.0, 0.0, 0.0])):
+        tau = loop(filtered.command(action)[None], velocity[None])[0]
+        thrust = np.clip(tau / loop.tau_max, -1.0, 1.0)
+        obs, _, _, _, info = filtered.step(action.astype(np.float32))
+        np.testing.assert_allclose(info["filter"]["proposed"], thrust, rtol=1e-6, atol=1e-7)
+        velocity = obs[5:9].astype(np.float64)
+
+    assert settings.run_name(10) == "ppo_velocity_cmd0.2_rcbf-filter_no-wf_paper_s0_10"
+    for bad, match in (
+        (dict(action="torque"), r"action must be one of \('thrust', 'velocity'\)"),
+        (dict(action="velocity", residual=True), "exclude each other"),
+        (dict(velocity_max=0.0), "velocity_max must be a positive speed"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            TrainSettings(**bad).validate()
+    with pytest.raises(ValueError, match="VelocityTracking.speed_max must be positive"):
+        VelocityTracking(speed_max=-1.0)
+    with pytest.raises(TypeError, match="VelocityCommand needs AUVObstacle-v0's observation"):
+        VelocityCommand(ObstacleBlind(gym.make("AUVObstacle-v0")))
+
+
+def test_the_goal_direction_keeps_its_size_near_b():
+    """observe_goal_direction: e / |e| and log10 |e| appended (before the current); the unit
+    vector stays unit length however close B is, and is zero at B."""
+    from agents.wrappers import GoalDirection
+
+    settings = TrainSettings(observe_goal_direction=True)
+    env = wrap_policy_side(gym.make("AUVObstacle-v0"), settings, true_current=True)
+    assert env.observation_space.shape == (N_OWN + 4 * N_NEAREST + 4 + 4,)
+    obs, _ = env.reset(seed=0)
+    e = obs[:3].astype(np.float64)
+    np.testing.assert_allclose(obs[-8:-5], e / np.linalg.norm(e), rtol=1e-6)
+    np.testing.assert_allclose(obs[-5], np.log10(np.linalg.norm(e)), rtol=1e-6)
+    assert env.observation_space.contains(obs)
+    wrapper = GoalDirection(gym.make("AUVObstacle-v0"))
+    for e, direction, log_d in (
+        ([0.003, -0.004, 0.0], [0.6, -0.8, 0.0], -2.0),  # 5 mm: held at the 1 cm floor
+        ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], -2.0),
+        ([30.0, 0.0, 40.0], [0.6, 0.0, 0.8], np.log10(50.0)),
+    ):
+        out = wrapper.observation(np.concatenate([e, np.zeros(N_OWN - 3 + 4 * N_NEAREST)]))
+        np.testing.assert_allclose(out[-4:], [*direction, log_d], rtol=1e-6, atol=1e-7)
+    assert settings.run_name(10) == "ppo_rcbf-filter_dir_paper_s0_10"
+    with pytest.raises(TypeError, match="GoalDirection needs"):
+        GoalDirection(gym.make("CartPole-v1"))
 
 
 def test_curriculum_ramps_the_disturbance_and_mixes_layouts():
