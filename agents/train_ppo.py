@@ -8,8 +8,13 @@ explicit seeding, a run name that says what ran, TensorBoard (and CSV) logs. Run
 
 The hyperparameters come from ``agents/hyperparams/ppo.yml`` (rl-zoo3's format).
 
-The choices made for learning (benchmarks/bench_ppo.py measures what they give: behind the
-filter, PPO from scratch did not reach B within 300k steps; the residual option did in 25k):
+The choices made for learning (README, "PPO behind the filter", gives the recipe and its
+ablation; the levers that shape the action and the observation are in
+:mod:`agents.wrappers`):
+
+* **Action.** By default the policy commands a body velocity, which a fixed PI loop tracks
+  (:class:`~agents.wrappers.VelocityCommand`); ``action="thrust"`` lets it command the
+  normalised thrust itself.
 
 * **Episode length.** Training episodes are cut at ``max_episode_steps`` (default 1800 =
   90 s, against 120 s for evaluation): the go-to-goal controller needs about 76 s on the
@@ -142,26 +147,29 @@ class TrainSettings:
     """Add the policy's action to the GoToGoalPolicy's (residual RL) instead of acting alone."""
     residual_scale: float = 0.5
     """Scale of the policy's action in residual mode (normalised action units)."""
-    action: str = "thrust"
-    """What the policy's action is: ``thrust`` (the env's normalised tau) or ``velocity`` (a
-    body-velocity and yaw-rate command that a fixed PI loop tracks at every 0.05 s step,
-    :class:`~agents.wrappers.VelocityCommand`; the loop knows nothing of B)."""
+    action: str = "velocity"
+    """What the policy's action is: ``velocity`` (the recipe's: a body-velocity and yaw-rate
+    command that a fixed PI loop tracks at every 0.05 s step,
+    :class:`~agents.wrappers.VelocityCommand`; the loop knows nothing of B) or ``thrust``
+    (the env's normalised tau)."""
     velocity_max: float = 0.25
     """With ``action="velocity"``: the largest commanded speed (m/s)."""
     action_repeat: int = 5
     """Control steps (0.05 s) each decision is held for; the filter projects at every one."""
-    observe_current: bool = True
-    """Append the MHE's current estimate (w_f, body frame) to the observation."""
+    observe_current: bool = False
+    """Append the MHE's current estimate (w_f, body frame) to the observation (off in the
+    recipe: with the velocity action, the loop's integrators take the current over, and the
+    estimate cost the policy arrivals, docs/ppo/README.md)."""
     observe_obstacles: bool = True
     """Keep the nearest obstacles in the observation; off: the policy sees the goal, its
     velocities and the current only (:class:`~agents.wrappers.ObstacleBlind`), and the filter
     alone keeps it out of the obstacles, as it does for the go-to-goal law."""
-    observe_goal_direction: bool = False
+    observe_goal_direction: bool = True
     """Append the unit direction to B and the log of its distance
     (:class:`~agents.wrappers.GoalDirection`): inputs that keep their size near B."""
-    curriculum_steps: int = 0
+    curriculum_steps: int = 200_000
     """Env steps (all envs together) over which the disturbance scale ramps up from 0 to
-    ``disturbance_scale``; 0: no ramp."""
+    ``disturbance_scale`` (the recipe: the first 200k of its pre-training); 0: no ramp."""
     random_layout_fraction: float = 0.5
     """Share of training episodes on a random layout (the rest on ``scenario``)."""
     random_start_fraction: float = 0.5
@@ -228,7 +236,7 @@ class TrainSettings:
         parts = [
             "ppo",
             "residual" if self.residual else "",
-            "" if self.action == d.action else self.action,
+            "" if self.action == d.action or self.residual else self.action,
             f"cmd{self.velocity_max:g}"
             if self.action == "velocity" and self.velocity_max != d.velocity_max
             else "",
@@ -240,7 +248,7 @@ class TrainSettings:
             ("wf" if self.observe_current else "no-wf")
             if self.observe_current != d.observe_current
             else "",
-            f"ramp{self.curriculum_steps}" if self.curriculum_steps else "",
+            "" if self.curriculum_steps == d.curriculum_steps else f"ramp{self.curriculum_steps}",
             ""
             if self.observe_obstacles == d.observe_obstacles
             else ("obstacles" if self.observe_obstacles else "blind"),
@@ -503,9 +511,12 @@ def make_env(
     """A thunk building one (filtered) env; called inside the worker that steps it.
 
     The stack, inner to outer: ``AUVObstacle-v0`` -> :class:`~safety.filter.SafetyFilter`
-    -> :class:`~agents.wrappers.Curriculum` (training only) -> :class:`GoToGoalResidual`
-    -> :class:`~agents.wrappers.CurrentObservation` -> :class:`~agents.wrappers.ActionRepeat`
-    (training only) -> Monitor (training only). ``role`` (an :class:`EnvRole`) says which
+    -> :class:`~agents.wrappers.Curriculum` (training only) -> the policy side of
+    :func:`wrap_policy_side` (:class:`GoToGoalResidual` or
+    :class:`~agents.wrappers.VelocityCommand`, :class:`~agents.wrappers.ObstacleBlind`,
+    :class:`~agents.wrappers.GoalDirection`, :class:`~agents.wrappers.CurrentObservation`,
+    as the settings ask) -> :class:`~agents.wrappers.ActionRepeat` (training only) -> Monitor
+    (training only). ``role`` (an :class:`EnvRole`) says which
     env: a training phase's (the default) or the evaluation form.
     """
     return _EnvBuilder(settings, rank, role or EnvRole())
@@ -1071,12 +1082,24 @@ def load_policy(path: str | Path, device: str = "cpu") -> PPO:
     return PPO.load(_model_path(path), device=device)
 
 
+SETTINGS_BEFORE_THEY_WERE_SAVED: dict[str, Any] = {
+    "action": "thrust",
+    "observe_goal_direction": False,
+    "observe_current": False,
+    "curriculum_steps": 0,
+}
+"""What a run whose ``settings.json`` predates a field was trained with, for the fields whose
+default is not that (the 2026-12-15 recipe turned these on or off). A missing field not named
+here takes its default: the behaviour before the field existed."""
+
+
 def load_settings(path: str | Path) -> TrainSettings:
     """The :class:`TrainSettings` saved next to a model (its ``.zip`` or its run folder)."""
     model = _model_path(path)
     data = json.loads((model.parent / SETTINGS_FILE).read_text())
     known = {f.name for f in dataclasses.fields(TrainSettings)}
-    return TrainSettings(**{k: v for k, v in data.items() if k in known})
+    saved = {**SETTINGS_BEFORE_THEY_WERE_SAVED, **data}
+    return TrainSettings(**{k: v for k, v in saved.items() if k in known})
 
 
 class TrainedPolicy:

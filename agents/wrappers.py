@@ -3,6 +3,10 @@
 
 * :class:`ActionRepeat`: one decision held for ``repeat`` control steps of 0.05 s. A
   :class:`~safety.filter.SafetyFilter` inside still projects at every 0.05 s step.
+* :class:`VelocityCommand`: the action is a body-velocity and yaw-rate command, tracked by a
+  fixed PI loop (:class:`~agents.scripted.VelocityLoop`) at every 0.05 s step.
+* :class:`GoalDirection`: appends the unit direction to B and the log of its distance.
+* :class:`ObstacleBlind`: drops the obstacle slots from the observation.
 * :class:`CurrentObservation`: appends what the safety layer's MHE knows about the current,
   the acceleration part of its estimate w_f (eq. 29), rotated into the body frame. Behind a
   filter it reads ``info["filter"]["w_f"]``; without one it runs its own MHE on the same
@@ -11,7 +15,8 @@
   env steps, a share of random layouts, and a success radius around B that shrinks.
 
 They keep Gymnasium's API (spaces, ``info``) and compose in the order
-``SafetyFilter -> CurrentObservation -> ActionRepeat`` (inner to outer).
+``SafetyFilter -> VelocityCommand -> ObstacleBlind -> GoalDirection -> CurrentObservation
+-> ActionRepeat`` (inner to outer).
 """
 
 from __future__ import annotations

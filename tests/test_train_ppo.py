@@ -38,6 +38,9 @@ TINY = {
 }
 TINY_PPO = {"n_steps": 64, "batch_size": 64, "n_epochs": 2}
 PLAIN = dict(  # the recipe's levers off: plain PPO at 0.05 s decisions (fast tests)
+    action="thrust",
+    observe_goal_direction=False,
+    curriculum_steps=0,
     action_repeat=1,
     observe_current=False,
     random_layout_fraction=0.0,
@@ -80,7 +83,10 @@ def no_filter_run(tmp_path_factory) -> Path:
 def test_training_without_filter_writes_model_settings_and_logs(no_filter_run):
     run_dir = no_filter_run.parent
     assert no_filter_run.name == "model.zip" and no_filter_run.is_file()
-    assert run_dir.name == "ppo_no-filter_ar1_no-wf_rl0_rs0_gtol-scenario_wenv_tiny_s0_256"
+    assert (
+        run_dir.name
+        == "ppo_thrust_no-filter_ar1_ramp0_no-dir_rl0_rs0_gtol-scenario_wenv_tiny_s0_256"
+    )
     saved = json.loads((run_dir / "settings.json").read_text())
     assert saved["use_filter"] is False and saved["seed"] == 0 and saved["env_steps"] == 256
     assert saved["scenario"] == TINY
@@ -109,6 +115,32 @@ def test_load_policy_round_trips(no_filter_run):
     np.testing.assert_array_equal(b1, b2)
 
 
+def test_a_model_saved_before_the_velocity_recipe_loads_as_it_was_trained(no_filter_run, tmp_path):
+    """A settings.json without the fields the 2026-12-15 recipe turned on (the thrust action,
+    no goal direction, no ramp, no current) loads with the values its run had, not today's
+    defaults, and its policy acts in an env of its own observation size."""
+    import shutil
+
+    from agents.train_ppo import SETTINGS_BEFORE_THEY_WERE_SAVED, load_settings
+
+    old = tmp_path / "old"
+    shutil.copytree(no_filter_run.parent, old)
+    data = json.loads((old / "settings.json").read_text())
+    for key in SETTINGS_BEFORE_THEY_WERE_SAVED:
+        assert data.pop(key) == SETTINGS_BEFORE_THEY_WERE_SAVED[key]  # PLAIN trained them so
+    (old / "settings.json").write_text(json.dumps(data))
+    settings = load_settings(old)
+    assert (settings.action, settings.observe_goal_direction) == ("thrust", False)
+    assert (settings.observe_current, settings.curriculum_steps) == (False, 0)
+    assert TrainSettings().action == "velocity" and TrainSettings().observe_goal_direction
+    policy = TrainedPolicy(old)
+    env = policy.make_eval_env(TINY)
+    assert env.observation_space.shape == policy.model.observation_space.shape
+    obs, _ = env.reset(seed=0)
+    action, _ = policy.predict(obs)
+    assert env.action_space.contains(action)
+
+
 def test_load_policy_names_a_missing_path(tmp_path):
     missing = tmp_path / "nowhere" / "model.zip"
     with pytest.raises(FileNotFoundError, match="nowhere"):
@@ -123,7 +155,8 @@ def test_training_with_the_filter_records_interventions(tmp_path):
     assert (
         path.is_file()
         and path.parent.name
-        == "ppo_rcbf-filter_ip0_ar1_no-wf_rl0_rs0_vmaxplanner_pre0_gtol-scenario_wenv_tiny_s0_256"
+        == "ppo_thrust_rcbf-filter_ip0_ar1_ramp0_no-dir_rl0_rs0_vmaxplanner_pre0_gtol-scenario_wenv"
+        "_tiny_s0_256"
     )
     saved = json.loads((path.parent / "settings.json").read_text())
     assert saved["use_filter"] is True and saved["filter_method"] == "rcbf"
@@ -209,10 +242,13 @@ def test_run_name_says_what_ran():
     assert TrainSettings().run_name(1000) == "ppo_rcbf-filter_paper_s0_1000"  # the recipe
     plain = TrainSettings(**PLAIN)
     assert plain.run_name(9) == (
-        "ppo_rcbf-filter_ip0_ar1_no-wf_rl0_rs0_vmaxplanner_pre0_gtol-scenario_wenv_paper_s0_9"
+        "ppo_thrust_rcbf-filter_ip0_ar1_ramp0_no-dir_rl0_rs0_vmaxplanner_pre0_gtol-scenario_wenv"
+        "_paper_s0_9"
     )
     s = TrainSettings(use_filter=False, seed=3, residual=True, **PLAIN)
-    assert s.run_name(5) == "ppo_residual_no-filter_ar1_no-wf_rl0_rs0_gtol-scenario_wenv_paper_s3_5"
+    assert s.run_name(5) == (
+        "ppo_residual_no-filter_ar1_ramp0_no-dir_rl0_rs0_gtol-scenario_wenv_paper_s3_5"
+    )
     assert s.resolved_terminate_on_collision() is True
     assert TrainSettings().resolved_terminate_on_collision() is False
 
@@ -271,12 +307,12 @@ NON_DEFAULT = {
     "reward_weights": ("{progress: 5}", {"progress": 5}),
     "residual": (None, True),
     "residual_scale": ("0.3", 0.3),
-    "action": ("velocity", "velocity"),
+    "action": ("thrust", "thrust"),
     "velocity_max": ("0.3", 0.3),
     "action_repeat": ("4", 4),
     "observe_current": (None, not TrainSettings().observe_current),
     "observe_obstacles": (None, not TrainSettings().observe_obstacles),
-    "observe_goal_direction": (None, True),
+    "observe_goal_direction": (None, not TrainSettings().observe_goal_direction),
     "curriculum_steps": ("1000", 1000),
     "random_layout_fraction": ("0.25", 0.25),
     "filter_speed_max": ("0.4", 0.4),
@@ -489,7 +525,9 @@ def test_an_obstacle_blind_policy_sees_the_same_observation_on_every_layout():
     layouts with the same start, goal and current give the same observation."""
     from agents.wrappers import ObstacleBlind
 
-    settings = TrainSettings(observe_obstacles=False)
+    settings = TrainSettings(
+        observe_obstacles=False, observe_current=True, observe_goal_direction=False
+    )
     near = {
         "start": [0, 0, 0, 0],
         "goal": [3.0, 0, 0],
@@ -512,7 +550,7 @@ def test_an_obstacle_blind_policy_sees_the_same_observation_on_every_layout():
         assert env.observation_space.contains(obs) and np.any(obs[9:] != 0.0)
         seen.append(obs)
     np.testing.assert_array_equal(seen[0], seen[1])
-    assert settings.run_name(10) == "ppo_rcbf-filter_blind_paper_s0_10"
+    assert settings.run_name(10) == "ppo_rcbf-filter_wf_blind_no-dir_paper_s0_10"
     with pytest.raises(TypeError, match="ObstacleBlind needs"):
         ObstacleBlind(ObstacleBlind(gym.make("AUVObstacle-v0")))
 
@@ -527,7 +565,7 @@ def test_a_velocity_command_is_tracked_and_held_against_a_constant_current():
     settings = TrainSettings(action="velocity", velocity_max=0.2, observe_current=False)
     env = wrap_policy_side(gym.make("AUVObstacle-v0", disturbance="none"), settings)
     assert env.action_space.shape == (4,)
-    assert env.observation_space.shape == (N_OWN + 4 * N_NEAREST,)
+    assert env.observation_space.shape == (N_OWN + 4 * N_NEAREST + 4,)  # + the direction
     obs, _ = env.reset(seed=0)
     for _ in range(400):  # 20 s at full command on every axis
         obs, _, _, _, info = env.step(np.ones(4, dtype=np.float32))
@@ -556,7 +594,7 @@ def test_a_velocity_command_is_tracked_and_held_against_a_constant_current():
         np.testing.assert_allclose(info["filter"]["proposed"], thrust, rtol=1e-6, atol=1e-7)
         velocity = obs[5:9].astype(np.float64)
 
-    assert settings.run_name(10) == "ppo_velocity_cmd0.2_rcbf-filter_no-wf_paper_s0_10"
+    assert settings.run_name(10) == "ppo_cmd0.2_rcbf-filter_paper_s0_10"
     for bad, match in (
         (dict(action="torque"), r"action must be one of \('thrust', 'velocity'\)"),
         (dict(action="velocity", residual=True), "exclude each other"),
@@ -575,7 +613,7 @@ def test_the_goal_direction_keeps_its_size_near_b():
     vector stays unit length however close B is, and is zero at B."""
     from agents.wrappers import GoalDirection
 
-    settings = TrainSettings(observe_goal_direction=True)
+    settings = TrainSettings(observe_current=True)  # the direction is the recipe's
     env = wrap_policy_side(gym.make("AUVObstacle-v0"), settings, true_current=True)
     assert env.observation_space.shape == (N_OWN + 4 * N_NEAREST + 4 + 4,)
     obs, _ = env.reset(seed=0)
@@ -591,7 +629,10 @@ def test_the_goal_direction_keeps_its_size_near_b():
     ):
         out = wrapper.observation(np.concatenate([e, np.zeros(N_OWN - 3 + 4 * N_NEAREST)]))
         np.testing.assert_allclose(out[-4:], [*direction, log_d], rtol=1e-6, atol=1e-7)
-    assert settings.run_name(10) == "ppo_rcbf-filter_dir_paper_s0_10"
+    assert settings.run_name(10) == "ppo_rcbf-filter_wf_paper_s0_10"
+    assert TrainSettings(observe_goal_direction=False).run_name(10) == (
+        "ppo_rcbf-filter_no-dir_paper_s0_10"
+    )
     with pytest.raises(TypeError, match="GoalDirection needs"):
         GoalDirection(gym.make("CartPole-v1"))
 
@@ -1002,16 +1043,14 @@ def test_the_shipped_policy_loads_with_one_call_and_was_trained_by_the_recipe():
     assert policy.path == DEFAULT_MODEL / "model.zip" and policy.obs_rms is not None
     saved = json.loads((DEFAULT_MODEL / "settings.json").read_text())
     recipe = dataclasses.asdict(TrainSettings())
-    for key in ("action_repeat", "observe_current", "random_layout_fraction", "pretrain_fraction",
-                "intervention_penalty", "filter_speed_max", "use_filter", "filter_method",
-                "residual", "scenario", "random_start_fraction", "goal_tolerance_start",
-                "goal_tolerance_adapt", "reward_weights"):  # fmt: skip
-        assert saved[key] == recipe[key], key
-    # goal_tolerance_min came later than this model (its settings.json has no such key): the
-    # default, None, is what it was trained with
-    assert saved.get("goal_tolerance_min") is None and recipe["goal_tolerance_min"] is None
+    bookkeeping = {"seed", "total_timesteps", "out", "hyperparams", "checkpoint_freq",
+                   "progress_bar", "verbose", "run_name_suffix", "device", "torch_threads",
+                   "vec_env", "compile"}  # fmt: skip
+    for key, value in recipe.items():  # every setting that shapes what is learnt
+        if key not in bookkeeping:
+            assert saved[key] == value, key
     assert saved["env_steps"] <= 1.01 * load_hyperparams(TrainSettings())["n_timesteps"]
-    assert saved["seed"] == 100 and saved["total_timesteps"] in (None, 3_300_000)
+    assert saved["seed"] == 100 and saved["total_timesteps"] is None
     assert sum(p["collision_episodes"] for p in saved["phases"] if p["use_filter"]) == 0
     env = policy.make_eval_env("paper")
     obs, _ = env.reset(seed=0)

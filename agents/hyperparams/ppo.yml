@@ -8,8 +8,10 @@
 #
 # Why these values (README, "PPO behind the filter", gives the ablation):
 # * n_timesteps counts 0.05 s control steps (all envs together); with the action repeat of 5
-#   PPO sees a fifth as many decisions. 3.3M: 2.64M without the filter (~16 min here), then
-#   0.66M behind it (~16 min); 1M did not reach B (docs/ppo/README.md).
+#   PPO sees a fifth as many decisions. 1M: 0.8M without the filter (~2 min here), then
+#   0.2M behind it (~2.5 min). With the velocity action and the goal direction, 0.4M of
+#   pre-training already reached B in 22 of 23 probe episodes; the thrust action needed
+#   3.3M for the default scenario alone (docs/ppo/README.md).
 # * n_steps 256 decisions x 4 envs = 1024 decisions (5120 control steps, ~3 training
 #   episodes per env) per update: more updates per sample than 512, which the short budget
 #   needs.
@@ -21,7 +23,7 @@
 #   model and carried from pre-training into the filtered phase).
 AUVObstacle-v0:
   n_envs: 4
-  n_timesteps: 3300000
+  n_timesteps: 1000000
   policy: MlpPolicy
   normalize: true
   n_steps: 256
