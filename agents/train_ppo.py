@@ -144,7 +144,8 @@ class TrainSettings:
     own if smaller (train tighter than the test, so that the deterministic policy passes
     within the evaluation's radius); None: the scenario's radius."""
     residual: bool = False
-    """Add the policy's action to the GoToGoalPolicy's (residual RL) instead of acting alone."""
+    """Add the policy's action to the GoToGoalPolicy's (residual RL) instead of acting alone;
+    the action is then a thrust correction, whatever ``action`` says."""
     residual_scale: float = 0.5
     """Scale of the policy's action in residual mode (normalised action units)."""
     action: str = "velocity"
@@ -238,7 +239,9 @@ class TrainSettings:
             "residual" if self.residual else "",
             "" if self.action == d.action or self.residual else self.action,
             f"cmd{self.velocity_max:g}"
-            if self.action == "velocity" and self.velocity_max != d.velocity_max
+            if self.action == "velocity"
+            and not self.residual
+            and self.velocity_max != d.velocity_max
             else "",
             layer,
             f"ip{self.intervention_penalty:g}"
@@ -310,8 +313,6 @@ class TrainSettings:
             raise ValueError(f"action_repeat must be a positive integer, got {self.action_repeat}")
         if self.action not in ACTIONS:
             raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
-        if self.action == "velocity" and self.residual:
-            raise ValueError("action='velocity' and residual=True exclude each other")
         if not (math.isfinite(self.velocity_max) and self.velocity_max > 0):
             raise ValueError(
                 f"velocity_max must be a positive speed (m/s), got {self.velocity_max}"
@@ -645,12 +646,12 @@ class _EnvBuilder:
 def wrap_policy_side(env: gym.Env, settings: TrainSettings, true_current: bool = False) -> gym.Env:
     """The wrappers that belong to a trained policy (its action and observation form), on an
     env that may already be filtered: the residual law or the velocity loop (``action``), the
-    obstacle slots dropped (without ``observe_obstacles``) and the current observation (from
-    the true perturbation when ``true_current``, see
-    :class:`~agents.wrappers.CurrentObservation`)."""
+    obstacle slots dropped (without ``observe_obstacles``), the goal direction
+    (``observe_goal_direction``) and the current observation (from the true perturbation
+    when ``true_current``, see :class:`~agents.wrappers.CurrentObservation`)."""
     if settings.residual:
         env = GoToGoalResidual(env, scale=settings.residual_scale)
-    if settings.action == "velocity":
+    elif settings.action == "velocity":
         env = VelocityCommand(env, VelocityTracking(speed_max=settings.velocity_max))
     if not settings.observe_obstacles:
         env = ObstacleBlind(env)

@@ -150,8 +150,9 @@ class VelocityCommand(gym.Wrapper):
         obs, info = env.reset(seed=0)
         obs, reward, terminated, truncated, info = env.step(np.array([1.0, 0, 0, 0]))
 
-    Wrap it directly around the env or its filter, inside :class:`ObstacleBlind`,
-    :class:`CurrentObservation` and :class:`ActionRepeat`.
+    Wrap it around the env (or its filter and curriculum), inside :class:`ObstacleBlind`,
+    :class:`GoalDirection`, :class:`CurrentObservation` and :class:`ActionRepeat`: it needs
+    the env's own observation.
     """
 
     def __init__(self, env: gym.Env, tracking: VelocityTracking | None = None) -> None:

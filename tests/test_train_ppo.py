@@ -70,6 +70,15 @@ def _settings(tmp: Path, use_filter: bool) -> TrainSettings:
     )
 
 
+def _wrappers(env: gym.Env) -> list[gym.Env]:
+    """The wrapper stack of ``env``, outer to inner."""
+    found = []
+    while isinstance(env, gym.Wrapper):
+        found.append(env)
+        env = env.env
+    return found
+
+
 def _progress(run_dir: Path) -> list[dict[str, str]]:
     with (run_dir / "progress.csv").open() as fh:
         return list(csv.DictReader(fh))
@@ -595,9 +604,13 @@ def test_a_velocity_command_is_tracked_and_held_against_a_constant_current():
         velocity = obs[5:9].astype(np.float64)
 
     assert settings.run_name(10) == "ppo_cmd0.2_rcbf-filter_paper_s0_10"
+    residual = wrap_policy_side(gym.make("AUVObstacle-v0"), TrainSettings(residual=True))
+    assert not any(isinstance(w, VelocityCommand) for w in _wrappers(residual))  # thrust
+    assert TrainSettings(residual=True, velocity_max=0.2).run_name(1) == (
+        "ppo_residual_rcbf-filter_paper_s0_1"
+    )
     for bad, match in (
         (dict(action="torque"), r"action must be one of \('thrust', 'velocity'\)"),
-        (dict(action="velocity", residual=True), "exclude each other"),
         (dict(velocity_max=0.0), "velocity_max must be a positive speed"),
     ):
         with pytest.raises(ValueError, match=match):
