@@ -1074,6 +1074,32 @@ def test_the_shipped_policy_loads_with_one_call_and_was_trained_by_the_recipe():
     assert size < 1_000_000, f"the shipped model takes {size} bytes"
 
 
+def test_the_shipped_policy_reaches_b_behind_the_filter_and_collides_without_it():
+    """The shipped policy's documented result (docs/ppo/fifth/compare_shipped), re-run on the
+    default scenario's seed 0: behind the rcbf filter it reaches B in 39.15 s without
+    touching a sphere; without the filter it reaches B through one."""
+    from agents.evaluate import rollout
+    from agents.train_ppo import load_default_policy
+
+    policy = load_default_policy()
+    documented = {
+        (r["agent"], r["seed"]): r
+        for r in json.loads(
+            (Path(__file__).parents[1] / "docs/ppo/fifth/compare_shipped/results.json").read_text()
+        )["runs"]
+        if r["scenario"] == "paper"
+    }
+    for filtered, agent in ((True, "ppo+filter"), (False, "ppo")):
+        env = policy.make_eval_env("paper", use_filter=filtered)
+        summary = rollout(env, policy, seed=0).summary()
+        env.close()
+        want = documented[(agent, 0)]
+        assert summary["reached_goal"] and summary["collided"] is want["collided"], agent
+        assert summary["time_to_goal"] == pytest.approx(want["time_to_goal"], abs=0.5), agent
+        assert summary["min_clearance"] == pytest.approx(want["min_clearance"], abs=0.01), agent
+    assert documented[("ppo+filter", 0)]["min_clearance"] > 0.02
+
+
 def test_compare_uses_the_shipped_policy_without_model(tmp_path):
     from agents.compare import CompareConditions, run_compare
     from agents.episode import BatchOptions
