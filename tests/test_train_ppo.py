@@ -451,6 +451,7 @@ def test_installed_console_script_trains_with_its_default_flags(tmp_path):
     (model,) = (tmp_path / "runs").glob("*/model.zip")
     saved = json.loads((model.parent / "settings.json").read_text())
     assert saved["use_filter"] is True and saved["progress_bar"] is True
+    assert saved["action"] == "velocity" and saved["observe_goal_direction"] is True
     assert saved["env_steps"] >= 128
     assert f"saved {model}" in done.stdout
 
