@@ -623,7 +623,7 @@ def cmd_probe(args: argparse.Namespace) -> None:
 
 class LinearVelocityLaw:
     """``v_ref = sat_{speed}(k_p e)``, no yaw rate, as the normalised action of the velocity
-    action (``TrainSettings(action="velocity")``): what a policy of three gains achieves
+    action (``TrainSettings(action="velocity")``): what a policy of one gain achieves
     there. It has the :class:`~agents.train_ppo.TrainedPolicy` members ``probe_episodes``
     uses (``settings``, ``reset``, ``predict``)."""
 

@@ -593,10 +593,11 @@ def test_a_velocity_command_is_tracked_and_held_against_a_constant_current():
 
     from safety import SafetyFilter
 
-    filtered = VelocityCommand(SafetyFilter(gym.make("AUVObstacle-v0")), VelocityTracking())
+    t = VelocityTracking()
+    filtered = VelocityCommand(SafetyFilter(gym.make("AUVObstacle-v0")), t)
     obs, _ = filtered.reset(seed=0)
     velocity = obs[5:9].astype(np.float64)
-    loop = VelocityLoop([120.0] * 3 + [10.0], [60.0] * 3 + [2.0], filtered.tau_max)
+    loop = VelocityLoop([t.k_v] * 3 + [t.k_r], [t.k_i] * 3 + [t.k_i_r], filtered.tau_max)
     for action in (np.array([0.5, -0.2, 0.1, 1.0]), np.array([1.0, 0.0, 0.0, 0.0])):
         tau = loop(filtered.command(action)[None], velocity[None])[0]
         thrust = np.clip(tau / loop.tau_max, -1.0, 1.0)
