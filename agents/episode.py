@@ -255,7 +255,7 @@ def make_agent(episode: Episode, env, cache: SafetyCache | None = None):
         if episode.model is None:
             raise ValueError(f"agent {agent!r} needs a trained model: pass --model PATH")
         policy = cache.trained_policy(episode.model)  # applies the saved normalisation
-        env = policy.wrap_env(env)  # its training's residual law and current observation
+        env = policy.wrap_env(env)  # its training's action and observation wrappers
     else:
         policy = cache.mpc_policy(env, method, config)
     return env, policy

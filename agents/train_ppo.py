@@ -1109,8 +1109,9 @@ class TrainedPolicy:
     It applies the saved VecNormalize observation statistics before ``model.predict`` and
     holds each decision for ``settings.action_repeat`` calls (the training's action repeat,
     done here so that a rollout sees every 0.05 s step). The env it acts in must carry the
-    policy-side wrappers of its training (:meth:`wrap_env`: the residual law, the current
-    observation); :meth:`make_eval_env` builds such an env.
+    policy-side wrappers of its training (:meth:`wrap_env`: the velocity loop or the residual
+    law, the goal direction, the current observation); :meth:`make_eval_env` builds such an
+    env.
     """
 
     def __init__(self, path: str | Path, device: str = "cpu") -> None:
