@@ -571,6 +571,7 @@ def test_a_velocity_command_is_tracked_and_held_against_a_constant_current():
     command, and the filter inside sees the loop's thrust as the proposal."""
     from agents.scripted import VelocityLoop
     from agents.wrappers import ObstacleBlind, VelocityCommand, VelocityTracking
+    from auv_gym.disturbances import ConstantCurrent
 
     settings = TrainSettings(action="velocity", velocity_max=0.2, observe_current=False)
     env = wrap_policy_side(gym.make("AUVObstacle-v0", disturbance="none"), settings)
@@ -579,17 +580,19 @@ def test_a_velocity_command_is_tracked_and_held_against_a_constant_current():
     obs, _ = env.reset(seed=0)
     for _ in range(400):  # 20 s at full command on every axis
         obs, _, _, _, info = env.step(np.ones(4, dtype=np.float32))
-    expected = np.array([0.2 / np.sqrt(3)] * 3 + [0.1])  # the speed scaled onto its ball
+    yaw_rate = VelocityTracking().yaw_rate_max
+    expected = np.array([settings.velocity_max / np.sqrt(3)] * 3 + [yaw_rate])  # onto the ball
     np.testing.assert_allclose(info["velocity_command"], expected)
     np.testing.assert_allclose(obs[5:9], expected, atol=2e-3)
 
     still = VelocityCommand(gym.make("AUVObstacle-v0", disturbance="constant"))
     obs, _ = still.reset(seed=0)
-    for _ in range(1200):  # a 7 N current (5 N, 5 N): the integrators take it over
+    for _ in range(1200):  # a constant 7 N current: the integrators take it over
         obs, *_ = still.step(np.zeros(4, dtype=np.float32))
     assert np.abs(obs[5:8]).max() < 1e-3
     held = still.loop.integral[0, :2]  # the horizontal force the loop opposes the current with
-    np.testing.assert_allclose(np.hypot(*held), np.hypot(5.0, 5.0), rtol=0.01)
+    current = ConstantCurrent().value  # the env's "constant" disturbance
+    np.testing.assert_allclose(np.hypot(*held), np.hypot(*current[:2]), rtol=0.01)
 
     from safety import SafetyFilter
 
