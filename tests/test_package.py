@@ -49,3 +49,19 @@ def test_ci_runs_the_readmes_test_command_in_a_fresh_venv():
     ci = (root / ".ci" / "run").read_text()
     assert command in ci.splitlines()[ci.splitlines().index("# the README's test command:") + 1]
     assert "-m venv" in ci and "MPLBACKEND=Agg" in ci
+
+
+def test_the_tests_compile_solvers_outside_the_users_cache():
+    """tests/conftest.py points the solver cache at pytest's own folder, for this process and
+    for the console scripts the tests start."""
+    import os
+    from pathlib import Path
+
+    from safety import codegen
+
+    folder = codegen.cache_dir()
+    assert folder != Path.home() / ".cache" / "auv-safe-gym"
+    assert "auv-safe-gym-solvers" in folder.name
+    code = "from safety.codegen import cache_dir; print(cache_dir())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert Path(out.stdout.strip()) == folder == Path(os.environ[codegen.CACHE_ENV])
