@@ -20,14 +20,12 @@ import numpy as np
 
 from agents.backend import BackendSpec
 from auv_gym.dynamics import disturbance_acceleration
-
-CBF_SLACK_TOL = 1e-6
-"""A CBF slack above this counts as a step whose rows could not be met (solver tolerance)."""
+from safety.report import CBF_SLACK_TOL, SafetyReport
 
 
 def cbf_rows_infeasible(report: dict[str, Any]) -> bool:
     """Whether a safety layer's step report (``info["filter"]``) says its CBF rows could not
-    all hold: their largest slack is above :data:`CBF_SLACK_TOL`."""
+    all hold: their largest slack is above :data:`~safety.report.CBF_SLACK_TOL`."""
     return float(report.get("cbf_slack", 0.0)) > CBF_SLACK_TOL
 
 
@@ -118,23 +116,12 @@ class EpisodeRecord:
         }
 
 
-def _safety_info(policy: Any, info: dict[str, Any], n_obstacles: int) -> dict[str, Any]:
-    """The safety layer's report for this step: a filter's ``info["filter"]``, the MPC's, or
-    (without a safety layer) NaN estimates, no solve time, success and no intervention."""
+def _safety_report(policy: Any, info: dict[str, Any]) -> SafetyReport | None:
+    """The safety layer's report of this step: a filter's (``info["filter"]``), the MPC
+    planner's (``policy.last_report``), or ``None`` without a safety layer."""
     if "filter" in info:
-        return info["filter"]
-    step = getattr(policy, "last_step", None)
-    if step is not None:
-        return {**step.as_info(), "intervened": False}
-    nan = math.nan
-    no_bound = np.full(n_obstacles, nan)
-    return {
-        "solve_time": nan,
-        "success": True,
-        "w_f": np.full(8, nan),
-        "e_h": no_bound,
-        "e_grad": no_bound,
-    }
+        return SafetyReport.from_info(info["filter"])
+    return getattr(policy, "last_report", None)
 
 
 def rollout(
@@ -178,14 +165,23 @@ def rollout(
         rewards.append(reward)
         costs.append(info["cost"])
         ts.append(info["t"])
-        s = _safety_info(policy, info, n_obs)
-        times.append(s["solve_time"])
-        oks.append(bool(s["success"]))
-        interv.append(bool(s.get("intervened", False)))
-        slacks.append(s.get("cbf_slack", math.nan))
-        w_fs.append(s["w_f"])
-        e_hs.append(s["e_h"])
-        e_gs.append(s["e_grad"])
+        report = _safety_report(policy, info)
+        if report is None:  # no safety layer: no estimate, no solve, nothing to intervene
+            times.append(math.nan)
+            oks.append(True)
+            interv.append(False)
+            slacks.append(math.nan)
+            w_fs.append(np.full(8, math.nan))
+            e_hs.append(np.full(n_obs, math.nan))
+            e_gs.append(np.full(n_obs, math.nan))
+        else:
+            times.append(report.solve_time)
+            oks.append(report.success)
+            interv.append(report.intervened)
+            slacks.append(report.cbf_slack)
+            w_fs.append(report.w_f)
+            e_hs.append(report.e_h)
+            e_gs.append(report.e_grad)
         if info["is_success"] and time_to_goal is None:
             time_to_goal = float(info["t"])
         if terminated or truncated:

@@ -18,6 +18,7 @@ from safety.cbf import CBFSpec
 from safety.controller import ControlStep, SafetyController, Task
 from safety.mhe import MHEConfig
 from safety.mpc import MPCConfig
+from safety.report import SafetyReport
 
 
 def unwrap_auv(env: gym.Env) -> AUVObstacleEnv:
@@ -68,6 +69,9 @@ class MPCPolicy:
         )
         self._tau_max = base.bounds.tau_max_array
         self.last_step: ControlStep | None = None
+        """The controller's latest step, whole (the problem it solved included)."""
+        self.last_report: SafetyReport | None = None
+        """What the planner did at the latest step, as the filter reports it."""
         self._ready = False
 
     @property
@@ -78,6 +82,7 @@ class MPCPolicy:
         """Start an episode from the info of ``env.reset``."""
         self.controller.reset(info["measurement"], Task.from_info(info))
         self.last_step = None
+        self.last_report = None
         self._ready = True
 
     def predict(
@@ -99,5 +104,6 @@ class MPCPolicy:
         u_applied = np.asarray(info["tau"], float) if self.last_step is not None else np.zeros(4)
         step = self.controller.step(info["measurement"], u_applied=u_applied)
         self.last_step = step
+        self.last_report = SafetyReport.from_step(step, self.method.label, self._tau_max)
         action = (step.tau / self._tau_max).astype(np.float32)
         return np.clip(action, -1.0, 1.0), state

@@ -50,29 +50,6 @@ class ControlStep:
     cbf_slack: float
     """Largest CBF slack of the plan (0 when every row holds)."""
 
-    def as_info(self) -> dict[str, Any]:
-        est, sol = self.estimate, self.solution
-        return {
-            "status": self.status,
-            "success": self.success,
-            "fallback": self.fallback,
-            "solve_time": self.solve_time,
-            "mhe_time": est.solve_time,
-            "mpc_time": sol.solve_time,
-            "mpc_iterations": sol.iterations,
-            "qp_iterations": sol.qp_iterations,
-            "soft": sol.soft,
-            "cbf_slack": self.cbf_slack,
-            "x_hat": est.x_hat.copy(),
-            "w_f": est.w_f.copy(),
-            "e_h": est.e_h.copy(),
-            "e_grad": est.e_grad.copy(),
-            "slots": self.slots.index.copy(),
-            "reach": self.slots.reach,
-            "slot_overflow": self.slots.overflow,
-            "predicted_path": sol.X[0:3].T.copy(),
-        }
-
 
 @dataclass(frozen=True)
 class Task:

@@ -14,6 +14,7 @@ from safety import SafetyFilter
 from safety.controller import SafetyController, Task
 from safety.mhe import MHEEstimate
 from safety.mpc import MPCConfig, ProblemSpec
+from safety.report import SafetyReport
 from safety.slots import ReachBound, select_slots
 
 DT = 0.05
@@ -97,7 +98,8 @@ def test_a_crowd_within_reach_is_reported_as_overflow():
     ctrl = SafetyController(ProblemSpec(BLUEROV2_HEAVY, DT, "rcbf", "filter"))
     ctrl.reset(np.zeros(4), Task(np.array([5.0, 0, 0]), 0.0, centers, np.full(12, 0.05)))
     step = ctrl.step(np.zeros(4))
-    assert step.slots.overflow and step.as_info()["slot_overflow"]
+    report = SafetyReport.from_step(step, "rcbf", InputBounds().tau_max_array)
+    assert step.slots.overflow and report.slot_overflow and report.as_info()["slot_overflow"]
     assert ctrl.slot_overflows == 1
 
 
