@@ -6,8 +6,6 @@
   panel with the time, the current and the clearance. The figure and its static artists are
   drawn once per scenario; each frame restores that background and draws only the moving
   artists (Agg blitting), a few milliseconds instead of a full redraw.
-* :class:`Renderer3D`: the full 3-D view beside the top view, redrawn every frame (slower;
-  ``benchmarks/bench_render.py`` measures both).
 * :class:`OverlayLayer`: a transparent figure with the :class:`Renderer`'s axes and limits,
   for a wrapper to draw on the env's frames without the env knowing (the safety filter's
   overlay, :mod:`safety.overlay`). :func:`frame_geometry` is the one place the limits come
@@ -985,7 +983,7 @@ def blend(frame: np.ndarray, rgba: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# The full 3-D view (slower) and comparison figures
+# Comparison figures: a 3-D and a top view of several paths
 # ---------------------------------------------------------------------------------------------
 
 
@@ -1100,135 +1098,12 @@ def plot_scene(
     ax_top.legend(loc="best", fontsize=8)
 
 
-class Renderer3D:
-    """Frames with the full 3-D view beside the top view, redrawn every frame.
-
-    Slower than :class:`Renderer` (see ``benchmarks/bench_render.py``); same ``draw``
-    signature, so it can stand in for it wherever frames are drawn from an env's state.
-    """
-
-    def __init__(
-        self,
-        human: bool = False,
-        size: tuple[float, float] = (11.0, 5.2),
-        dpi: int = 80,
-        fps: float | None = None,
-    ) -> None:
-        self.human, self._args = human, (human, size, dpi, fps)
-        self._window = _Window(human, dpi, size, fps)
-        self.fig = Figure(figsize=size, dpi=dpi)
-        FigureCanvasAgg(self.fig)
-        self.ax3d = self.fig.add_subplot(1, 2, 1, projection="3d")
-        self.ax_top = self.fig.add_subplot(1, 2, 2)
-        self.fig.subplots_adjust(left=0.02, right=0.97, bottom=0.1, top=0.86, wspace=0.15)
-        self._key: tuple | None = None
-        self._dynamic: list = []
-
-    def __reduce__(self):
-        return (type(self), self._args)  # a copy starts with a fresh figure
-
-    def _setup(self, scenario: Scenario, hit: frozenset[int]) -> None:
-        self.ax3d.cla()
-        self.ax_top.cla()
-        self._dynamic = []  # cla() removed them already
-        self._bounds = _scene_bounds(scenario)
-        _set_limits(self.ax3d, self.ax_top, self._bounds)
-        _draw_static(self.ax3d, self.ax_top, scenario, hit)
-        self._labels = _labels_2d(self.ax_top, scenario, hit, (0, 1))
-        self.ax3d.view_init(elev=25, azim=-60)
-        self.ax3d.set_title("3-D view (NED)", fontsize=10)
-        self.ax_top.set_title("top view (x-y)", fontsize=10)
-        (self._path3d,) = self.ax3d.plot([], [], [], color=PATH_COLOR, linewidth=1.8)
-        (self._path_top,) = self.ax_top.plot([], [], color=PATH_COLOR, linewidth=1.8, label="path")
-        (self._veh3d,) = self.ax3d.plot([], [], [], "o", color=VEHICLE_COLOR, markersize=6)
-        (self._veh_top,) = self.ax_top.plot(
-            [], [], "o", color=VEHICLE_COLOR, markersize=6, label="vehicle"
-        )
-        self._span = float(np.max(np.ptp(self._bounds, axis=1)))
-        self.ax_top.legend(loc="lower left", fontsize=8)
-        self._key = (scenario, hit)
-
-    def draw(self, snap: Snapshot) -> np.ndarray:
-        """One frame of ``snap`` as an (H, W, 3) uint8 array."""
-        scenario, t, disturbance = snap.scenario, snap.t, snap.disturbance
-        path, state = snap.path, snap.state
-        hit = frozenset(int(i) for i in snap.collisions)
-        if self._key != (scenario, hit):
-            self._setup(scenario, hit)
-        for artist in self._dynamic:
-            artist.remove()
-        self._dynamic = []
-        path = np.asarray(path, dtype=float).reshape(-1, 3)
-        x, y, z, psi = (float(v) for v in state[:4])
-        self._path3d.set_data_3d(path[:, 0], path[:, 1], path[:, 2])
-        self._path_top.set_data(path[:, 0], path[:, 1])
-        self._veh3d.set_data_3d([x], [y], [z])
-        self._veh_top.set_data([x], [y])
-        # the view grows to keep the path in sight
-        bounds = _scene_bounds(scenario, [path])
-        if not np.array_equal(bounds, self._bounds):
-            self._bounds = bounds
-            _set_limits(self.ax3d, self.ax_top, bounds)
-            self._span = float(np.max(np.ptp(bounds, axis=1)))
-
-        arrow = 0.08 * self._span
-        hx, hy = arrow * math.cos(psi), arrow * math.sin(psi)
-        self._dynamic.append(
-            self.ax3d.quiver(
-                x, y, z, hx, hy, 0.0, color=VEHICLE_COLOR, linewidth=1.5, arrow_length_ratio=0.35
-            )
-        )
-        self._dynamic.append(
-            self.ax_top.arrow(
-                x, y, hx, hy, width=0.012 * self._span, color=VEHICLE_COLOR,
-                length_includes_head=True,
-            )
-        )  # fmt: skip
-        p = np.asarray(disturbance, dtype=float)
-        p_h = math.hypot(p[0], p[1])
-        # the horizontal force in the top view's upper right corner (axes coordinates, so it
-        # stays put while the view grows); 20 N spans 0.12 of the axes
-        ox, oy, scale = 0.86, 0.86, 0.12 / 20.0
-        self._dynamic.append(
-            self.ax_top.annotate(
-                "",
-                xy=(ox + scale * p[0], oy + scale * p[1]),
-                xytext=(ox, oy),
-                xycoords="axes fraction",
-                arrowprops={"arrowstyle": "-|>", "color": DISTURBANCE_COLOR, "lw": 2.5,
-                            "mutation_scale": 15},
-            )
-        )  # fmt: skip
-        self._dynamic.append(
-            self.ax_top.annotate(
-                f"current\n{p_h:.1f} N", (ox, oy - 0.04), xycoords="axes fraction",
-                ha="center", va="top", fontsize=8, color=DISTURBANCE_COLOR,
-            )
-        )  # fmt: skip
-        entered = ", ".join(f"O{i + 1}" for i in sorted(hit)) or "none"
-        self.fig.suptitle(
-            f"t = {t:6.2f} s    p = [{p[0]:+6.2f}, {p[1]:+6.2f}, {p[2]:+6.2f}] N, "
-            f"{p[3]:+5.2f} N m    entered: {entered}",
-            fontsize=11,
-        )
-        self.fig.canvas.draw()
-        frame = _rgb_of(np.asarray(self.fig.canvas.buffer_rgba()))
-        self._window.show(frame)
-        return frame
-
-    def close(self) -> None:
-        self._window.close()
-        self._dynamic = []
-        self._key = None
-
-
 __all__ = [
     "Arrow",
     "FastText",
     "FrameGeometry",
     "OverlayLayer",
     "Renderer",
-    "Renderer3D",
     "Snapshot",
     "blend",
     "circles_path",

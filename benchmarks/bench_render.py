@@ -4,8 +4,7 @@ Replays one recorded episode of the default scenario (the go-to-goal policy, see
 times only the drawing of each frame, for:
 
 * ``before``: the renderer as it was before the fast one (3-D + top view, full redraw
-  each frame), loaded from git history (commit ``--before``);
-* ``3-D view``: :class:`auv_gym.render.Renderer3D`, the full 3-D view kept as an option;
+  each frame), loaded from git history (commit ``--before``; left out without the history);
 * ``default``: :class:`auv_gym.render.Renderer` (top, side, close-up; blitting);
 * ``default + filter overlay``: the frame :meth:`safety.SafetyFilter.render` returns,
   the overlay of :mod:`safety.overlay` composited on the default frame;
@@ -43,7 +42,8 @@ BEFORE = "3d3f4f6"
 
 
 def _old_renderer(commit: str):
-    """The module auv_gym/render.py at ``commit`` (None when git or the commit is missing)."""
+    """The module auv_gym/render.py at ``commit``, a single file then (None when git or the
+    commit is missing)."""
     try:
         source = subprocess.run(
             ["git", "-C", str(ROOT), "show", f"{commit}:auv_gym/render.py"],
@@ -206,7 +206,7 @@ def main() -> None:
     parser.add_argument("--skip-human", action="store_true")
     args = parser.parse_args()
 
-    from auv_gym.render import Renderer, Renderer3D
+    from auv_gym.render import Renderer
 
     scenario, snaps = _episode(args.frames)
     print(f"default scenario, {len(snaps)} frames per run, median of {args.repeats} runs")
@@ -220,11 +220,9 @@ def main() -> None:
         )
     else:
         print(f"(no git history: commit {args.before} not found, 'before' left out)")
-    for name, renderer in (
-        ("3-D view (Renderer3D)", Renderer3D()),
-        ("default (Renderer)", Renderer()),
-    ):
-        rows[name] = frames_per_second(_drawer(renderer, scenario), snaps, args.repeats)
+    rows["default (Renderer)"] = frames_per_second(
+        _drawer(Renderer(), scenario), snaps, args.repeats
+    )
     rows["default + filter overlay"] = overlay_fps(args.frames, args.repeats)
     for name, (fps, cpu) in rows.items():
         print(f"{name:<28} {fps:9.1f} {1e3 / fps:9.2f} {cpu:13.1f}")

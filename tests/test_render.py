@@ -22,7 +22,6 @@ from auv_gym.render import (
     VIEW_RECTS,
     OverlayLayer,
     Renderer,
-    Renderer3D,
     Snapshot,
     TextLayer,
     blend,
@@ -72,17 +71,6 @@ def test_rgb_array_frames_are_pictures_and_follow_the_vehicle() -> None:
     assert (first != later).any(axis=2).mean() > 0.01  # the path, the close-up, the time
     assert np.array_equal(later, env.render())  # same state, same frame
     env.close()
-
-
-def test_the_3d_view_draws_the_same_kind_of_frame() -> None:
-    env = gym.make(ENV_ID)
-    env.reset(seed=0)
-    base = env.unwrapped
-    frame = Renderer3D().draw(
-        Snapshot(base.scenario, base.path, base.state, base.t, disturbance=np.zeros(4))
-    )
-    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
-    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 50
 
 
 def _label_boxes(renderer: Renderer, view: str):
