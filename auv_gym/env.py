@@ -493,7 +493,8 @@ class AUVObstacleEnv(gym.Env):
         from auv_gym.render import Renderer
 
         if self._renderer is None:
-            self._renderer = Renderer(human=self.render_mode == "human")
+            human = self.render_mode == "human"
+            self._renderer = Renderer(human=human, fps=self.metadata["render_fps"])
         frame = self._renderer.draw(self.snapshot())
         return frame if self.render_mode == "rgb_array" else None
 
