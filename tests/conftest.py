@@ -19,7 +19,7 @@ from safety.codegen import CACHE_ENV
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    if config.cache is not None:
+    if getattr(config, "cache", None) is not None:
         folder = config.cache.mkdir("auv-safe-gym-solvers")
     else:  # run with -p no:cacheprovider: a folder of this run alone
         folder = tempfile.mkdtemp(prefix="auv-safe-gym-solvers-")
