@@ -11,7 +11,8 @@ Three evaluations of the same equations are offered, and tests hold them togethe
   MHE and the safety filter (through :func:`casadi_discrete_model`, one RK4 step, eq. 29b/30b).
 * :func:`casadi_control_affine`: the earth-frame control-affine form (9)-(10) built from
   eqs. (5)-(6); it gives ``f(x)`` and ``g(x)`` for the CBF conditions (15), (22), (27), and
-  the map ``M(eta)^-1`` of the perturbation (eq. 10c, :func:`disturbance_acceleration`).
+  the map ``M(eta)^-1`` of the perturbation (eq. 10c, :func:`disturbance_acceleration`;
+  its inverse, force from acceleration, is :func:`disturbance_force`).
 * :func:`plant_step`: the plant, RK4 over the body form on plain-Python floats (a CasADi
   call costs tens of microseconds); a test holds it to :func:`rk4_step` over
   :func:`casadi_dynamics`.
@@ -188,6 +189,18 @@ def disturbance_acceleration(
     d_map = casadi_control_affine(params).map(states.shape[0])(states.T)[2]
     blocks = np.asarray(d_map)[N_INPUTS:].reshape(N_INPUTS, -1, N_INPUTS)  # 4 x T x 4
     return np.einsum("itj,tj->ti", blocks, p)
+
+
+def disturbance_force(x: np.ndarray, d: np.ndarray, params: VehicleParams) -> np.ndarray:
+    """p = M(x_1) d, the inverse of eq. (10c) (:func:`disturbance_acceleration`): the
+    earth-frame force whose acceleration is ``d``, e.g. the current an estimate of
+    M(eta)^-1 p stands for.
+
+    ``x``: one state (8,) or eta (4,), of which only the heading is read; ``d`` (4,).
+    M(eta) = J M J^T of (6a) (J is orthogonal); returns (4,) in N, N, N, N m.
+    """
+    J = rotation_J(float(x[3]))
+    return J @ (params.inertia_diag * (J.T @ np.asarray(d, dtype=float)))
 
 
 def rk4_step(fun: Callable[[Any, Any], Any], t: Any, x: Any, dt: Any) -> tuple[Any, tuple]:

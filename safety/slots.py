@@ -19,8 +19,8 @@ smallest translational inertia, the vehicle moves at most
     reach = (s_0 T + b T^2 / 2) / sqrt(m_min)
 
 in T. An obstacle left out of the slots is unreachable when its clearance to the surface
-the filter keeps (radius sqrt(r^2 + e_h), the robust margin of eq. 25) exceeds ``reach``;
-otherwise the step reports a slot overflow.
+the filter keeps (radius sqrt(r^2 + e_h), :func:`robust_radius`, the robust margin of
+eq. 25) exceeds ``reach``; otherwise the step reports a slot overflow.
 """
 
 from __future__ import annotations
@@ -92,6 +92,12 @@ class ReachBound:
         return (s0 * T + 0.5 * b * T * T) / self._sqrt_m_min
 
 
+def robust_radius(radii: np.ndarray, e_h: np.ndarray) -> np.ndarray:
+    """The radius sqrt(r^2 + e_h) of the shell ||p - c||^2 = r^2 + e_h that the robust CBF's
+    margin keeps the vehicle out of (eq. 25), per obstacle; a negative e_h counts as 0."""
+    return np.sqrt(radii**2 + np.maximum(e_h, 0.0))
+
+
 def select_slots(
     centers: np.ndarray,
     radii: np.ndarray,
@@ -103,7 +109,7 @@ def select_slots(
     to their robust surface, with the estimate's bounds."""
     position, e_h, e_grad = estimate.x_hat[0:3], estimate.e_h, estimate.e_grad
     n = radii.shape[0]
-    clearance = np.linalg.norm(centers - position, axis=1) - np.sqrt(radii**2 + e_h)
+    clearance = np.linalg.norm(centers - position, axis=1) - robust_radius(radii, e_h)
     if n > slots:
         index = np.argpartition(clearance, slots)[:slots]
         left_out = np.ones(n, bool)

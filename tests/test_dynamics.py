@@ -24,6 +24,7 @@ from auv_gym.dynamics import (
     casadi_discrete_model,
     casadi_dynamics,
     disturbance_acceleration,
+    disturbance_force,
     earth_to_body,
     kinetic_energy,
     plant_step,
@@ -105,6 +106,19 @@ def test_disturbance_acceleration_is_eq_10c(params: VehicleParams) -> None:
     assert disturbance_acceleration(np.zeros((0, 8)), np.zeros((0, 4)), params).shape == (0, 4)
     with pytest.raises(ValueError, match="2 states but 3"):
         disturbance_acceleration(states[:2], p[:3], params)
+
+
+@pytest.mark.parametrize("params", PRESETS, ids=lambda p: p.name)
+def test_disturbance_force_inverts_eq_10c(params: VehicleParams) -> None:
+    rng = np.random.default_rng(9)
+    states = rng.normal(size=(20, 8)) * 3.0
+    p = rng.normal(0.0, 10.0, size=(20, 4))
+    d = disturbance_acceleration(states, p, params)
+    for x, pk, dk in zip(states, p, d, strict=True):
+        np.testing.assert_allclose(disturbance_force(x, dk, params), pk, rtol=1e-10, atol=1e-12)
+        J = rotation_J(float(x[3]))  # M(eta) = J M J^T (6a)
+        m_eta = J @ np.diag(params.inertia_diag) @ J.T
+        np.testing.assert_allclose(disturbance_force(x[:4], dk, params), m_eta @ dk, rtol=1e-12)
 
 
 def test_control_affine_g_is_input_matrix() -> None:
