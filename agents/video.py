@@ -2,7 +2,7 @@
 
 :class:`VideoRecorder` wraps an ``AUVObstacle-v0`` env (filtered or not) and films its
 episodes with :class:`auv_gym.render.Renderer`, drawing the safety layer's overlay
-(:mod:`safety.overlay`) from a :class:`~safety.filter.SafetyFilter`'s ``info["filter"]``
+(:mod:`agents.overlay`) from a :class:`~safety.filter.SafetyFilter`'s ``info["filter"]``
 or from the MPC planner's latest step. Unlike Gymnasium's ``RecordVideo``, which keeps
 every frame in memory and encodes at the end, it draws only every ``frame_skip``-th step
 and streams the frames to ffmpeg (imageio-ffmpeg) as it goes, so a 120 s episode
@@ -115,7 +115,7 @@ class VideoRecorder(gym.Wrapper):
 
     # -- frames ---------------------------------------------------------------------------
     def _view(self, info: dict[str, Any]):
-        from safety.overlay import SafetyView
+        from agents.overlay import SafetyView
 
         base = self.env.unwrapped
         centers, radii = base.safety_map()
@@ -150,7 +150,7 @@ class VideoRecorder(gym.Wrapper):
         if view is None:
             return frame
         if self._overlay is None:
-            from safety.overlay import SafetyOverlay
+            from agents.overlay import SafetyOverlay
 
             self._overlay = SafetyOverlay()
         return self._overlay.draw(frame, base, view)

@@ -6,8 +6,8 @@ times only the drawing of each frame, for:
 * ``before``: the renderer as it was before the fast one (3-D + top view, full redraw
   each frame), loaded from git history (commit ``--before``; left out without the history);
 * ``default``: :class:`auv_gym.render.Renderer` (top, side, close-up; blitting);
-* ``default + filter overlay``: the frame :meth:`safety.SafetyFilter.render` returns,
-  the overlay of :mod:`safety.overlay` composited on the default frame;
+* ``default + filter overlay``: the frame :class:`agents.overlay.FilterOverlay` renders
+  over a filtered env, its overlay composited on the default frame;
 
 then films a whole 120 s episode (2400 steps) of the filter with the video recorder's
 default frame skip, and reports its wall time against the same episode without a video,
@@ -119,10 +119,13 @@ def _drawer(renderer, scenario, keywords: bool = False):
 
 
 def overlay_fps(n: int, repeats: int) -> tuple[float, float]:
-    """Frames / second of SafetyFilter.render() (env frame + overlay), stepping excluded."""
+    """Frames / second of FilterOverlay(SafetyFilter(env)).render() (env frame + overlay),
+    stepping excluded."""
+    from agents.overlay import FilterOverlay
     from safety.filter import SafetyFilter
 
     env = SafetyFilter(gym.make("AUVObstacle-v0", render_mode="rgb_array"), method="rcbf")
+    env = FilterOverlay(env)
     obs, _ = env.reset(seed=0)
     policy = GoToGoalPolicy(env)
     for _ in range(60):  # into the approach of O2, where the filter acts

@@ -57,6 +57,13 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
     within the horizon), ``slot_overflow`` (an obstacle outside the slots was within
     reach) and ``predicted_path`` ((N + 1, 3) positions of the plan).
 
+    ## Rendering
+
+    ``render()`` is the env's frame, unchanged: the filter emits what it did in
+    ``info["filter"]`` and draws nothing. :class:`agents.overlay.FilterOverlay` draws it
+    over the frames: ``FilterOverlay(SafetyFilter(gym.make("AUVObstacle-v0",
+    render_mode="rgb_array")))``, and Gymnasium's ``RecordVideo`` outside that records them.
+
     ## Copies
 
     A filtered env pickles and deep-copies at any time (for process pools, cloudpickle,
@@ -120,8 +127,6 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
         self.slot_overflows = 0
         self.total_failures = 0
         """Solver failures over the wrapper's lifetime (all episodes)."""
-        self._report: dict[str, Any] | None = None
-        self._overlay = None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -142,7 +147,6 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
         self.failures = 0
         self.interventions = 0
         self.slot_overflows = 0
-        self._report = None
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -188,22 +192,4 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
             env_reward=info_reward,
         )
         info["filter"] = report
-        self._report = report
         return obs, reward, terminated, truncated, info
-
-    def render(self) -> Any:
-        """The env's frame with what the filter did drawn over it (:mod:`safety.overlay`):
-        proposed and applied force, intervention, the map and the robust shell, the MHE's
-        current, the predicted path. ``rgb_array`` only; other modes pass through."""
-        frame = self.env.render()
-        if not isinstance(frame, np.ndarray):
-            return frame
-        from safety.overlay import SafetyOverlay, SafetyView
-
-        if self._overlay is None:
-            self._overlay = SafetyOverlay()
-        centers, radii = self.env.unwrapped.safety_map()
-        view = SafetyView.from_filter(
-            self._report, self._tau_max, centers, radii, method=self.method.label
-        )
-        return self._overlay.draw(frame, self.env.unwrapped, view)

@@ -1,24 +1,28 @@
 """What the safety layer knew and did, drawn over the env's frames.
 
-:class:`SafetyView` gathers one step of a safety layer, from the filter's
-``info["filter"]`` (:meth:`SafetyView.from_filter`) or the MPC planner's
-:class:`~safety.controller.ControlStep` (:meth:`SafetyView.from_step`).
-:class:`SafetyOverlay` draws it on an :class:`auv_gym.render.OverlayLayer` over a frame
-of :class:`auv_gym.render.Renderer`:
+The safety layer emits what it did and draws nothing: the filter's ``info["filter"]``, the
+MPC planner's latest :class:`~safety.controller.ControlStep`. This module is the drawing
+that reads them. :class:`SafetyView` gathers one step of a safety layer
+(:meth:`SafetyView.from_filter`, :meth:`SafetyView.from_step`; :func:`filter_view` and
+:func:`planner_view` build them for a filter and a planner). :class:`SafetyOverlay` draws it
+on an :class:`auv_gym.render.OverlayLayer` over a frame of :class:`auv_gym.render.Renderer`:
 
 * the proposed force (pink) and the applied one (green) as arrows at the vehicle, in the
   top, side and close-up views (the horizontal, resp. x-z, part of tau in earth axes);
 * a red ring round the vehicle when the filter changed the proposal;
 * the obstacles as the safety layer sees them: its map h_a (dashed, with the map error),
   and for the robust CBF the shell ||p - c||^2 = r^2 + e_h that its margin keeps the
-  vehicle out of (dotted; radius sqrt(r^2 + e_h), eqs. 25-28);
+  vehicle out of (dotted; radius sqrt(r^2 + e_h), eqs. 25-28,
+  :func:`safety.slots.robust_radius`);
 * the MHE's estimated current as a force, p_hat = M(eta_hat) w_f[4:8] with the nominal
-  M(eta) = J M J^T (eq. 10c), beside the true one on the frame's compass;
+  M(eta) = J M J^T (eq. 10c, :func:`auv_gym.dynamics.disturbance_force`), beside the true
+  one on the frame's compass;
 * the estimated position x_hat and its clearance to the map (and to the shell);
 * the MPC's predicted positions over the horizon, when the step has them.
 
-The env knows nothing of this: :meth:`SafetyFilter.render` and the video recorder call
-it with the frame the env drew.
+:class:`FilterOverlay` is the Gymnasium wrapper that puts it on ``env.render()``'s frames
+(so on what ``RecordVideo`` records); :class:`agents.video.VideoRecorder` draws the same.
+The env and the filter know nothing of it.
 """
 
 from __future__ import annotations
@@ -28,10 +32,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from gymnasium.utils import RecordConstructorArgs
 from matplotlib.patches import Circle
 
-from auv_gym.dynamics import rotation_J
+from auv_gym.dynamics import disturbance_force
+from auv_gym.env import AUVObstacleEnv
+from auv_gym.params import VehicleParams
 from auv_gym.render import (
     ENV_PANEL_LINES,
     TITLE_OVERLAY_X,
@@ -43,6 +51,8 @@ from auv_gym.render import (
     sphere_slice,
 )
 from safety.cbf import CBFSpec
+from safety.filter import SafetyFilter
+from safety.slots import robust_radius
 
 PROPOSED_COLOR = "deeppink"
 APPLIED_COLOR = "tab:green"
@@ -142,11 +152,39 @@ class SafetyView:
         )
 
 
-def estimated_current(w_f: np.ndarray, x_hat: np.ndarray, inertia_diag: np.ndarray) -> np.ndarray:
-    """The force the MHE's w_f stands for in the nominal model: M(eta) w_f[4:8], eq. (10c),
-    with M(eta) = J M J^T at the estimated heading (N, N, N, N m, earth frame)."""
-    J = rotation_J(float(x_hat[3]))
-    return J @ (np.asarray(inertia_diag, float) * (J.T @ np.asarray(w_f, float)[4:8]))
+def find_safety_filter(env: gym.Env) -> SafetyFilter | None:
+    """The :class:`~safety.filter.SafetyFilter` in ``env``'s wrapper stack (the outermost
+    one), or None."""
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, SafetyFilter):
+            return env
+        env = env.env
+    return None
+
+
+def filter_view(safety_filter: SafetyFilter, report: Mapping[str, Any] | None) -> SafetyView:
+    """What ``safety_filter`` did at the step whose ``info["filter"]`` is ``report`` (None
+    after a reset: its map only)."""
+    base = safety_filter.unwrapped
+    centers, radii = base.safety_map()
+    return SafetyView.from_filter(
+        report, base.bounds.tau_max_array, centers, radii, method=safety_filter.method.label
+    )
+
+
+def planner_view(env: AUVObstacleEnv, policy: Any) -> SafetyView | None:
+    """What the MPC planner ``policy`` (:class:`~agents.mpc_policy.MPCPolicy`, stepping
+    ``env``) did at its latest step; its map only before the first; None for a policy
+    without a CBF ``method``."""
+    method = getattr(policy, "method", None)
+    if method is None:
+        return None
+    centers, radii = env.safety_map()
+    step = getattr(policy, "last_step", None)
+    if step is None:
+        spec = CBFSpec.parse(method)
+        return SafetyView(f"{spec.label} MPC", spec.robust, centers, radii)
+    return SafetyView.from_step(step, method, centers, radii)
 
 
 class SafetyOverlay:
@@ -210,9 +248,7 @@ class SafetyOverlay:
         radii = np.asarray(view.map_radii, float).reshape(-1)
         x, y, z, psi = (float(v) for v in env.state[:4])
         e_h = view.e_h if view.e_h is not None and len(view.e_h) == len(radii) else None
-        shell = (
-            np.sqrt(radii**2 + np.maximum(e_h, 0.0)) if view.robust and e_h is not None else None
-        )
+        shell = robust_radius(radii, e_h) if view.robust and e_h is not None else None
         self._draw_outlines(centers, {"map": radii, "shell": shell}, z)
         forces = {
             name: None if tau is None else rotate_to_earth(tau, psi)
@@ -222,7 +258,7 @@ class SafetyOverlay:
         self._draw_plan(view.predicted_path)
         # the panel, below the env's lines; the first two stay short of the compass
         lines = self._status_lines(view, forces)
-        lines += self._draw_estimate(view, env.vehicle.inertia_diag, centers, radii, shell)
+        lines += self._draw_estimate(view, env.vehicle, centers, radii, shell)
         lines += self._solver_lines(view)
         legend = "map --, shell ··" if shell is not None else "map --"
         if view.predicted_path is not None:
@@ -292,7 +328,7 @@ class SafetyOverlay:
     def _draw_estimate(
         self,
         view: SafetyView,
-        inertia_diag: np.ndarray,
+        vehicle: VehicleParams,
         centers: np.ndarray,
         radii: np.ndarray,
         shell: np.ndarray | None,
@@ -300,7 +336,7 @@ class SafetyOverlay:
         """The MHE's current on the compass, x_hat and its clearance; their panel lines."""
         lines = []
         if view.w_f is not None and view.x_hat is not None:
-            p_hat = estimated_current(view.w_f, view.x_hat, inertia_diag)
+            p_hat = disturbance_force(view.x_hat, np.asarray(view.w_f, float)[4:8], vehicle)
             self._estimate.set(0.0, 0.0, float(p_hat[0]), float(p_hat[1]))
             lines.append((f"MHE current {math.hypot(p_hat[0], p_hat[1]):4.1f} N", ESTIMATE_COLOR))
         else:
@@ -333,4 +369,79 @@ class SafetyOverlay:
         return [(solver, "0.2" if view.success else INTERVENTION_COLOR)]
 
 
-__all__ = ["SafetyOverlay", "SafetyView", "estimated_current"]
+class FilterOverlay(gym.Wrapper, RecordConstructorArgs):
+    """Draw what the :class:`~safety.filter.SafetyFilter` below did over ``env.render()``.
+
+    The filter draws nothing: it reports each step in ``info["filter"]``. This wrapper keeps
+    the latest report (from ``step``; ``None`` after ``reset``, when the overlay shows the
+    filter's map only) and draws it with :class:`SafetyOverlay` over every ``rgb_array``
+    frame of the env below: the forces, the intervention, the map and the robust shell, the
+    MHE's current and position, the plan. Other render modes pass through unchanged.
+    Wrappers between the two are fine as long as they hand ``info["filter"]`` on.
+
+    Args:
+        env: an ``AUVObstacle-v0`` env with a ``SafetyFilter`` in its wrapper stack.
+
+    Example::
+
+        import gymnasium as gym
+        from gymnasium.wrappers import RecordVideo
+
+        import auv_gym
+        from agents.overlay import FilterOverlay
+        from safety import SafetyFilter
+
+        env = FilterOverlay(SafetyFilter(gym.make("AUVObstacle-v0", render_mode="rgb_array")))
+        obs, info = env.reset(seed=0)
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        frame = env.render()  # the env's frame, what the filter did drawn over it
+        env = RecordVideo(env, "videos")  # records the overlaid frames
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+        safety_filter = find_safety_filter(env)
+        if safety_filter is None:
+            raise TypeError(
+                "FilterOverlay draws what a SafetyFilter reports in info['filter']: wrap a "
+                f"SafetyFilter-wrapped env, got {env} with no SafetyFilter in it"
+            )
+        self.safety_filter = safety_filter
+        """The filter whose reports are drawn."""
+        self.report: dict[str, Any] | None = None
+        """The latest ``info["filter"]`` (``None`` after a reset)."""
+        self._overlay: SafetyOverlay | None = None
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.report = info.get("filter")
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.report = info.get("filter")
+        return obs, reward, terminated, truncated, info
+
+    def render(self) -> Any:
+        """The env's frame with the overlay drawn over it (``rgb_array``; other modes'
+        results pass through)."""
+        frame = self.env.render()
+        if not isinstance(frame, np.ndarray):
+            return frame
+        if self._overlay is None:
+            self._overlay = SafetyOverlay()
+        view = filter_view(self.safety_filter, self.report)
+        return self._overlay.draw(frame, self.safety_filter.unwrapped, view)
+
+
+__all__ = [
+    "FilterOverlay",
+    "SafetyOverlay",
+    "SafetyView",
+    "filter_view",
+    "find_safety_filter",
+    "planner_view",
+]

@@ -1,0 +1,202 @@
+"""The safety layer's overlay: FilterOverlay over a SafetyFilter, what it draws, where it lives."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import gymnasium as gym
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+
+import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
+from agents.overlay import FilterOverlay, SafetyOverlay, filter_view, find_safety_filter
+from auv_gym.render import FRAME_DPI, FRAME_INCHES
+from safety.filter import SafetyFilter
+from safety.slots import robust_radius
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV_ID = "AUVObstacle-v0"
+H, W = round(FRAME_INCHES[1] * FRAME_DPI), round(FRAME_INCHES[0] * FRAME_DPI)
+FULL_AHEAD = np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32)
+
+# a sphere 1 m ahead of the start: full thrust ahead makes the filter step in within a second
+WALL = {
+    "name": "wall",
+    "start": (0.0, 0.0, 0.0, 0.0),
+    "goal": (4.0, 0.0, 0.0),
+    "obstacles": [{"center": (1.5, 0.0, 0.0), "radius": 0.5}],
+    "duration": 5.0,
+}
+
+
+def _is_picture(frame: np.ndarray) -> None:
+    assert isinstance(frame, np.ndarray) and frame.dtype == np.uint8
+    assert frame.shape == (H, W, 3)
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 50
+    assert (frame < 200).any(axis=2).mean() > 0.02  # ink, not a blank page
+    assert (frame > 250).all(axis=2).mean() > 0.2  # and not a black one
+
+
+def _red(frame: np.ndarray) -> int:
+    """Pixels of the overlay's pure red (the intervention marker and text)."""
+    r, g, b = (frame[..., i].astype(int) for i in range(3))
+    return int(((r > 220) & (g < 50) & (b < 50)).sum())
+
+
+def _wall_filter(method: str = "rcbf", render_mode: str | None = "rgb_array") -> SafetyFilter:
+    env = gym.make(ENV_ID, scenario=WALL, render_mode=render_mode, max_episode_steps=100)
+    return SafetyFilter(env, method=method)
+
+
+def test_filter_overlay_shows_an_intervention() -> None:
+    env = FilterOverlay(_wall_filter())
+    env.reset(seed=0)
+    calm = env.render()  # before any step: the filter's map over the env's frame
+    _is_picture(calm)
+    assert np.array_equal(env.env.render(), env.env.env.render())  # the filter draws nothing
+    assert not np.array_equal(calm, env.env.render())  # the map and shell are drawn
+    assert _red(calm) == 0
+    intervened = None
+    for _ in range(60):
+        _, _, _, _, info = env.step(FULL_AHEAD)
+        if info["filter"]["intervened"]:
+            intervened = env.render()
+            break
+    assert intervened is not None, "the filter never stepped in"
+    _is_picture(intervened)
+    plain = env.env.render()  # the same state without the overlay
+    assert (intervened != plain).any(axis=2).sum() > 500
+    assert _red(intervened) > 100 and _red(plain) == 0  # the marker and the "INTERVENED" line
+    env.close()
+
+
+def test_filter_overlay_keeps_the_latest_report_and_is_remade_from_its_spec() -> None:
+    env = FilterOverlay(_wall_filter())
+    env.reset(seed=0)
+    assert env.report is None and env.safety_filter is env.env
+    _, _, _, _, info = env.step(FULL_AHEAD)
+    assert env.report is info["filter"]
+    env.reset(seed=1)
+    assert env.report is None  # a new episode: the map only until its first step
+    assert env.spec.additional_wrappers[-1].name == "FilterOverlay"
+    remade = gym.make(env.spec)
+    assert isinstance(remade, FilterOverlay) and isinstance(remade.env, SafetyFilter)
+    remade.close()
+    env.close()
+
+
+def test_filter_overlay_needs_a_filter_and_passes_other_modes_through() -> None:
+    for env in (gym.make(ENV_ID), gym.make("CartPole-v1")):
+        with pytest.raises(TypeError, match="no SafetyFilter"):
+            FilterOverlay(env)
+    # with wrappers between: the filter below is found
+    filtered = _wall_filter()
+    assert find_safety_filter(gym.wrappers.ClipAction(filtered)) is filtered
+    assert find_safety_filter(gym.make(ENV_ID)) is None
+    env = FilterOverlay(_wall_filter(render_mode=None))
+    env.reset(seed=0)
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert env.render() is None  # what the env gives, untouched
+
+
+def test_overlay_draws_the_filters_map_not_the_truth() -> None:
+    from auv_gym.env import MapError
+
+    frames = {}
+    for name, error in (("exact", None), ("shifted", MapError(0.0, 0.3))):
+        env = FilterOverlay(
+            SafetyFilter(gym.make(ENV_ID, render_mode="rgb_array", map_error=error))
+        )
+        env.reset(seed=0)
+        frames[name] = (env.env.render(), env.render())
+    (plain_a, over_a), (plain_b, over_b) = frames["exact"], frames["shifted"]
+    assert np.array_equal(plain_a, plain_b)  # the env draws the true spheres either way
+    assert (over_a != over_b).any(axis=2).sum() > 500  # the filter's map moved
+
+
+def test_the_overlay_draws_the_robust_shell_of_the_slots() -> None:
+    """The dotted shell is safety.slots.robust_radius of the filter's e_h: the surface the
+    slot selection measures clearance to."""
+    np.testing.assert_allclose(robust_radius(np.array([1.0, 0.5]), np.array([0.21, 0.0])),
+                               [1.1, 0.5])  # fmt: skip
+    assert robust_radius(np.array([0.5]), np.array([-0.1]))[0] == 0.5  # no shell inside
+    env = FilterOverlay(_wall_filter())
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(FULL_AHEAD)
+    view = filter_view(env.safety_filter, info["filter"])
+    assert view.robust and view.e_h is not None
+    overlay = SafetyOverlay()
+    overlay.draw(env.env.render(), env.unwrapped, view)
+    x, y = overlay._outlines[("top", "shell")].get_data()
+    center = np.asarray(WALL["obstacles"][0]["center"])
+    drawn = np.hypot(np.asarray(x) - center[0], np.asarray(y) - center[1])
+    want = robust_radius(view.map_radii, view.e_h)[0]
+    assert want > view.map_radii[0]
+    np.testing.assert_allclose(drawn[np.isfinite(drawn)], want, rtol=1e-9)
+
+
+def test_a_rendered_filtered_env_pickles_and_copies() -> None:
+    """Workers get envs by pickling; a rendered env's figures and buffers do not travel."""
+    import copy
+    import pickle
+
+    env = FilterOverlay(_wall_filter())
+    env.reset(seed=0)
+    env.step(FULL_AHEAD)
+    frame = env.render()
+    assert np.array_equal(pickle.loads(pickle.dumps(env)).render(), frame)
+    assert np.array_equal(copy.deepcopy(env).render(), frame)
+
+
+def test_record_video_wraps_the_filter_and_writes_a_playable_file(tmp_path: Path) -> None:
+    pytest.importorskip("moviepy")
+    from gymnasium.wrappers import RecordVideo
+
+    env = RecordVideo(
+        FilterOverlay(_wall_filter()),
+        str(tmp_path / "videos"),
+        episode_trigger=lambda _: True,
+        disable_logger=True,
+    )
+    env.reset(seed=0)
+    for _ in range(12):
+        _, _, _, _, info = env.step(FULL_AHEAD)
+    assert info["filter"]["intervened"]  # from step 5 on, pressing ahead into the sphere
+    with_overlay, plain = env.env.render(), env.env.env.render()  # what step 12 recorded
+    env.close()
+    (video,) = (tmp_path / "videos").glob("*.mp4")
+    frames = list(imageio.get_reader(video).iter_data())  # (its len() is inf)
+    assert len(frames) == 13  # the reset and 12 steps
+    last = frames[-1].astype(int)
+    assert last.shape == (H, W, 3) and last.std() > 20  # a picture, not a flat colour
+    # the file holds the filter's frames (lossy: compared where the overlay drew)
+    drawn = (with_overlay != plain).any(axis=2)
+    assert drawn.sum() > 500
+    err_overlay = np.abs(last - with_overlay)[drawn].mean()
+    err_plain = np.abs(last - plain)[drawn].mean()
+    assert err_overlay < 0.5 * err_plain, (err_overlay, err_plain)
+
+
+def _imports(path: Path) -> set[str]:
+    """Every module ``path`` imports, at any depth (inside functions too)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            found.add(node.module)
+    return found
+
+
+def test_the_safety_package_imports_no_drawing() -> None:
+    """Viz sits beside control: safety/ emits what it did and imports neither matplotlib nor
+    the renderer nor agents, not even inside a function."""
+    for path in sorted((ROOT / "safety").glob("*.py")):
+        bad = {
+            m
+            for m in _imports(path)
+            if m.split(".")[0] in ("matplotlib", "agents") or m.startswith("auv_gym.render")
+        }
+        assert not bad, f"{path.name} imports {sorted(bad)}"
