@@ -57,7 +57,7 @@ class CompareRun:
 
     @property
     def video_name(self) -> str:
-        from agents.video import run_name
+        from agents.video.recorder import run_name
 
         return run_name(self.agent, self.scenario, f"seed{self.seed}") + ".mp4"
 
@@ -79,7 +79,7 @@ class CompareRun:
 
 def run_one(run: CompareRun) -> dict[str, Any]:
     from agents.episode import run_episode
-    from agents.video import VideoSpec
+    from agents.video.recorder import VideoSpec
 
     rec = run_episode(run.episode(), video=VideoSpec.of_batch(run.batch, run.video_name))
     record = {"agent": run.agent, "seed": run.seed, "scenario": run.scenario, **rec.summary()}
@@ -150,7 +150,8 @@ def _with_model(agents: list[str], model: str | None) -> tuple[list[str], str | 
 
 def _tile_videos(runs: Sequence[CompareRun], video: Path) -> None:
     """One grid video per layout and seed, of every agent's run."""
-    from agents.video import run_name, tile_videos
+    from agents.video.montage import tile_videos
+    from agents.video.recorder import run_name
 
     groups: dict[tuple[str, int], list[Path]] = {}
     for r in runs:
@@ -245,7 +246,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=None)
     add_solver_arguments(p)
     p.add_argument("--no-progress", action="store_true")
-    from agents.video import add_video_arguments
+    from agents.video.recorder import add_video_arguments
 
     add_video_arguments(p)
     p.set_defaults(func=_cmd)

@@ -82,7 +82,7 @@ class PaperRun:
 def run_one(run: PaperRun) -> dict[str, Any]:
     """Run one episode; returns the results.json record plus the arrays the figures need."""
     from agents.episode import run_episode
-    from agents.video import VideoSpec, run_name
+    from agents.video.recorder import VideoSpec, run_name
 
     video = VideoSpec.of_batch(run.batch, run_name(run.method, f"seed{run.seed}") + ".mp4")
     rec = run_episode(run.episode(), video=video)
@@ -131,7 +131,8 @@ def run_paper(
     runs = [PaperRun(m, int(s), conditions, batch) for s in seeds for m in methods]
     results = run_episodes(run_one, runs, BackendSpec(workers=batch.workers), batch.progress)
     if batch.video and len(methods) > 1:
-        from agents.video import run_name, tile_videos
+        from agents.video.montage import tile_videos
+        from agents.video.recorder import run_name
 
         video = Path(batch.video)
         for s in seeds:

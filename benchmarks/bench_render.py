@@ -144,7 +144,7 @@ def overlay_fps(n: int, repeats: int) -> tuple[float, float]:
 def film_episode(frame_skip: int | None) -> tuple[float, float, int]:
     """Wall and CPU seconds (this process and its ffmpeg) of a 120 s filtered go-to-goal
     episode, filmed or not; frames written."""
-    from agents.video import DEFAULT_FRAME_SKIP, VideoRecorder
+    from agents.video.recorder import DEFAULT_FRAME_SKIP, VideoRecorder, VideoSpec
     from safety.filter import SafetyFilter
 
     mode = "rgb_array" if frame_skip is not None else None
@@ -155,9 +155,8 @@ def film_episode(frame_skip: int | None) -> tuple[float, float, int]:
     recorder = None
     with tempfile.TemporaryDirectory() as tmp:
         if frame_skip is not None:
-            env = recorder = VideoRecorder(
-                env, Path(tmp) / "episode.mp4", frame_skip=frame_skip or DEFAULT_FRAME_SKIP
-            )
+            video = VideoSpec(Path(tmp) / "episode.mp4", frame_skip or DEFAULT_FRAME_SKIP)
+            env = recorder = VideoRecorder(env, video)
         policy = GoToGoalPolicy(env)
         start, cpu = time.perf_counter(), _cpu()
         obs, _ = env.reset(seed=0)
@@ -235,7 +234,7 @@ def main() -> None:
         print(f"default / before: {wall:.1f}x (wall clock), {cpu:.1f}x (CPU time)")
 
     if not args.skip_episode:
-        from agents.video import DEFAULT_FRAME_SKIP
+        from agents.video.recorder import DEFAULT_FRAME_SKIP
 
         plain, plain_cpu, _ = film_episode(None)
         filmed, filmed_cpu, frames = film_episode(DEFAULT_FRAME_SKIP)

@@ -179,6 +179,20 @@ def test_record_video_wraps_the_filter_and_writes_a_playable_file(tmp_path: Path
     assert err_overlay < 0.5 * err_plain, (err_overlay, err_plain)
 
 
+def test_the_video_recorder_draws_what_filter_overlay_draws(tmp_path: Path) -> None:
+    from agents.video.recorder import VideoRecorder, VideoSpec
+
+    env = FilterOverlay(_wall_filter())
+    rec = VideoRecorder(env, VideoSpec(str(tmp_path / "v.mp4"), frame_skip=1))
+    _, info = rec.reset(seed=0)
+    assert np.array_equal(rec.frame(info), env.render())
+    for _ in range(6):
+        _, _, _, _, info = rec.step(FULL_AHEAD)
+    assert info["filter"]["intervened"]
+    assert np.array_equal(rec.frame(info), env.render())
+    rec.close()
+
+
 def _imports(path: Path) -> set[str]:
     """Every module ``path`` imports, at any depth (inside functions too)."""
     found = set()
