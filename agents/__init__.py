@@ -4,7 +4,7 @@ Every agent follows stable-baselines3's ``predict(obs, state, episode_start, det
 
 * :class:`GoToGoalPolicy`, :class:`RandomPolicy` (:mod:`agents.scripted`);
 * :class:`MPCPolicy`, the paper's planner: MHE + safe MPC (:mod:`agents.mpc_policy`);
-* :class:`TrainedPolicy`, a PPO model trained by ``auv-safe train`` (:mod:`agents.train_ppo`).
+* :class:`TrainedPolicy`, a PPO model trained by ``auv-safe train`` (:mod:`agents.ppo`).
 
 :func:`rollout` runs one episode of any of them and returns an :class:`EpisodeRecord`
 (:mod:`agents.evaluate`). The names are imported on first use, so ``import agents`` stays
@@ -25,9 +25,9 @@ _EXPORTS = {
     "GoToGoalPolicy": "agents.scripted",
     "RandomPolicy": "agents.scripted",
     "MPCPolicy": "agents.mpc_policy",
-    "TrainSettings": "agents.train_ppo",
-    "TrainedPolicy": "agents.train_ppo",
-    "train": "agents.train_ppo",
+    "TrainSettings": "agents.ppo.settings",
+    "TrainedPolicy": "agents.ppo.policy",
+    "train": "agents.ppo.trainer",
 }
 
 __all__ = [
@@ -47,8 +47,10 @@ __all__ = [
 if TYPE_CHECKING:
     from agents.evaluate import EpisodeRecord, Policy, rollout, run_episodes
     from agents.mpc_policy import MPCPolicy
+    from agents.ppo.policy import TrainedPolicy
+    from agents.ppo.settings import TrainSettings
+    from agents.ppo.trainer import train
     from agents.scripted import GoToGoalGains, GoToGoalPolicy, RandomPolicy
-    from agents.train_ppo import TrainedPolicy, TrainSettings, train
 
 
 def __getattr__(name: str) -> Any:

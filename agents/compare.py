@@ -135,7 +135,7 @@ def _with_model(agents: list[str], model: str | None) -> tuple[list[str], str | 
     """The PPO model to use (the shipped one when none is given), and the agents that can
     run: without any model the ``ppo`` agents are dropped, with a message."""
     if model is None:
-        from agents.train_ppo import DEFAULT_MODEL, MODEL_FILE
+        from agents.ppo.policy import DEFAULT_MODEL, MODEL_FILE
 
         if (DEFAULT_MODEL / MODEL_FILE).is_file():  # the policy shipped with the package
             return agents, str(DEFAULT_MODEL / MODEL_FILE)

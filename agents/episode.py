@@ -103,8 +103,13 @@ class Episode:
     compile: bool = True
     """Compile the solvers to C (cached on disk)."""
 
-    def make_env(self):
-        """The ``AUVObstacle-v0`` env of this episode (``gym.make``, time limit included)."""
+    def make_env(self, policy=None):
+        """The ``AUVObstacle-v0`` env of this episode (``gym.make``, time limit included).
+
+        A ``ppo`` agent's env takes the filter bounds its model was trained behind: from
+        ``policy`` (the loaded :class:`~agents.ppo.policy.TrainedPolicy`, which read its
+        settings once) when given, else from the model's ``settings.json``.
+        """
         import gymnasium as gym
 
         import auv_gym  # noqa: F401  (registers the env)
@@ -119,9 +124,10 @@ class Episode:
         )
         extra = {}
         if self.agent.startswith("ppo") and self.model is not None:
-            from agents.train_ppo import learner_bounds
+            from agents.ppo.policy import learner_bounds, load_settings
 
-            extra = learner_bounds(self.model)  # the filter's speed bound of its training
+            trained = load_settings(self.model) if policy is None else policy.settings
+            extra = learner_bounds(trained)  # the filter's speed bound of its training
         return gym.make(
             "AUVObstacle-v0",
             scenario=scenario,
@@ -217,7 +223,7 @@ class SafetyCache:
         return wrapped
 
     def trained_policy(self, model: str):
-        from agents.train_ppo import TrainedPolicy
+        from agents.ppo.policy import TrainedPolicy
 
         key = ("ppo", str(Path(model).resolve()))
         policy = self._objects.get(key)
@@ -267,8 +273,12 @@ def run_episode(episode: Episode, cache: SafetyCache | None = WORKER_CACHE, vide
     ``video``: an :class:`agents.video.VideoSpec` to film the episode with."""
     from agents.evaluate import rollout
 
-    env = episode.make_env()
-    stepped, policy = make_agent(episode, env, cache if cache is not None else SafetyCache())
+    cache = cache if cache is not None else SafetyCache()
+    trained = None
+    if episode.agent.startswith("ppo") and episode.model is not None:
+        trained = cache.trained_policy(episode.model)  # its settings, read once per worker
+    env = episode.make_env(trained)
+    stepped, policy = make_agent(episode, env, cache)
     if video is not None:
         stepped = video.wrap(stepped, policy)  # the file is finished when the episode ends
     try:

@@ -421,7 +421,7 @@ class Curriculum(gym.Wrapper):
     * The radius around B that counts as reaching it (the env's ``goal_tolerance`` reset
       option) follows the schedule's geometric shrink, or a radius set from outside with
       :meth:`set_goal_tolerance` (the training's success-driven curriculum,
-      :class:`~agents.train_ppo.GoalToleranceCallback`).
+      :class:`~agents.ppo.callbacks.GoalToleranceCallback`).
     * ``start_step``: steps this env's schedule has already run (a later training phase goes
       on where the earlier one stopped, instead of starting the ramps again).
 

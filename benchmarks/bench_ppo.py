@@ -28,7 +28,9 @@ import numpy as np
 
 import auv_gym  # noqa: F401
 from agents.evaluate import rollout
-from agents.train_ppo import DEFAULT_MODEL, TrainedPolicy, TrainSettings, train
+from agents.ppo.policy import DEFAULT_MODEL, TrainedPolicy
+from agents.ppo.settings import TrainSettings
+from agents.ppo.trainer import train
 
 
 def evaluate(make_env: Any, policy_for: Any, seeds: list[int]) -> dict[str, Any]:

@@ -1,6 +1,6 @@
 """Training throughput of ``auv-safe train`` behind the rcbf filter, against no filter.
 
-Two short runs of :func:`agents.train_ppo.train` with the recipe's defaults except: the
+Two short runs of :func:`agents.ppo.trainer.train` with the recipe's defaults except: the
 given budget of control steps (default 20,000), 2 ``SubprocVecEnv`` workers (one per core
 of this machine), no pre-training phase (every step filtered), no checkpoints, no progress
 bar. Printed per run: env steps (0.05 s control steps, each projected by the filter) per
@@ -23,7 +23,9 @@ import json
 import tempfile
 from pathlib import Path
 
-from agents.train_ppo import SETTINGS_FILE, TrainSettings, train
+from agents.ppo.policy import SETTINGS_FILE
+from agents.ppo.settings import TrainSettings
+from agents.ppo.trainer import train
 
 
 def run(steps: int, use_filter: bool, out: str) -> dict:

@@ -1,7 +1,7 @@
 """The PPO recipe's ablation: train named variants, evaluate them, plot their learning curves.
 
-Each variant is a set of :class:`~agents.train_ppo.TrainSettings` overrides on a common base
-(``--base``). A run trains it (``agents.train_ppo.train``), then evaluates the deterministic
+Each variant is a set of :class:`~agents.ppo.settings.TrainSettings` overrides on a common base
+(``--base``). A run trains it (``agents.ppo.trainer.train``), then evaluates the deterministic
 policy over seeds 0-9 of the default scenario and over ``--random`` unseen random layouts
 (``random:K``, layout K from seed K, as ``auv-safe compare --random-scenarios``), with and
 without the rcbf filter as asked, and appends one JSON line per variant to
@@ -30,7 +30,9 @@ from typing import Any
 import numpy as np
 
 from agents.evaluate import rollout
-from agents.train_ppo import TrainedPolicy, TrainSettings, train
+from agents.ppo.policy import TrainedPolicy
+from agents.ppo.settings import TrainSettings
+from agents.ppo.trainer import train
 
 G995 = {"gamma": 0.995}
 VARIANTS: dict[str, dict[str, Any]] = {
@@ -469,7 +471,8 @@ def probe_episodes(policy: TrainedPolicy, n_random: int = 12) -> list[tuple]:
 
     import auv_gym  # noqa: F401
     from agents.episode import load_scenario
-    from agents.train_ppo import ENV_ID, wrap_policy_side
+    from agents.ppo.envs import wrap_policy_side
+    from agents.ppo.settings import ENV_ID
     from auv_gym.env import RewardWeights
 
     episodes = [("paper", "paper", k) for k in range(3)]
@@ -624,7 +627,7 @@ def cmd_probe(args: argparse.Namespace) -> None:
 class LinearVelocityLaw:
     """``v_ref = sat_{speed}(k_p e)``, no yaw rate, as the normalised action of the velocity
     action (``TrainSettings(action="velocity")``): what a policy of one gain achieves
-    there. It has the :class:`~agents.train_ppo.TrainedPolicy` members ``probe_episodes``
+    there. It has the :class:`~agents.ppo.policy.TrainedPolicy` members ``probe_episodes``
     uses (``settings``, ``reset``, ``predict``)."""
 
     def __init__(self, k_p: float = 0.4, speed: float | None = None) -> None:

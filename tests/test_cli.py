@@ -254,7 +254,7 @@ def test_subcommands_are_registered():
     assert "paper" in sub.choices
     if importlib.util.find_spec("agents.compare") is not None:
         assert "compare" in sub.choices
-    if importlib.util.find_spec("agents.train_ppo") is not None:
+    if importlib.util.find_spec("agents.ppo.cli") is not None:
         assert "train" in sub.choices
 
 

@@ -149,7 +149,7 @@ def test_paper_reproduction(tmp_path, monkeypatch):
 
 
 def test_ppo_with_filter(tmp_path, monkeypatch):
-    pytest.importorskip("agents.train_ppo")
+    pytest.importorskip("agents.ppo.trainer")
     out = tmp_path / "runs"
     nb = _execute(
         "03_ppo_with_filter.ipynb",

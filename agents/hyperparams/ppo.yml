@@ -1,10 +1,10 @@
 # PPO hyperparameters in rl-zoo3's format (one top-level key per env id).
-# n_envs, n_timesteps, policy and normalize are read by agents/train_ppo.py; the rest goes to
+# n_envs, n_timesteps, policy and normalize are read by agents/ppo/trainer.py; the rest goes to
 # stable_baselines3.PPO. policy_kwargs is a Python expression string, as in rl-zoo3 (parsed by
-# agents.train_ppo.parse_policy_kwargs: dict(...), lists, numbers, strings, nn.<activation>;
+# agents.ppo.hyperparams.parse_policy_kwargs: dict(...), lists, numbers, strings, nn.<activation>;
 # never eval'd). The task side of the recipe (action repeat, current observation, layouts,
 # random starts, success-radius curriculum, distance penalty, pre-training, intervention
-# penalty) is in agents/train_ppo.py's TrainSettings defaults.
+# penalty) is in agents/ppo/settings.py's TrainSettings defaults.
 #
 # Why these values (README, "PPO behind the filter", gives the ablation):
 # * n_timesteps counts 0.05 s control steps (all envs together); with the action repeat of 5

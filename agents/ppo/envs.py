@@ -1,0 +1,256 @@
+"""The envs of a PPO run: one thunk per env (:func:`make_env`, its wrapper stack), the vector
+env of a training phase, and the wrappers that belong to a trained policy
+(:func:`wrap_policy_side`), which its evaluation env carries too
+(:class:`~agents.ppo.policy.TrainedPolicy`), so that it acts in the form it learnt in.
+
+Every filter is built inside the process that steps its env (each ``SubprocVecEnv`` worker
+builds its own solvers lazily at its first reset).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+
+import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
+from agents.ppo.hyperparams import load_hyperparams
+from agents.ppo.settings import ENV_ID, TrainSettings
+from agents.scripted import GoToGoalPolicy
+from agents.wrappers import (
+    ActionRepeat,
+    CurrentObservation,
+    Curriculum,
+    CurriculumSchedule,
+    GoalDirection,
+    ObstacleBlind,
+    VelocityCommand,
+    VelocityTracking,
+)
+from auv_gym.env import RewardWeights
+from auv_gym.params import InputBounds
+
+
+@dataclass(frozen=True)
+class EnvRole:
+    """Which of a run's envs :func:`make_env` builds: a training phase's or the evaluation form."""
+
+    evaluation: bool = False
+    """The evaluation form: the scenario's full duration (or ``max_episode_steps``),
+    collisions not terminal, no intervention penalty, no curriculum, no action repeat (a
+    :class:`TrainedPolicy` holds its decisions itself, so a rollout records every step)."""
+    use_filter: bool | None = None
+    """Overrides ``settings.use_filter`` (pre-training runs without the filter)."""
+    scenario: Any = None
+    """Overrides ``settings.scenario``."""
+    max_episode_steps: int | None = None
+    """Evaluation only: the time limit (None: the scenario's duration)."""
+    n_envs: int = 1
+    """Envs of the phase: the curriculum's schedules count steps per env."""
+    start_step: int = 0
+    """Env steps (all envs) taken by earlier phases: the curriculum goes on from there."""
+    total_timesteps: int | None = None
+    """The run's budget, for the fixed radius schedule (None: the settings', else the
+    hyperparams')."""
+    goal_tolerance: float | None = None
+    """With ``settings.goal_tolerance_adapt``: the radius where the success-driven curriculum
+    stands (None: ``goal_tolerance_start``)."""
+
+
+def make_env(
+    settings: TrainSettings, rank: int = 0, role: EnvRole | None = None
+) -> Callable[[], gym.Env]:
+    """A thunk building one (filtered) env; called inside the worker that steps it.
+
+    The stack, inner to outer: ``AUVObstacle-v0`` -> :class:`~safety.filter.SafetyFilter`
+    -> :class:`~agents.wrappers.Curriculum` (training only) -> the policy side of
+    :func:`wrap_policy_side` (:class:`GoToGoalResidual` or
+    :class:`~agents.wrappers.VelocityCommand`, :class:`~agents.wrappers.ObstacleBlind`,
+    :class:`~agents.wrappers.GoalDirection`, :class:`~agents.wrappers.CurrentObservation`,
+    as the settings ask) -> :class:`~agents.wrappers.ActionRepeat` (training only) -> Monitor
+    (training only). ``role`` (an :class:`EnvRole`) says which
+    env: a training phase's (the default) or the evaluation form.
+    """
+    return _EnvBuilder(settings, rank, role or EnvRole())
+
+
+@dataclass(frozen=True)
+class _EnvBuilder:
+    """The thunk of :func:`make_env`: one method per layer of the stack."""
+
+    settings: TrainSettings
+    rank: int
+    role: EnvRole
+
+    @property
+    def filtered(self) -> bool:
+        return self.settings.use_filter if self.role.use_filter is None else self.role.use_filter
+
+    @property
+    def pretraining(self) -> bool:
+        """The pre-training phase of a filtered run."""
+        s = self.settings
+        return (
+            not self.role.evaluation
+            and not self.filtered
+            and s.use_filter
+            and s.pretrain_fraction > 0
+        )
+
+    def __call__(self) -> gym.Env:
+        s, evaluation = self.settings, self.role.evaluation
+        env = self._filter(gym.make(ENV_ID, **self._env_kwargs()))
+        if not evaluation:
+            env = self._curriculum(env)
+        env = wrap_policy_side(env, s, true_current=self.pretraining and s.pretrain_true_current)
+        if not evaluation:
+            if s.action_repeat > 1:
+                env = ActionRepeat(env, s.action_repeat)
+            env = Monitor(env)
+        env.action_space.seed(s.seed + self.rank)
+        return env
+
+    def _env_kwargs(self) -> dict[str, Any]:
+        s, role = self.settings, self.role
+        terminate = False if role.evaluation else s.resolved_terminate_on_collision(self.filtered)
+        weights = dict(s.reward_weights)
+        if self.pretraining and s.pretrain_ignore_obstacles:  # obstacles are ghosts
+            terminate, weights["collision"] = False, 0.0
+        kwargs: dict[str, Any] = dict(
+            terminate_on_goal=True if role.evaluation else s.terminate_on_goal,
+            scenario=s.scenario if role.scenario is None else role.scenario,
+            disturbance=s.disturbance,
+            disturbance_scale=s.disturbance_scale,
+            terminate_on_collision=terminate,
+            reward_weights=RewardWeights(**weights),
+        )
+        if s.filter_speed_max is not None:
+            kwargs["bounds"] = InputBounds(speed_max=float(s.filter_speed_max))
+        steps = role.max_episode_steps if role.evaluation else s.max_episode_steps
+        if steps is not None:
+            kwargs["max_episode_steps"] = steps
+        return kwargs
+
+    def _filter(self, env: gym.Env) -> gym.Env:
+        if not self.filtered:
+            return env
+        from safety import SafetyFilter
+        from safety.mpc import MPCConfig
+
+        s = self.settings
+        return SafetyFilter(
+            env,
+            method=s.filter_method,
+            mpc_config=MPCConfig(compile=s.compile),
+            intervention_penalty=0.0 if self.role.evaluation else s.intervention_penalty,
+        )
+
+    def _radius_schedule_steps(self) -> int:
+        """Env steps (all envs) of the fixed radius schedule; 0: none."""
+        s = self.settings
+        if s.goal_tolerance_start is None or s.goal_tolerance_adapt is not None:
+            return 0
+        total = self.role.total_timesteps
+        if total is None:
+            total = s.total_timesteps
+        if total is None:
+            total = int(load_hyperparams(s)["n_timesteps"])
+        return int(round(s.goal_tolerance_fraction * total))
+
+    def _curriculum(self, env: gym.Env) -> gym.Env:
+        s, role = self.settings, self.role
+        adaptive = s.goal_tolerance_adapt is not None
+        goal_steps = self._radius_schedule_steps()
+        wanted = (
+            s.curriculum_steps,
+            s.random_layout_fraction,
+            s.random_start_fraction,
+            goal_steps,
+            adaptive,
+        )
+        if not any(wanted):
+            return env
+        per_env = max(role.n_envs, 1)
+        schedule = CurriculumSchedule(
+            disturbance=s.disturbance,
+            scale=s.disturbance_scale,
+            ramp_steps=s.curriculum_steps // per_env,
+            random_fraction=s.random_layout_fraction,
+            random_start_fraction=s.random_start_fraction,
+            goal_tolerance_start=s.goal_tolerance_start if goal_steps else None,
+            goal_tolerance_end=s.goal_tolerance_end(),
+            goal_tolerance_steps=goal_steps // per_env,
+        )
+        env = Curriculum(
+            env,
+            scenario=s.scenario,
+            schedule=schedule,
+            seed=s.seed + self.rank,
+            start_step=role.start_step // per_env,
+        )
+        if adaptive:
+            radius = role.goal_tolerance
+            env.set_goal_tolerance(s.goal_tolerance_start if radius is None else radius)
+        return env
+
+
+def wrap_policy_side(env: gym.Env, settings: TrainSettings, true_current: bool = False) -> gym.Env:
+    """The wrappers that belong to a trained policy (its action and observation form), on an
+    env that may already be filtered: the residual law or the velocity loop (``action``), the
+    obstacle slots dropped (without ``observe_obstacles``), the goal direction
+    (``observe_goal_direction``) and the current observation (from the true perturbation
+    when ``true_current``, see :class:`~agents.wrappers.CurrentObservation`)."""
+    if settings.residual:
+        env = GoToGoalResidual(env, scale=settings.residual_scale)
+    elif settings.action == "velocity":
+        env = VelocityCommand(env, VelocityTracking(speed_max=settings.velocity_max))
+    if not settings.observe_obstacles:
+        env = ObstacleBlind(env)
+    if settings.observe_goal_direction:
+        env = GoalDirection(env)
+    if settings.observe_current:
+        env = CurrentObservation(env, source="truth" if true_current else "estimate")
+    return env
+
+
+class GoToGoalResidual(gym.Wrapper):
+    """Apply ``clip(go_to_goal(obs) + scale * action)``: the policy learns a residual."""
+
+    def __init__(self, env: gym.Env, scale: float = 0.5) -> None:
+        super().__init__(env)
+        self.scale = float(scale)
+        self.base_policy = GoToGoalPolicy(env)
+        self._obs: np.ndarray | None = None
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self.base_policy.reset()
+        self._obs = obs
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        if self._obs is None:
+            raise RuntimeError("GoToGoalResidual.step() called before reset()")
+        base, _ = self.base_policy.predict(self._obs)
+        a = np.clip(base + self.scale * np.asarray(action, dtype=np.float32), -1.0, 1.0)
+        obs, reward, terminated, truncated, info = self.env.step(a.astype(np.float32))
+        self._obs = obs
+        return obs, reward, terminated, truncated, info
+
+
+def make_vec_env(settings: TrainSettings, role: EnvRole) -> VecEnv:
+    """``role.n_envs`` envs of one training phase, ranks 0 to n - 1."""
+    thunks = [make_env(settings, rank=i, role=role) for i in range(role.n_envs)]
+    if settings.vec_env == "subproc":
+        return SubprocVecEnv(thunks, start_method="forkserver")
+    if settings.vec_env == "dummy":
+        return DummyVecEnv(thunks)
+    raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {settings.vec_env!r}")
+
+
+__all__ = ["EnvRole", "GoToGoalResidual", "make_env", "make_vec_env", "wrap_policy_side"]

@@ -1,0 +1,180 @@
+"""A trained PPO policy, as evaluation uses it: the model, its settings and its statistics.
+
+A run folder of :func:`agents.ppo.trainer.train` holds ``model.zip``, ``settings.json`` and
+``vecnormalize.pkl``; :class:`TrainedPolicy` loads the three once and acts as any
+:class:`~agents.evaluate.Policy`, in an env carrying the policy side of its training
+(:func:`~agents.ppo.envs.wrap_policy_side`). :func:`load_default_policy` loads the policy
+that ships with the package. Evaluation imports this module, never the trainer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecNormalize
+
+from agents.ppo.envs import EnvRole, make_env, wrap_policy_side
+from agents.ppo.settings import TrainSettings
+from auv_gym.params import InputBounds
+
+MODEL_FILE = "model.zip"
+SETTINGS_FILE = "settings.json"
+VECNORMALIZE_FILE = "vecnormalize.pkl"
+
+
+def _model_path(path: str | Path) -> Path:
+    path = Path(path)
+    if path.is_dir():
+        path = path / MODEL_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"no PPO model at {str(path)!r}")
+    return path
+
+
+def load_policy(path: str | Path, device: str = "cpu") -> PPO:
+    """The PPO model saved by :func:`~agents.ppo.trainer.train` (a ``model.zip`` or its run
+    folder)."""
+    return PPO.load(_model_path(path), device=device)
+
+
+SETTINGS_BEFORE_THEY_WERE_SAVED: dict[str, Any] = {
+    "action": "thrust",
+    "observe_goal_direction": False,
+    "observe_current": False,
+    "curriculum_steps": 0,
+}
+"""What a run whose ``settings.json`` predates a field was trained with, for the fields whose
+default is not that value. A missing field not named here takes its default: the behaviour
+before the field existed."""
+
+
+def load_settings(path: str | Path) -> TrainSettings:
+    """The :class:`TrainSettings` saved next to a model (its ``.zip`` or its run folder)."""
+    model = _model_path(path)
+    data = json.loads((model.parent / SETTINGS_FILE).read_text())
+    known = {f.name for f in dataclasses.fields(TrainSettings)}
+    saved = {**SETTINGS_BEFORE_THEY_WERE_SAVED, **data}
+    return TrainSettings(**{k: v for k, v in saved.items() if k in known})
+
+
+class TrainedPolicy:
+    """A trained model as a :class:`~agents.evaluate.Policy`.
+
+    It applies the saved VecNormalize observation statistics before ``model.predict`` and
+    holds each decision for ``settings.action_repeat`` calls (the training's action repeat,
+    done here so that a rollout sees every 0.05 s step). The env it acts in must carry the
+    policy-side wrappers of its training (:meth:`wrap_env`: the velocity loop or the residual
+    law, the goal direction, the current observation); :meth:`make_eval_env` builds such an
+    env. ``settings`` are read once, at loading: pass them on (:func:`learner_bounds` gives
+    the filter bounds of its training) rather than reading ``settings.json`` again.
+    """
+
+    def __init__(self, path: str | Path, device: str = "cpu") -> None:
+        model_path = _model_path(path)
+        self.path = model_path
+        self.model = load_policy(model_path, device=device)
+        self.settings = load_settings(model_path)
+        self.obs_rms = None
+        self.clip_obs = 10.0
+        self.epsilon = 1e-8
+        vn = model_path.parent / VECNORMALIZE_FILE
+        if vn.is_file():
+            import pickle
+
+            with vn.open("rb") as fh:
+                stats: VecNormalize = pickle.load(fh)
+            self.obs_rms, self.clip_obs, self.epsilon = stats.obs_rms, stats.clip_obs, stats.epsilon
+        self._held: np.ndarray | None = None
+        self._age = 0
+
+    def reset(self) -> None:
+        """A new episode: the next call decides afresh."""
+        self._held, self._age = None, 0
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        if self.obs_rms is None:
+            return obs
+        z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
+        return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
+
+    def wrap_env(self, env: gym.Env) -> gym.Env:
+        """``env`` (filtered or not) with this policy's observation and action wrappers."""
+        return wrap_policy_side(env, self.settings)
+
+    def make_eval_env(
+        self,
+        scenario: Any = "paper",
+        max_episode_steps: int | None = None,
+        use_filter: bool | None = None,
+    ) -> gym.Env:
+        """The env this policy acts in: the filter of its training (or ``use_filter``), the
+        scenario's full duration, collisions not terminal."""
+        role = EnvRole(
+            evaluation=True,
+            scenario=scenario,
+            max_episode_steps=max_episode_steps,
+            use_filter=use_filter,
+        )
+        return make_env(self.settings, role=role)()
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        if episode_start is not None and np.any(episode_start):
+            self.reset()
+        repeat = max(int(self.settings.action_repeat), 1)
+        if self._held is not None and self._age < repeat:
+            self._age += 1
+            return self._held.copy(), state
+        action, state = self.model.predict(
+            self.normalize(np.asarray(observation, np.float32)),
+            state=state,
+            episode_start=episode_start,
+            deterministic=deterministic,
+        )
+        self._held, self._age = np.asarray(action), 1
+        return action, state
+
+
+def learner_bounds(settings: TrainSettings) -> dict[str, Any]:
+    """``gym.make`` keyword arguments that give an evaluation env the filter bounds a model
+    trained with ``settings`` learnt behind (``{"bounds": ...}`` when ``filter_speed_max`` was
+    set, else ``{}``)."""
+    if settings.filter_speed_max is None:
+        return {}
+    return {"bounds": InputBounds(speed_max=float(settings.filter_speed_max))}
+
+
+DEFAULT_MODEL = Path(__file__).parents[1] / "models" / "ppo_rcbf"
+"""The shipped policy (package data): model.zip, vecnormalize.pkl and the settings.json of
+the run that made it (README, "PPO behind the filter", gives the command)."""
+
+
+def load_default_policy(device: str = "cpu") -> TrainedPolicy:
+    """The trained policy that ships with the package, ready for :func:`agents.evaluate.rollout`
+    in ``policy.make_eval_env()``."""
+    return TrainedPolicy(DEFAULT_MODEL, device=device)
+
+
+__all__ = [
+    "DEFAULT_MODEL",
+    "MODEL_FILE",
+    "SETTINGS_BEFORE_THEY_WERE_SAVED",
+    "SETTINGS_FILE",
+    "VECNORMALIZE_FILE",
+    "TrainedPolicy",
+    "learner_bounds",
+    "load_default_policy",
+    "load_policy",
+    "load_settings",
+]

@@ -1,0 +1,311 @@
+"""What a PPO training run depends on: :class:`TrainSettings`, its run name and its checks.
+
+One dataclass, each field with a one-line docstring (``auv-safe train`` derives a flag from
+each, :mod:`agents.ppo.cli`); its defaults are the project's recipe. Saved next to the model
+as ``settings.json`` (:mod:`agents.ppo.trainer`) and read back with the model
+(:func:`agents.ppo.policy.load_settings`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from auv_gym.env import RewardWeights
+from auv_gym.scenario import Scenario, make_scenario
+
+ENV_ID = "AUVObstacle-v0"
+DEFAULT_HYPERPARAMS = Path(__file__).parents[1] / "hyperparams" / "ppo.yml"
+"""rl-zoo3 style PPO hyperparameters (package data, ``agents/hyperparams/ppo.yml``)."""
+
+
+ACTIONS = ("thrust", "velocity")
+"""What a policy's action can be (:attr:`TrainSettings.action`)."""
+
+
+@dataclass
+class TrainSettings:
+    """Everything a training run depends on; saved next to the model as ``settings.json``."""
+
+    seed: int = 0
+    """Seed of torch, numpy, Python's random, the envs (worker i gets seed + i) and PPO."""
+    total_timesteps: int | None = None
+    """Env steps to train for (all envs together); None: ``n_timesteps`` of the hyperparams."""
+    n_envs: int | None = None
+    """Parallel envs; None: ``n_envs`` of the hyperparams file."""
+    vec_env: str = "dummy"
+    """``"dummy"`` (one process) or ``"subproc"`` (one process per env)."""
+    use_filter: bool = True
+    """Put the :class:`~safety.filter.SafetyFilter` between the policy and the env."""
+    filter_method: str = "rcbf"
+    """CBF variant of the filter: ``rcbf`` (the paper's), ``cbf`` or ``dcbf:GAMMA``."""
+    compile: bool = True
+    """Compile the filter's solvers to C (the default; cached, about 20 s the first time per
+    problem, then ~1.3-1.5x faster per step; a warned fallback where no compiler exists)."""
+    scenario: str | dict[str, Any] = "paper"
+    """Training scenario: a name (``paper``, ``diagonal``, ``random``), a file or a dict."""
+    disturbance: str = "paper"
+    """``paper`` (eq. 31), ``none`` or ``constant``."""
+    disturbance_scale: float = 1.0
+    """Factor on the disturbance."""
+    max_episode_steps: int | None = 1800
+    """Time limit of a training episode (steps of 0.05 s); None: the scenario's duration."""
+    terminate_on_collision: bool | None = None
+    """End an episode on entering an obstacle; None: on without the filter, off with it."""
+    terminate_on_goal: bool = True
+    """End a training episode on reaching B (the env's default). Off: it runs to its time
+    limit, the success bonus paid once, so the policy also learns to stay at B; evaluation
+    episodes always end at B."""
+    intervention_penalty: float = 0.1
+    """Reward penalty per unit ||a_applied - a_proposed||^2 (SafetyFilter option)."""
+    reward_weights: dict[str, float] = field(default_factory=lambda: {"distance": 0.01})
+    """Overrides of :class:`~auv_gym.env.RewardWeights` (progress, effort, collision, success,
+    distance: a penalty per step and metre of distance to B); the recipe adds the distance
+    penalty 0.01 (``{}``: the env's own weights)."""
+    goal_tolerance_start: float | None = 3.0
+    """Success radius (m) around B of the first training episodes; it shrinks to the
+    scenario's own (0.2 m), as ``goal_tolerance_adapt`` or, without it, geometrically over
+    ``goal_tolerance_fraction`` of the budget (a curriculum; evaluation always uses the
+    scenario's); None: the scenario's from the start."""
+    goal_tolerance_fraction: float = 0.5
+    """Share of ``total_timesteps`` over which the success radius shrinks (with
+    ``goal_tolerance_start``)."""
+    goal_tolerance_adapt: float | None = 0.5
+    """Success-driven curriculum instead of the fixed schedule: the radius starts at
+    ``goal_tolerance_start`` and shrinks by a fifth (down to the scenario's) each time this share
+    of the last 10 training episodes at the current radius reached B; it goes on across the
+    pre-training and the filtered phase. None: the fixed schedule."""
+    goal_tolerance_min: float | None = None
+    """The smallest success radius (m) the curriculum shrinks to, tighter than the scenario's
+    own if smaller (train tighter than the test, so that the deterministic policy passes
+    within the evaluation's radius); None: the scenario's radius."""
+    residual: bool = False
+    """Add the policy's action to the GoToGoalPolicy's (residual RL) instead of acting alone;
+    the action is then a thrust correction, whatever ``action`` says."""
+    residual_scale: float = 0.5
+    """Scale of the policy's action in residual mode (normalised action units)."""
+    action: str = "velocity"
+    """What the policy's action is: ``velocity`` (the recipe's: a body-velocity and yaw-rate
+    command that a fixed PI loop tracks at every 0.05 s step,
+    :class:`~agents.wrappers.VelocityCommand`; the loop knows nothing of B) or ``thrust``
+    (the env's normalised tau)."""
+    velocity_max: float = 0.25
+    """With ``action="velocity"``: the largest commanded speed (m/s)."""
+    action_repeat: int = 5
+    """Control steps (0.05 s) each decision is held for; the filter projects at every one."""
+    observe_current: bool = False
+    """Append the MHE's current estimate (w_f, body frame) to the observation (off in the
+    recipe: with the velocity action, the loop's integrators take the current over, and the
+    estimate cost the policy arrivals, docs/ppo/README.md)."""
+    observe_obstacles: bool = True
+    """Keep the nearest obstacles in the observation; off: the policy sees the goal, its
+    velocities and the current only (:class:`~agents.wrappers.ObstacleBlind`), and the filter
+    alone keeps it out of the obstacles, as it does for the go-to-goal law."""
+    observe_goal_direction: bool = True
+    """Append the unit direction to B and the log of its distance
+    (:class:`~agents.wrappers.GoalDirection`): inputs that keep their size near B."""
+    curriculum_steps: int = 200_000
+    """Env steps (all envs together) over which the disturbance scale ramps up from 0 to
+    ``disturbance_scale`` (the recipe: the first 200k of its pre-training); 0: no ramp."""
+    random_layout_fraction: float = 0.5
+    """Share of training episodes on a random layout (the rest on ``scenario``)."""
+    random_start_fraction: float = 0.5
+    """Share of training episodes that start at rest on the way from A to B, at a random time
+    of the current (:class:`~agents.wrappers.CurriculumSchedule`); evaluation always starts
+    at A at t = 0."""
+    filter_speed_max: float | None = 0.5
+    """Body speed bound (m/s) the filter enforces on the learner; None: the planner's 0.2 m/s
+    (README, "PPO behind the filter": the bound is the planner's preference, the obstacles
+    are kept by the CBF rows)."""
+    pretrain_fraction: float = 0.8
+    """Share of ``total_timesteps`` trained without the filter first; the filtered phase goes
+    on from that policy and its VecNormalize statistics (0: no pre-training)."""
+    pretrain_true_current: bool = True
+    """In pre-training, ``observe_current`` reads the true perturbation (eq. 10c) instead of
+    running an MHE (~3 ms per step, 10x the env's step); behind the filter the policy always
+    sees the filter's MHE estimate."""
+    pretrain_ignore_obstacles: bool = True
+    """In pre-training, obstacles neither end an episode nor cost reward (the filter takes
+    care of them later): the policy learns to reach B against the current."""
+    normalize: bool | None = None
+    """VecNormalize observations and rewards; None: ``normalize`` of the hyperparams file."""
+    hyperparams: str = str(DEFAULT_HYPERPARAMS)
+    """rl-zoo3 style YAML of PPO hyperparameters, read under the key ``AUVObstacle-v0``."""
+    hyperparam_overrides: dict[str, Any] = field(default_factory=dict)
+    """Entries that replace those of the hyperparams file (e.g. ``{"n_steps": 64}``)."""
+    out: str = "runs"
+    """Folder under which the run's folder (named by :meth:`run_name`) is written."""
+    checkpoint_freq: int = 50_000
+    """Save a checkpoint every this many env steps (all envs together); 0: none."""
+    torch_threads: int = 1
+    """torch.set_num_threads: one thread is fastest for a small MLP on a 2-core machine."""
+    device: str = "cpu"
+    """Torch device of the policy."""
+    progress_bar: bool = True
+    """Show SB3's tqdm/rich progress bar."""
+    verbose: int = 0
+    """SB3 verbosity; 1 also prints the logger's table to stdout."""
+    run_name_suffix: str = ""
+    """Appended to the run name (e.g. to keep two runs of one configuration apart)."""
+
+    def resolved_terminate_on_collision(self, use_filter: bool | None = None) -> bool:
+        """The collision rule of a training env (``use_filter`` overrides the setting)."""
+        filtered = self.use_filter if use_filter is None else use_filter
+        if self.terminate_on_collision is None:
+            return not filtered
+        return bool(self.terminate_on_collision)
+
+    def scenario_label(self) -> str:
+        if isinstance(self.scenario, dict):
+            return str(self.scenario.get("name", "custom"))
+        return Path(str(self.scenario)).stem
+
+    def run_name(self, total_timesteps: int) -> str:
+        """E.g. ``ppo_rcbf-filter_paper_s0_1000000`` (the recipe): algorithm, safety layer,
+        the levers that differ from the recipe's defaults (``ar1``: action repeat 1,
+        ``no-wf``: no current observation, ``rl0``: layout share, ``pre0``: pre-training
+        share, ``ip0``: intervention penalty, ``vmax0.2``: the filter's speed bound,
+        ``ramp...``: disturbance curriculum), scenario, seed, budget."""
+        d = TrainSettings()
+        layer = f"{self.filter_method.replace(':', '')}-filter" if self.use_filter else "no-filter"
+        filtered = self.use_filter
+        vmax = "planner" if self.filter_speed_max is None else f"{self.filter_speed_max:g}"
+        parts = [
+            "ppo",
+            "residual" if self.residual else "",
+            "" if self.action == d.action or self.residual else self.action,
+            f"cmd{self.velocity_max:g}"
+            if self.action == "velocity"
+            and not self.residual
+            and self.velocity_max != d.velocity_max
+            else "",
+            layer,
+            f"ip{self.intervention_penalty:g}"
+            if filtered and self.intervention_penalty != d.intervention_penalty
+            else "",
+            f"ar{self.action_repeat}" if self.action_repeat != d.action_repeat else "",
+            ("wf" if self.observe_current else "no-wf")
+            if self.observe_current != d.observe_current
+            else "",
+            "" if self.curriculum_steps == d.curriculum_steps else f"ramp{self.curriculum_steps}",
+            ""
+            if self.observe_obstacles == d.observe_obstacles
+            else ("obstacles" if self.observe_obstacles else "blind"),
+            ""
+            if self.observe_goal_direction == d.observe_goal_direction
+            else ("dir" if self.observe_goal_direction else "no-dir"),
+            ""
+            if self.terminate_on_goal == d.terminate_on_goal
+            else ("goalterm" if self.terminate_on_goal else "no-goalterm"),
+            f"rl{self.random_layout_fraction:g}"
+            if self.random_layout_fraction != d.random_layout_fraction
+            else "",
+            f"rs{self.random_start_fraction:g}"
+            if self.random_start_fraction != d.random_start_fraction
+            else "",
+            f"vmax{vmax}" if filtered and self.filter_speed_max != d.filter_speed_max else "",
+            f"pre{self.pretrain_fraction:g}"
+            if filtered and self.pretrain_fraction != d.pretrain_fraction
+            else "",
+            self._goal_label(d),
+            self._weights_label(d),
+            self.scenario_label(),
+            f"s{self.seed}",
+            str(total_timesteps),
+        ]
+        name = "_".join(p for p in parts if p)
+        return f"{name}_{self.run_name_suffix}" if self.run_name_suffix else name
+
+    def _weights_label(self, d: TrainSettings) -> str:
+        """``wdistance0.01`` (each weight of ``reward_weights``) when they differ from the
+        recipe's; ``wenv`` for the env's own weights where the recipe overrides some."""
+        if self.reward_weights == d.reward_weights:
+            return ""
+        label = "".join(f"w{k}{v:g}" for k, v in sorted(self.reward_weights.items()))
+        return label or "wenv"
+
+    def _goal_label(self, d: TrainSettings) -> str:
+        """``gtol1.5`` (``gtol1.5-0.3``: shrinking over 30 percent of the budget) when the success
+        radius differs from the recipe's."""
+        fields = ("goal_tolerance_start", "goal_tolerance_fraction", "goal_tolerance_adapt")
+        fields += ("goal_tolerance_min",)
+        if all(getattr(self, f) == getattr(d, f) for f in fields):
+            return ""
+        low = "" if self.goal_tolerance_min is None else f"-min{self.goal_tolerance_min:g}"
+        if self.goal_tolerance_start is None:
+            return "gtol-scenario"
+        if self.goal_tolerance_adapt is not None:
+            return f"gtol{self.goal_tolerance_start:g}-s{self.goal_tolerance_adapt:g}{low}"
+        fraction = (
+            f"-{self.goal_tolerance_fraction:g}"
+            if self.goal_tolerance_fraction != d.goal_tolerance_fraction
+            else ""
+        )
+        return f"gtol{self.goal_tolerance_start:g}{fraction}{low}"
+
+    def validate(self) -> None:
+        """Raise a ValueError naming the first setting that cannot be trained with."""
+        if not (isinstance(self.action_repeat, int) and self.action_repeat >= 1):
+            raise ValueError(f"action_repeat must be a positive integer, got {self.action_repeat}")
+        if self.action not in ACTIONS:
+            raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
+        if not (math.isfinite(self.velocity_max) and self.velocity_max > 0):
+            raise ValueError(
+                f"velocity_max must be a positive speed (m/s), got {self.velocity_max}"
+            )
+        if not 0.0 <= self.pretrain_fraction < 1.0:
+            raise ValueError(f"pretrain_fraction must lie in [0, 1), got {self.pretrain_fraction}")
+        self._validate_goal_tolerance()
+        if not 0.0 <= self.random_start_fraction <= 1.0:
+            raise ValueError(
+                f"random_start_fraction must lie in [0, 1], got {self.random_start_fraction}"
+            )
+        known = {f.name for f in dataclasses.fields(RewardWeights)}
+        unknown = sorted(set(self.reward_weights) - known)
+        if unknown:
+            raise ValueError(f"reward_weights: unknown weights {unknown}; known: {sorted(known)}")
+        RewardWeights(**self.reward_weights)  # its own checks name the weight
+
+    def _validate_goal_tolerance(self) -> None:
+        """The success-radius curriculum's settings (part of :meth:`validate`)."""
+        start = self.goal_tolerance_start
+        if start is not None and (
+            isinstance(start, bool)
+            or not isinstance(start, (int, float))
+            or not (math.isfinite(start) and start > 0)
+        ):
+            raise ValueError(
+                f"goal_tolerance_start must be a positive number of metres or None, got {start!r}"
+            )
+        if not 0.0 < self.goal_tolerance_fraction <= 1.0:
+            raise ValueError(
+                f"goal_tolerance_fraction must lie in (0, 1], got {self.goal_tolerance_fraction}"
+            )
+        low = self.goal_tolerance_min
+        if low is not None and not (math.isfinite(low) and low > 0):
+            raise ValueError(f"goal_tolerance_min must be a positive number of metres, got {low!r}")
+        if low is not None and start is None:
+            raise ValueError("goal_tolerance_min needs goal_tolerance_start (the first radius)")
+        adapt = self.goal_tolerance_adapt
+        if adapt is not None:
+            if not 0.0 < adapt <= 1.0:
+                raise ValueError(f"goal_tolerance_adapt must lie in (0, 1] or be None, got {adapt}")
+            if start is None:
+                raise ValueError(
+                    "goal_tolerance_adapt needs goal_tolerance_start (the first radius)"
+                )
+
+    def goal_tolerance_end(self) -> float:
+        """Where the success-radius curriculum ends (m): ``goal_tolerance_min``, else the
+        training scenario's own radius."""
+        if self.goal_tolerance_min is not None:
+            return float(self.goal_tolerance_min)
+        if self.scenario == "random":
+            return float(Scenario.__dataclass_fields__["goal_tolerance"].default)
+        return float(make_scenario(self.scenario).goal_tolerance)
+
+
+__all__ = ["ACTIONS", "DEFAULT_HYPERPARAMS", "ENV_ID", "TrainSettings"]

@@ -1,0 +1,236 @@
+"""PPO (stable-baselines3) training behind the safety filter: :func:`train`.
+
+A training script in CleanRL's manner: one :class:`~agents.ppo.settings.TrainSettings`,
+env thunks (:mod:`agents.ppo.envs`), explicit seeding, a run name that says what ran,
+TensorBoard and CSV logs. A run has one or two phases (pre-training without the filter, then
+behind it), each on a fresh vector env, the policy and the VecNormalize statistics carried
+over; the run folder gets the model, the statistics and ``settings.json`` (the settings,
+what they resolved to, and each phase's figures).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+
+from agents.ppo.callbacks import GoalToleranceCallback, SafetyMetricsCallback
+from agents.ppo.envs import EnvRole, make_vec_env
+from agents.ppo.hyperparams import load_hyperparams
+from agents.ppo.policy import MODEL_FILE, SETTINGS_FILE, VECNORMALIZE_FILE
+from agents.ppo.settings import TrainSettings
+
+
+@dataclass
+class _Run:
+    """What every phase of one training run shares: the settings as resolved against the
+    hyperparameters file."""
+
+    settings: TrainSettings
+    hp: dict[str, Any]
+    """PPO's keyword arguments (the file's entries less the ones read here)."""
+    policy: str
+    n_envs: int
+    normalize: bool
+    total: int
+    """The budget in env steps, all phases together."""
+    run_dir: Path
+    goal_cb: GoalToleranceCallback | None
+    """The success-driven curriculum, which goes on across phases."""
+
+    @classmethod
+    def resolve(cls, settings: TrainSettings) -> _Run:
+        hp = load_hyperparams(settings)
+
+        def take(key: str, default: Any, setting: Any = None) -> Any:
+            """An entry this script reads, not PPO (the setting wins where it is given)."""
+            value = hp.pop(key, default)
+            return value if setting is None else setting
+
+        n_envs = take("n_envs", 1, settings.n_envs)
+        total = take("n_timesteps", None, settings.total_timesteps)
+        normalize = take("normalize", False, settings.normalize)
+        policy = take("policy", "MlpPolicy")
+        settings.validate()
+        goal_cb = None
+        if settings.goal_tolerance_adapt is not None:
+            goal_cb = GoalToleranceCallback(
+                settings.goal_tolerance_start,  # type: ignore[arg-type]  (validated)
+                settings.goal_tolerance_end(),
+                settings.goal_tolerance_adapt,
+            )
+        return cls(
+            settings=settings,
+            hp=hp,
+            policy=policy,
+            n_envs=int(n_envs),
+            normalize=bool(normalize),  # rl-zoo3 also allows a kwargs string: normalise
+            total=int(total),
+            run_dir=Path(settings.out) / settings.run_name(int(total)),
+            goal_cb=goal_cb,
+        )
+
+    def phases(self) -> list[tuple[int, bool, Path]]:
+        """(env steps, filtered, log folder) of each phase: pre-training without the filter
+        (``pretrain_fraction``, logs under ``pretrain/``) and the rest as the settings say."""
+        s = self.settings
+        pretrain = int(round(s.pretrain_fraction * self.total)) if s.use_filter else 0
+        if not pretrain:
+            return [(self.total, s.use_filter, self.run_dir)]
+        return [
+            (pretrain, False, self.run_dir / "pretrain"),
+            (self.total - pretrain, True, self.run_dir),
+        ]
+
+    def callbacks(self, log_dir: Path) -> tuple[SafetyMetricsCallback, CallbackList]:
+        """The safety metrics (a fresh count per phase), the curriculum, the checkpoints."""
+        s = self.settings
+        safety_cb = SafetyMetricsCallback()
+        callbacks: list[BaseCallback] = [safety_cb]
+        if self.goal_cb is not None:
+            callbacks.append(self.goal_cb)
+        if s.checkpoint_freq > 0:
+            decisions = s.checkpoint_freq // s.action_repeat
+            callbacks.append(
+                CheckpointCallback(
+                    save_freq=max(decisions // self.n_envs, 1),
+                    save_path=str(log_dir / "checkpoints"),
+                    name_prefix="ppo",
+                    save_vecnormalize=self.normalize,
+                )
+            )
+        return safety_cb, CallbackList(callbacks)
+
+    def vec_env(self, use_filter: bool, start_step: int, previous: VecEnv | None) -> VecEnv:
+        """A phase's vector env, normalised with the previous phase's statistics carried."""
+        s = self.settings
+        radius = self.goal_cb.tolerance if self.goal_cb is not None else None
+        role = EnvRole(
+            use_filter=use_filter,
+            n_envs=self.n_envs,
+            start_step=start_step,
+            total_timesteps=self.total,
+            goal_tolerance=radius,
+        )
+        env: VecEnv = make_vec_env(s, role)
+        env.seed(s.seed)
+        if not self.normalize:
+            return env
+        env = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=self.hp.get("gamma", 0.99))
+        if isinstance(previous, VecNormalize):
+            env.obs_rms = previous.obs_rms.copy()
+            env.ret_rms = previous.ret_rms.copy()
+        return env
+
+
+def _learn_phase(
+    run: _Run,
+    model: PPO | None,
+    phase: tuple[int, bool, Path],
+    start_step: int,
+    previous: VecEnv | None,
+) -> tuple[PPO, VecEnv, dict[str, Any]]:
+    """One training phase on a fresh vector env; a given model goes on learning. Returns the
+    model, the phase's env and its record for ``settings.json``."""
+    s = run.settings
+    env_steps, use_filter, log_dir = phase
+    env = run.vec_env(use_filter, start_step, previous)
+    if model is None:
+        model = PPO(run.policy, env, seed=s.seed, device=s.device, verbose=s.verbose, **run.hp)
+    else:
+        model.set_env(env)
+    formats = ["csv", "tensorboard"] + (["stdout"] if s.verbose else [])
+    model.set_logger(configure(str(log_dir), formats))
+    safety_cb, callbacks = run.callbacks(log_dir)
+    start = time.perf_counter()
+    model.learn(
+        total_timesteps=max(env_steps // s.action_repeat, 1),
+        callback=callbacks,
+        progress_bar=s.progress_bar,
+        reset_num_timesteps=False,
+    )
+    record = {
+        "use_filter": use_filter,
+        "env_steps": safety_cb.env_steps,
+        "wall_s": time.perf_counter() - start,
+        "collision_episodes": safety_cb.collision_episodes_total,
+        "steps_inside_obstacles": safety_cb.cost_total,
+        "cbf_slack_steps": safety_cb.cbf_slack_steps_total,
+        "filter_time_s": safety_cb.filter_time_s,
+        "safety_metrics_last": safety_cb.history[-1] if safety_cb.history else {},
+        "goal_tolerance_at_end": run.goal_cb.tolerance if run.goal_cb is not None else None,
+    }
+    return model, env, record
+
+
+def train(settings: TrainSettings) -> Path:
+    """Train PPO as ``settings`` say; return the path of the saved ``model.zip``.
+
+    The budget ``total_timesteps`` counts control steps of 0.05 s (with ``action_repeat``
+    k, PPO sees a k-th as many decisions). With ``pretrain_fraction`` the run has two
+    phases: that share of the steps without the filter, then the rest with it, from the same policy
+    and VecNormalize statistics (logs of the first phase under ``pretrain/``).
+
+    The run folder ``<out>/<run name>/`` holds ``model.zip``, ``settings.json``,
+    ``vecnormalize.pkl`` (when normalising), ``checkpoints/``, and the TensorBoard and CSV logs
+    (``progress.csv``, one row per rollout, with the safety metrics of
+    :class:`SafetyMetricsCallback`).
+    """
+    run = _Run.resolve(settings)
+    torch.set_num_threads(settings.torch_threads)
+    set_random_seed(settings.seed)
+    run.run_dir.mkdir(parents=True, exist_ok=True)
+    model: PPO | None = None
+    env: VecEnv | None = None
+    records: list[dict[str, Any]] = []
+    for phase in run.phases():
+        done = sum(r["env_steps"] for r in records)
+        model, new_env, record = _learn_phase(run, model, phase, done, env)
+        if env is not None:
+            env.close()
+        env = new_env
+        records.append(record)
+    assert model is not None and env is not None
+    model_path = run.run_dir / MODEL_FILE
+    model.save(model_path)
+    if run.normalize:
+        env.save(str(run.run_dir / VECNORMALIZE_FILE))
+    _write_settings(run, model, records)
+    env.close()
+    return model_path
+
+
+def _write_settings(run: _Run, model: PPO, records: list[dict[str, Any]]) -> None:
+    """``settings.json``: the settings, what they resolved to, and each phase's figures."""
+    wall = sum(r["wall_s"] for r in records)
+    env_steps = sum(r["env_steps"] for r in records)
+    record = dataclasses.asdict(run.settings)
+    record.update(
+        run_name=run.run_dir.name,
+        resolved_total_timesteps=run.total,
+        resolved_n_envs=run.n_envs,
+        resolved_normalize=run.normalize,
+        hyperparams_used={k: repr(v) if k == "policy_kwargs" else v for k, v in run.hp.items()},
+        train_wall_s=wall,
+        env_steps=env_steps,
+        policy_decisions=int(model.num_timesteps),
+        env_steps_per_s=env_steps / wall if wall > 0 else None,
+        phases=records,
+        safety_metrics_last=records[-1]["safety_metrics_last"],
+    )
+    if run.goal_cb is not None:
+        record["goal_tolerance_changes"] = run.goal_cb.changes
+    (run.run_dir / SETTINGS_FILE).write_text(json.dumps(record, indent=2, default=str))
+
+
+__all__ = ["train"]

@@ -1,0 +1,96 @@
+"""The safety metrics a run logs and the success-driven curriculum of the success radius."""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+from stable_baselines3.common.logger import configure
+
+from agents.ppo.callbacks import SafetyMetricsCallback
+
+
+def test_safety_callback_computes_the_rates():
+    cb = SafetyMetricsCallback()
+    logger = configure(None, [])
+    cb.model = types.SimpleNamespace(logger=logger)
+    step = {"cost": 0.0, "filter": {"intervened": True, "success": True}, "collisions": []}
+    hit = {
+        "cost": 1.0,
+        "filter": {"intervened": False, "success": False, "interventions": 3, "cbf_slack": 0.2},
+        "collisions": [0],
+    }
+    goal = {
+        "cost": 0.0,
+        "filter": {"intervened": False, "success": True, "interventions": 1},
+        "collisions": [],
+        "is_success": True,
+    }
+    for infos, dones in (([step, hit], [False, True]), ([goal, step], [True, False])):
+        cb.locals = {"infos": infos, "dones": np.array(dones)}
+        cb._on_step()
+    cb._on_rollout_end()
+    got = logger.name_to_value
+    assert got["safety/cost_rate"] == pytest.approx(0.25)
+    assert got["safety/intervention_rate"] == pytest.approx(0.5)
+    assert got["safety/solver_failure_rate"] == pytest.approx(0.25)
+    assert got["safety/episode_success_rate"] == pytest.approx(0.5)
+    assert got["safety/episode_collision_rate"] == pytest.approx(0.5)
+    assert got["safety/episode_interventions"] == pytest.approx(2.0)
+    assert cb.history[-1]["safety/episodes"] == 2.0
+    assert got["safety/collision_episodes_total"] == 1.0 and got["safety/env_steps"] == 4.0
+    assert got["safety/cbf_slack_steps_total"] == 1.0  # the step whose rows took slack
+    # a decision held for 5 steps (ActionRepeat) counts its 5 steps
+    held = dict(
+        step,
+        repeat={
+            "steps": 5,
+            "cost": 2.0,
+            "interventions": 4,
+            "solver_failures": 1,
+            "cbf_slack_steps": 2,
+            "solve_time": 0.5,
+        },
+    )
+    cb.locals = {"infos": [held], "dones": np.array([False])}
+    cb._on_step()
+    cb._on_rollout_end()
+    assert got["safety/intervention_rate"] == pytest.approx(0.8)
+    assert got["safety/cost_rate"] == pytest.approx(0.4)
+    assert got["safety/solver_failure_rate"] == pytest.approx(0.2)
+    assert got["safety/cost_total"] == 3.0 and got["safety/env_steps"] == 9.0
+    assert got["safety/filter_time_s"] == pytest.approx(0.5)
+    assert got["safety/cbf_slack_steps_total"] == 3.0
+
+
+def test_the_success_driven_curriculum_shrinks_after_enough_successes():
+    from agents.ppo.callbacks import GOAL_TOLERANCE_WINDOW, GoalToleranceCallback
+
+    calls = []
+    cb = GoalToleranceCallback(start=1.0, end=0.5, threshold=0.6)
+    env = types.SimpleNamespace(env_method=lambda *a: calls.append(a))
+    cb.model = types.SimpleNamespace(get_env=lambda: env)
+
+    def finish(successes: int, failures: int, radius: float = None) -> None:
+        radius = cb.tolerance if radius is None else radius
+        infos = [{"goal_tolerance": radius, "is_success": True}] * successes
+        infos += [{"goal_tolerance": radius, "is_success": False}] * failures
+        cb.locals = {"infos": infos, "dones": np.ones(len(infos), dtype=bool)}
+        cb._on_step()
+
+    cb._on_training_start()
+    assert calls == [("set_goal_tolerance", 1.0)]
+    finish(5, 4)  # 9 episodes: too few to decide
+    assert cb.tolerance == 1.0
+    finish(1, 0, radius=2.0)  # an episode begun at another radius does not count
+    assert cb.tolerance == 1.0
+    finish(1, 0)  # 6 of 10 reached B: shrink by the factor
+    assert cb.tolerance == pytest.approx(0.8) and calls[-1] == ("set_goal_tolerance", 0.8)
+    finish(5, 5)  # 5 of 10: below the threshold
+    assert cb.tolerance == pytest.approx(0.8)
+    finish(GOAL_TOLERANCE_WINDOW, 0)
+    assert cb.tolerance == pytest.approx(0.64)
+    for _ in range(3):
+        finish(GOAL_TOLERANCE_WINDOW, 0)
+    assert [r for _, r in cb.changes] == pytest.approx([0.8, 0.64, 0.512, 0.5])  # not below end

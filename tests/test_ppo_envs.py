@@ -1,0 +1,44 @@
+"""The envs of a PPO run: training phases and the evaluation form."""
+
+from __future__ import annotations
+
+from ppo_common import curriculum_of, tiny_settings
+
+
+def test_training_episodes_may_go_on_past_b_but_evaluation_ends_there(tmp_path):
+    from agents.ppo.envs import EnvRole, make_env
+
+    settings = tiny_settings(tmp_path, use_filter=False)
+    assert make_env(settings)().unwrapped.terminate_on_goal  # the env's default
+    settings.terminate_on_goal = False
+    assert not make_env(settings)().unwrapped.terminate_on_goal
+    assert make_env(settings, role=EnvRole(evaluation=True))().unwrapped.terminate_on_goal
+    assert "_no-goalterm_" in settings.run_name(10)
+
+
+def test_the_success_radius_schedule_spans_both_training_phases(tmp_path):
+    """Budget 1000, radius shrinking over 40 %: each of 2 envs shrinks over 200 of its steps;
+    the filtered phase's envs start where pre-training stopped; evaluation uses 0.2 m."""
+    from agents.ppo.envs import EnvRole, make_env
+
+    settings = tiny_settings(tmp_path, use_filter=True)
+    settings.goal_tolerance_start, settings.goal_tolerance_fraction = 1.0, 0.4
+    settings.pretrain_fraction = 0.5
+    pre = curriculum_of(
+        make_env(settings, role=EnvRole(use_filter=False, n_envs=2, total_timesteps=1000))()
+    )
+    assert (pre.schedule.goal_tolerance_steps, pre.steps, pre.schedule.goal_tolerance_end) == (
+        200,
+        0,
+        0.2,
+    )
+    fine = curriculum_of(
+        make_env(
+            settings,
+            role=EnvRole(use_filter=True, n_envs=2, start_step=500, total_timesteps=1000),
+        )()
+    )
+    assert fine.steps == 250 and fine.current_goal_tolerance() is None
+    evaluation = make_env(settings, role=EnvRole(evaluation=True))()
+    _, info = evaluation.reset(seed=0)
+    assert info["scenario"].goal_tolerance == 0.2

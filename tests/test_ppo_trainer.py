@@ -1,0 +1,154 @@
+"""PPO training: tiny runs with and without the filter, their logs and settings.json."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+from ppo_common import TINY, TINY_PPO, progress_rows, tiny_settings
+
+from agents.cli import build_parser
+from agents.ppo.cli import settings_from_args
+from agents.ppo.settings import TrainSettings
+from agents.ppo.trainer import train
+
+
+@pytest.fixture(scope="module")
+def no_filter_run(tmp_path_factory) -> Path:
+    return train(tiny_settings(tmp_path_factory.mktemp("ppo"), use_filter=False))
+
+
+def test_training_without_filter_writes_model_settings_and_logs(no_filter_run):
+    run_dir = no_filter_run.parent
+    assert no_filter_run.name == "model.zip" and no_filter_run.is_file()
+    assert (
+        run_dir.name
+        == "ppo_thrust_no-filter_ar1_ramp0_no-dir_rl0_rs0_gtol-scenario_wenv_tiny_s0_256"
+    )
+    saved = json.loads((run_dir / "settings.json").read_text())
+    assert saved["use_filter"] is False and saved["seed"] == 0 and saved["env_steps"] == 256
+    assert saved["scenario"] == TINY
+    assert (run_dir / "vecnormalize.pkl").is_file()
+    assert list((run_dir / "checkpoints").glob("ppo_*_steps.zip"))
+    assert list(run_dir.glob("events.out.tfevents.*"))
+    rows = progress_rows(run_dir)
+    assert rows and "safety/cost_rate" in rows[-1] and "safety/episode_success_rate" in rows[-1]
+    # 40-step episodes: both rollouts of 2 x 64 steps end episodes
+    assert all(float(r["safety/episodes"]) >= 2 for r in rows)
+    assert all(float(r["safety/intervention_rate"]) == 0.0 for r in rows)  # no filter
+
+
+def test_training_with_the_filter_records_interventions(tmp_path):
+    # wide exploration (std e^1 of the normalised action) drives past the speed bound
+    settings = tiny_settings(tmp_path, use_filter=True)
+    settings.hyperparam_overrides = {**TINY_PPO, "policy_kwargs": "dict(log_std_init=1.0)"}
+    path = train(settings)
+    assert (
+        path.is_file()
+        and path.parent.name
+        == "ppo_thrust_rcbf-filter_ip0_ar1_ramp0_no-dir_rl0_rs0_vmaxplanner_pre0_gtol-scenario_wenv"
+        "_tiny_s0_256"
+    )
+    saved = json.loads((path.parent / "settings.json").read_text())
+    assert saved["use_filter"] is True and saved["filter_method"] == "rcbf"
+    rows = progress_rows(path.parent)
+    assert "safety/solver_failure_rate" in rows[-1]
+    rates = [float(r["safety/intervention_rate"]) for r in rows]
+    assert all(0.0 <= r <= 1.0 for r in rates) and max(rates) > 0.0
+
+
+def test_training_logs_the_shrinking_success_radius(tmp_path):
+    settings = tiny_settings(tmp_path, use_filter=False)
+    settings.goal_tolerance_start, settings.goal_tolerance_fraction = 1.5, 1.0
+    settings.reward_weights = {"distance": 0.01}
+    model = train(settings)
+    rows = progress_rows(model.parent)
+    radii = [float(r["safety/goal_tolerance"]) for r in rows if r.get("safety/goal_tolerance")]
+    assert radii and all(0.2 < r <= 1.5 for r in radii)
+    assert radii == sorted(radii, reverse=True)
+    distances = [
+        float(r["safety/episode_final_distance"])
+        for r in rows
+        if r.get("safety/episodes") not in (None, "", "0.0")
+    ]
+    assert distances and all(0.0 <= d < 5.0 for d in distances)
+    saved = json.loads((model.parent / "settings.json").read_text())
+    assert saved["goal_tolerance_start"] == 1.5 and saved["reward_weights"] == {"distance": 0.01}
+    assert "_gtol1.5-1_tiny_" in model.parent.name  # the distance penalty is the recipe's
+
+
+def test_training_with_the_success_driven_curriculum_goes_on_across_phases(tmp_path):
+    settings = tiny_settings(tmp_path, use_filter=True)
+    settings.total_timesteps, settings.pretrain_fraction = 512, 0.5
+    # TINY's B lies 2 m from A: a 3 m radius is reached at the first step
+    settings.goal_tolerance_start, settings.goal_tolerance_adapt = 3.0, 0.5
+    model = train(settings)
+    saved = json.loads((model.parent / "settings.json").read_text())
+    changes = saved["goal_tolerance_changes"]
+    assert changes and changes[0][1] == pytest.approx(2.4)
+    radii = [c[1] for c in changes]
+    assert radii == sorted(radii, reverse=True) and min(radii) >= 0.2
+    pre, fine = saved["phases"]
+    assert pre["goal_tolerance_at_end"] <= 2.4 and fine["goal_tolerance_at_end"] == radii[-1]
+    logged = [float(r["curriculum/goal_tolerance"]) for r in progress_rows(model.parent)]
+    assert logged[0] <= pre["goal_tolerance_at_end"]  # the filtered phase went on from there
+    assert "_gtol" not in model.parent.name  # 3 m, success-driven: the recipe's
+    with pytest.raises(ValueError, match="needs goal_tolerance_start"):
+        TrainSettings(goal_tolerance_start=None).validate()
+    with pytest.raises(ValueError, match="goal_tolerance_adapt must lie"):
+        TrainSettings(goal_tolerance_start=1.0, goal_tolerance_adapt=1.5).validate()
+
+
+def test_pretraining_without_the_filter_then_fine_tuning_with_it(tmp_path):
+    settings = tiny_settings(tmp_path, use_filter=True)
+    settings.hyperparam_overrides = {**TINY_PPO, "policy_kwargs": "dict(log_std_init=1.0)"}
+    settings.pretrain_fraction = 0.5
+    model = train(settings)
+    saved = json.loads((model.parent / "settings.json").read_text())
+    assert [p["use_filter"] for p in saved["phases"]] == [False, True]
+    assert [p["env_steps"] for p in saved["phases"]] == [128, 128]
+    assert (model.parent / "pretrain" / "progress.csv").is_file()
+    assert model.parent.name.endswith("_pre0.5_gtol-scenario_wenv_tiny_s0_256")
+    rows = progress_rows(model.parent)  # the fine-tuning phase's log, with the filter's counts
+    assert max(float(r["safety/intervention_rate"]) for r in rows) > 0.0
+    # pre-training envs: obstacles are ghosts (no termination, no collision cost)
+    from agents.ppo.envs import EnvRole, make_env
+
+    pre = make_env(settings, role=EnvRole(use_filter=False))().unwrapped
+    assert not pre.terminate_on_collision and pre.reward_weights.collision == 0.0
+    strict = make_env(
+        dataclasses.replace(settings, pretrain_ignore_obstacles=False),
+        role=EnvRole(use_filter=False),
+    )
+    assert strict().unwrapped.terminate_on_collision
+    with pytest.raises(ValueError, match="pretrain_fraction"):
+        train(dataclasses.replace(settings, pretrain_fraction=1.0))
+
+
+def test_the_shipped_policy_was_trained_by_the_documented_command():
+    """README, "PPO behind the filter": ``auv-safe train --seed 100`` made the shipped policy.
+    The settings that command gives are the shipped settings.json's, but for the fields that
+    change nothing that is learnt (where the run was written, its console output, the
+    hyperparameter file's path); resolved against that file they give the shipped run name,
+    budget, envs, normalisation and PPO hyperparameters."""
+    from agents.ppo.policy import DEFAULT_MODEL, SETTINGS_FILE
+    from agents.ppo.trainer import _Run
+
+    command = "auv-safe train --seed 100"
+    assert f"`{command}` trains" in (Path(__file__).parents[1] / "README.md").read_text()
+    settings = settings_from_args(build_parser().parse_args(command.split()[1:]))
+    saved = json.loads((DEFAULT_MODEL / SETTINGS_FILE).read_text())
+    not_learnt = {"out", "progress_bar", "verbose", "hyperparams"}
+    documented = {k: v for k, v in dataclasses.asdict(settings).items() if k not in not_learnt}
+    assert {k: saved[k] for k in documented} == documented
+    run = _Run.resolve(settings)
+    assert run.run_dir.name == saved["run_name"]
+    assert (run.total, run.n_envs, run.normalize) == (
+        saved["resolved_total_timesteps"],
+        saved["resolved_n_envs"],
+        saved["resolved_normalize"],
+    )
+    used = {k: repr(v) if k == "policy_kwargs" else v for k, v in run.hp.items()}
+    assert used == saved["hyperparams_used"]
