@@ -124,6 +124,26 @@ def _safety_report(policy: Any, info: dict[str, Any]) -> SafetyReport | None:
     return getattr(policy, "last_report", None)
 
 
+def _safety_arrays(reports: Sequence[SafetyReport | None], n_obs: int) -> dict[str, np.ndarray]:
+    """The :class:`EpisodeRecord` arrays of the safety layer's reports, one per step; a step
+    without a safety layer has no estimate, no solve and nothing to intervene (NaN, True,
+    False)."""
+
+    def column(name: str, missing: Any) -> np.ndarray:
+        return np.array([missing if r is None else getattr(r, name) for r in reports])
+
+    T, no_bound = len(reports), np.full(n_obs, math.nan)
+    return {
+        "solve_time": column("solve_time", math.nan).astype(float),
+        "solver_ok": column("success", True).astype(bool),
+        "intervened": column("intervened", False).astype(bool),
+        "cbf_slack": column("cbf_slack", math.nan).astype(float),
+        "w_f": column("w_f", np.full(8, math.nan)).reshape(T, 8),
+        "e_h": column("e_h", no_bound).reshape(T, n_obs),
+        "e_grad": column("e_grad", no_bound).reshape(T, n_obs),
+    }
+
+
 def rollout(
     env: gym.Env,
     policy: Policy,
@@ -143,7 +163,8 @@ def rollout(
         policy.reset()
     states, clear = [info["state"]], [info["clearance"]]
     taus, rewards, costs, forces = [], [], [], []
-    times, oks, interv, slacks, w_fs, e_hs, e_gs, ts = [], [], [], [], [], [], [], []
+    reports: list[SafetyReport | None] = []
+    ts = []
     time_to_goal = None
     n_obs = len(info["clearance"])
     steps = 0
@@ -165,23 +186,7 @@ def rollout(
         rewards.append(reward)
         costs.append(info["cost"])
         ts.append(info["t"])
-        report = _safety_report(policy, info)
-        if report is None:  # no safety layer: no estimate, no solve, nothing to intervene
-            times.append(math.nan)
-            oks.append(True)
-            interv.append(False)
-            slacks.append(math.nan)
-            w_fs.append(np.full(8, math.nan))
-            e_hs.append(np.full(n_obs, math.nan))
-            e_gs.append(np.full(n_obs, math.nan))
-        else:
-            times.append(report.solve_time)
-            oks.append(report.success)
-            interv.append(report.intervened)
-            slacks.append(report.cbf_slack)
-            w_fs.append(report.w_f)
-            e_hs.append(report.e_h)
-            e_gs.append(report.e_grad)
+        reports.append(_safety_report(policy, info))
         if info["is_success"] and time_to_goal is None:
             time_to_goal = float(info["t"])
         if terminated or truncated:
@@ -196,13 +201,7 @@ def rollout(
         costs=np.asarray(costs),
         disturbance=forces,
         disturbance_accel=disturbance_acceleration(states[:-1], forces, base.plant_vehicle),
-        solve_time=np.asarray(times),
-        solver_ok=np.asarray(oks, dtype=bool),
-        intervened=np.asarray(interv, dtype=bool),
-        cbf_slack=np.asarray(slacks, dtype=float),
-        w_f=np.asarray(w_fs).reshape(-1, 8),
-        e_h=np.asarray(e_hs).reshape(len(e_hs), n_obs),
-        e_grad=np.asarray(e_gs).reshape(len(e_gs), n_obs),
+        **_safety_arrays(reports, n_obs),
         time_to_goal=time_to_goal,
         collisions=sorted(set(info["collisions"])),
         steps=steps,

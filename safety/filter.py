@@ -20,6 +20,7 @@ from safety.cbf import CBFSpec
 from safety.controller import SafetyController, Task
 from safety.mhe import MHEConfig
 from safety.mpc import MPCConfig
+from safety.report import SafetyReport
 
 INTERVENTION_TOLERANCE = 1e-3
 """An applied action differing from the proposal by more than this (max-norm, in the
@@ -127,6 +128,8 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
         self.slot_overflows = 0
         self.total_failures = 0
         """Solver failures over the wrapper's lifetime (all episodes)."""
+        self.last_report: SafetyReport | None = None
+        """What the filter did at the latest step (``None`` before the first)."""
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -147,6 +150,7 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
         self.failures = 0
         self.interventions = 0
         self.slot_overflows = 0
+        self.last_report = None
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -180,16 +184,17 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
         self._y = np.asarray(info["measurement"], float)
         self._x_true = np.asarray(info["state"], float)
         self._applied = np.asarray(info["tau"], float)
-        report = step.as_info()
-        report.update(
+        self.last_report = SafetyReport.from_step(
+            step,
+            self.method.label,
+            self._tau_max,
             proposed=a_prop,
             applied=a_safe,
             intervened=intervened,
             failures=self.failures,
             interventions=self.interventions,
             slot_overflows=self.slot_overflows,
-            method=self.method.label,
             env_reward=info_reward,
         )
-        info["filter"] = report
+        info["filter"] = self.last_report.as_info()
         return obs, reward, terminated, truncated, info

@@ -90,23 +90,19 @@ class SafetyReport:
         step: ControlStep,
         method: str,
         tau_max: np.ndarray,
-        *,
-        proposed: np.ndarray | None = None,
-        applied: np.ndarray | None = None,
-        intervened: bool = False,
-        **counts: Any,
+        **filtered: Any,
     ) -> SafetyReport:
-        """The report of a :class:`~safety.controller.ControlStep`; ``applied`` defaults to
-        the step's tau, normalised. ``counts``: the episode's counters and ``env_reward``."""
+        """The report of a :class:`~safety.controller.ControlStep`. A filter passes what it
+        adds (``proposed``, ``applied``, ``intervened``, its episode counters and
+        ``env_reward``); without them it is the planner's report, which applied the step's
+        tau (normalised)."""
         est, sol = step.estimate, step.solution
-        if applied is None:
-            applied = np.clip(step.tau / tau_max, -1.0, 1.0)
+        if "proposed" not in filtered:
+            filtered = {"proposed": None, "intervened": False, **filtered}
+        filtered.setdefault("applied", np.clip(step.tau / tau_max, -1.0, 1.0))
         return cls(
             method=method,
-            layer="mpc" if proposed is None else "filter",
-            applied=applied,
-            proposed=proposed,
-            intervened=intervened,
+            layer="mpc" if filtered["proposed"] is None else "filter",
             success=step.success,
             status=step.status,
             fallback=step.fallback,
@@ -125,7 +121,7 @@ class SafetyReport:
             mpc_iterations=sol.iterations,
             qp_iterations=sol.qp_iterations,
             soft=sol.soft,
-            **counts,
+            **filtered,
         )
 
     def as_info(self) -> dict[str, Any]:
