@@ -1,10 +1,11 @@
 """What the safety layer knew and did, drawn over the env's frames.
 
-The safety layer emits what it did and draws nothing: the filter's ``info["filter"]``, the
-MPC planner's latest :class:`~safety.controller.ControlStep`. This module is the drawing
-that reads them. :class:`SafetyView` gathers one step of a safety layer
-(:meth:`SafetyView.from_filter`, :meth:`SafetyView.from_step`; :func:`filter_view` and
-:func:`planner_view` build them for a filter and a planner). :class:`SafetyOverlay` draws it
+The safety layer emits what it did and draws nothing: a
+:class:`~safety.report.SafetyReport` per step (the filter's ``info["filter"]`` is its dict
+view, the MPC planner's ``last_report``). This module is the drawing that reads them.
+:class:`SafetyView` is one step of a safety layer with the map it held
+(:meth:`SafetyView.of`; :func:`filter_view` and :func:`planner_view` build them for a filter
+and a planner). :class:`SafetyOverlay` draws it
 on an :class:`auv_gym.render.OverlayLayer` over a frame of :class:`auv_gym.render.Renderer`:
 
 * the proposed force (pink) and the applied one (green) as arrows at the vehicle, in the
@@ -52,6 +53,7 @@ from auv_gym.render import (
 )
 from safety.cbf import CBFSpec
 from safety.filter import SafetyFilter
+from safety.report import SafetyReport
 from safety.slots import robust_radius
 
 PROPOSED_COLOR = "deeppink"
@@ -98,57 +100,34 @@ class SafetyView:
     solve_time: float | None = None
 
     @classmethod
-    def from_filter(
-        cls,
-        report: Mapping[str, Any] | None,
-        tau_max: np.ndarray,
-        map_centers: np.ndarray,
-        map_radii: np.ndarray,
-        method: str = "rcbf",
+    def of(
+        cls, report: SafetyReport | None, env: AUVObstacleEnv, method: str | CBFSpec, layer: str
     ) -> SafetyView:
-        """From ``info["filter"]`` (``None`` before the first step: the map only)."""
+        """One step of the ``layer`` (``"filter"`` or ``"mpc"``) with CBF ``method`` on
+        ``env``, from its :class:`~safety.report.SafetyReport` (``None`` before the first
+        step: the map only)."""
+        spec = CBFSpec.parse(report.method if report is not None and report.method else method)
+        centers, radii = env.safety_map()
+        label = f"{spec.label} {'filter' if layer == 'filter' else 'MPC'}"
         if report is None:
-            spec = CBFSpec.parse(method)
-            return cls(f"{spec.label} filter", spec.robust, map_centers, map_radii)
-        spec = CBFSpec.parse(report.get("method", method))
-        path = report.get("predicted_path")
+            return cls(label, spec.robust, centers, radii)
+        tau_max = env.bounds.tau_max_array
         return cls(
-            label=f"{spec.label} filter",
+            label=label,
             robust=spec.robust,
-            map_centers=map_centers,
-            map_radii=map_radii,
-            applied=np.asarray(report["applied"], float) * tau_max,
-            proposed=np.asarray(report["proposed"], float) * tau_max,
-            intervened=bool(report.get("intervened", False)),
-            interventions=report.get("interventions"),
-            x_hat=report.get("x_hat"),
-            w_f=report.get("w_f"),
-            e_h=report.get("e_h"),
-            predicted_path=None if path is None else np.asarray(path, float).reshape(-1, 3),
-            success=bool(report.get("success", True)),
-            fallback=report.get("fallback"),
-            solve_time=report.get("solve_time"),
-        )
-
-    @classmethod
-    def from_step(
-        cls, step: Any, method: str | CBFSpec, map_centers: np.ndarray, map_radii: np.ndarray
-    ) -> SafetyView:
-        """From the MPC planner's latest :class:`~safety.controller.ControlStep`."""
-        spec = CBFSpec.parse(method)
-        return cls(
-            label=f"{spec.label} MPC",
-            robust=spec.robust,
-            map_centers=map_centers,
-            map_radii=map_radii,
-            applied=np.asarray(step.tau, float),
-            x_hat=step.estimate.x_hat,
-            w_f=step.estimate.w_f,
-            e_h=step.estimate.e_h,
-            predicted_path=np.asarray(step.solution.X, float)[0:3].T,
-            success=bool(step.success),
-            fallback=step.fallback,
-            solve_time=step.solve_time,
+            map_centers=centers,
+            map_radii=radii,
+            applied=report.applied * tau_max,
+            proposed=None if report.proposed is None else report.proposed * tau_max,
+            intervened=report.intervened,
+            interventions=report.interventions,
+            x_hat=report.x_hat,
+            w_f=report.w_f,
+            e_h=report.e_h,
+            predicted_path=report.predicted_path,
+            success=report.success,
+            fallback=report.fallback,
+            solve_time=report.solve_time,
         )
 
 
@@ -165,26 +144,18 @@ def find_safety_filter(env: gym.Env) -> SafetyFilter | None:
 def filter_view(safety_filter: SafetyFilter, report: Mapping[str, Any] | None) -> SafetyView:
     """What ``safety_filter`` did at the step whose ``info["filter"]`` is ``report`` (None
     after a reset: its map only)."""
-    base = safety_filter.unwrapped
-    centers, radii = base.safety_map()
-    return SafetyView.from_filter(
-        report, base.bounds.tau_max_array, centers, radii, method=safety_filter.method.label
-    )
+    typed = None if report is None else SafetyReport.from_info(report)
+    return SafetyView.of(typed, safety_filter.unwrapped, safety_filter.method, "filter")
 
 
 def planner_view(env: AUVObstacleEnv, policy: Any) -> SafetyView | None:
     """What the MPC planner ``policy`` (:class:`~agents.mpc_policy.MPCPolicy`, stepping
-    ``env``) did at its latest step; its map only before the first; None for a policy
-    without a CBF ``method``."""
+    ``env``) did at its latest step (``policy.last_report``); its map only before the first;
+    None for a policy without a CBF ``method``."""
     method = getattr(policy, "method", None)
     if method is None:
         return None
-    centers, radii = env.safety_map()
-    step = getattr(policy, "last_step", None)
-    if step is None:
-        spec = CBFSpec.parse(method)
-        return SafetyView(f"{spec.label} MPC", spec.robust, centers, radii)
-    return SafetyView.from_step(step, method, centers, radii)
+    return SafetyView.of(getattr(policy, "last_report", None), env, method, "mpc")
 
 
 class SafetyOverlay:
