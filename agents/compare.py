@@ -17,8 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from agents import tables
 from agents.episode import AGENTS, BatchOptions, make_agent  # noqa: F401  (one make_agent)
 
 AGENT_COLORS = {
@@ -163,39 +162,29 @@ def _tile_videos(runs: Sequence[CompareRun], video: Path) -> None:
 
 def compare_table(records: Sequence[dict[str, Any]]) -> str:
     """Per agent and scenario family (the named one, and random layouts pooled)."""
-    lines = [
-        "| agent | scenarios | episodes | collision rate | success rate | mean return | "
-        "mean cost (steps inside) | interventions / episode | solver failures | "
-        "steps the CBF rows could not hold |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for family in dict.fromkeys(
-        "random" if r["scenario"].startswith("random:") else r["scenario"] for r in records
-    ):
-        for agent in dict.fromkeys(r["agent"] for r in records):
-            rs = [
-                r
-                for r in records
-                if r["agent"] == agent
-                and (
-                    r["scenario"].startswith("random:")
-                    if family == "random"
-                    else r["scenario"] == family
-                )
-            ]
-            if not rs:
-                continue
-            n = len(rs)
-            lines.append(
-                f"| {agent} | {family} | {n} | {np.mean([r['collided'] for r in rs]):.0%} | "
-                f"{np.mean([r['reached_goal'] for r in rs]):.0%} | "
-                f"{np.mean([r['return'] for r in rs]):.1f} | "
-                f"{np.mean([r['cost'] for r in rs]):.1f} | "
-                f"{np.mean([r['interventions'] for r in rs]):.0f} | "
-                f"{sum(r['solver_failures'] for r in rs)} | "
-                f"{sum(r.get('cbf_slack_steps', 0) for r in rs)} |"
-            )
-    return "\n".join(lines) + "\n"
+    return tables.markdown_table(
+        records, by=[_family, tables.field("agent")], columns=COMPARE_COLUMNS
+    )
+
+
+def _family(record: dict[str, Any]) -> str:
+    """``random`` for a random layout (``random:K``), else the scenario's name."""
+    return "random" if record["scenario"].startswith("random:") else record["scenario"]
+
+
+COMPARE_COLUMNS = (
+    tables.label("agent", "agent"),
+    tables.Column("scenarios", lambda rs: _family(rs[0])),
+    tables.count("episodes"),
+    tables.rate("collision rate", "collided"),
+    tables.rate("success rate", "reached_goal"),
+    tables.mean("mean return", "return"),
+    tables.mean("mean cost (steps inside)", "cost"),
+    tables.mean("interventions / episode", "interventions", ".0f"),
+    tables.solver_failures(),
+    tables.rows_not_held(),
+)
+"""The columns of ``table.md``."""
 
 
 def plot_paths(path: Path, results: Sequence[dict[str, Any]]) -> None:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from agents import tables
 from agents.episode import BatchOptions
 
 DEFAULT_METHODS = ("cbf", "dcbf:0.01", "dcbf:0.05", "dcbf:0.1", "rcbf")
@@ -161,32 +162,36 @@ def _json(o: Any) -> Any:
 
 def summary_table(records: Sequence[dict[str, Any]]) -> str:
     """A Markdown table per method across seeds."""
-    lines = [
-        "| method | runs | collided | min clearance (m), worst / median | reached B | "
-        "time to B (s), median | solver failures | steps the CBF rows could not hold | "
-        "solve ms, median / p95 |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for m in dict.fromkeys(r["method"] for r in records):
-        rs = [r for r in records if r["method"] == m]
-        n = len(rs)
-        clr = [r["min_clearance"] for r in rs]
-        ttg = [r["time_to_goal"] for r in rs if r["time_to_goal"] is not None]
-        med = [r["solve_ms_median"] for r in rs if r["solve_ms_median"] is not None]
-        p95 = [r["solve_ms_p95"] for r in rs if r["solve_ms_p95"] is not None]
-        cells = [
-            m,
-            str(n),
-            f"{sum(r['collided'] for r in rs)}/{n}",
-            f"{min(clr):+.3f} / {np.median(clr):+.3f}",
-            f"{sum(r['reached_goal'] for r in rs)}/{n}",
-            f"{np.median(ttg):.1f}" if ttg else "-",
-            str(sum(r["solver_failures"] for r in rs)),
-            str(sum(r.get("cbf_slack_steps", 0) for r in rs)),
-            f"{np.median(med):.1f} / {np.median(p95):.1f}" if med else "-",
-        ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    return tables.markdown_table(records, by=[tables.field("method")], columns=PAPER_COLUMNS)
+
+
+def _clearances(rs: Sequence[dict[str, Any]]) -> str:
+    clr = [r["min_clearance"] for r in rs]
+    return f"{min(clr):+.3f} / {np.median(clr):+.3f}"
+
+
+def _time_to_b(rs: Sequence[dict[str, Any]]) -> str:
+    ttg = tables.known(rs, "time_to_goal")
+    return f"{np.median(ttg):.1f}" if ttg else "-"
+
+
+def _solve_ms(rs: Sequence[dict[str, Any]]) -> str:
+    med, p95 = tables.known(rs, "solve_ms_median"), tables.known(rs, "solve_ms_p95")
+    return f"{np.median(med):.1f} / {np.median(p95):.1f}" if med else "-"
+
+
+PAPER_COLUMNS = (
+    tables.label("method", "method"),
+    tables.count("runs"),
+    tables.fraction("collided", "collided"),
+    tables.Column("min clearance (m), worst / median", _clearances),
+    tables.fraction("reached B", "reached_goal"),
+    tables.Column("time to B (s), median", _time_to_b),
+    tables.solver_failures(),
+    tables.rows_not_held(),
+    tables.Column("solve ms, median / p95", _solve_ms),
+)
+"""The columns of ``table.md``."""
 
 
 # ---------------------------------------------------------------------------------------------
