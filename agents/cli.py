@@ -79,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True)
     _add_paper(sub)
-    for extra in ("agents.compare", "agents.ppo.cli", "agents.sweep"):
+    for extra in ("agents.compare", "agents.ppo.cli", "agents.sweep.cli"):
         try:
             module = __import__(extra, fromlist=["add_parser"])
         except ImportError:

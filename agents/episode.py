@@ -9,7 +9,7 @@ the map error. :func:`run_episode` builds the env and the agent where it runs (a
 The safety layers (the MPC planner's and the filter's CasADi solvers) are built once per
 worker process and reused by every later episode that needs the same configuration
 (:class:`SafetyCache`); a solver is never pickled. Reuse does not change a result: the
-controller is reset at every episode (tests/test_sweep.py checks that an episode run after
+controller is reset at every episode (tests/test_sweep_runner.py checks that an episode run after
 others in a worker is bit-identical to one run in a fresh worker).
 """
 

@@ -1,6 +1,6 @@
 # An example sweep file: `auv-safe sweep --file docs/sweep/example.yaml --out results/mismatch`
 # Every key is a factor (one value or a list; the grid is their product) or a setting (one
-# value). `auv-safe sweep --help` and agents/sweep.py list them with their ranges.
+# value). `auv-safe sweep --help` and agents/sweep/grid.py list them with their ranges.
 scenario: [paper, random:0-3]       # the paper's layout and the layouts drawn from seeds 0-3
 method: [cbf, dcbf:0.1, rcbf, scripted+filter]
 period: [40, 80]                    # s; or omega (rad/s), not both

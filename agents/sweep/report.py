@@ -1,0 +1,208 @@
+"""What a sweep found: ``summary.md`` (per method) and, per pair of varied factors,
+``heatmap_A_B.png`` (collision rate and worst clearance per method), per varied factor
+``curves_A.png`` (mean across seeds with the seeds' range)."""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.sweep.grid import FACTORS, Grid, SweepError
+from agents.sweep.runner import grid_results
+
+PLOT_FACTORS = [f for f in FACTORS if f not in ("method", "seed")]
+
+
+def _label(factor: str, value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    text = str(value)
+    return Path(text).stem if text.endswith((".json", ".yml", ".yaml")) else text
+
+
+def _methods(frame) -> list[str]:
+    return list(dict.fromkeys(frame["method"]))
+
+
+def summary_table(frame, varied: Sequence[str]) -> str:
+    """Per method: cells, collision rate, worst and median clearance, reached B, solver
+    failures, solve time, and where it first collides along each varied factor."""
+    along = [f for f in varied if f in PLOT_FACTORS and f != "scenario"]
+    head = [
+        "method",
+        "cells",
+        "collision rate",
+        "worst clearance (m)",
+        "median clearance (m)",
+        "reached B",
+        "solver failures",
+        "solve ms, median",
+    ] + [f"first collides at {f}" for f in along]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for method in _methods(frame):
+        rs = frame[frame["method"] == method]
+        clear = rs["min_clearance"].astype(float)
+        solve = rs["solve_ms_median"].dropna().astype(float) if "solve_ms_median" in rs else []
+        cells = [
+            method,
+            str(len(rs)),
+            f"{rs['collided'].mean():.0%}",
+            f"{clear.min():+.3f}",
+            f"{clear.median():+.3f}",
+            f"{rs['reached_goal'].mean():.0%}",
+            str(int(rs["solver_failures"].sum())),
+            f"{np.median(solve):.2f}" if len(solve) else "-",
+        ]
+        for f in along:
+            rate = rs.groupby(f)["collided"].mean().sort_index()
+            hit = rate[rate > 0]
+            cells.append(f"{_label(f, hit.index[0])} ({hit.iloc[0]:.0%})" if len(hit) else "none")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _figure(*args, **kwargs):
+    from matplotlib.figure import Figure
+
+    return Figure(*args, **kwargs)
+
+
+def plot_heatmap(path: Path, frame, x: str, y: str) -> None:
+    """Per method (columns): collision rate (top) and worst clearance (bottom) over x and y,
+    pooled over every other factor and the seeds. Grey: no cell run there. A categorical
+    factor (the scenario) goes on the vertical axis."""
+    import matplotlib
+    from matplotlib.colors import TwoSlopeNorm
+
+    if not _numeric(list(frame[x].unique())) and _numeric(list(frame[y].unique())):
+        x, y = y, x
+    methods = _methods(frame)
+    xs = sorted(frame[x].unique(), key=_sort_key)
+    ys = sorted(frame[y].unique(), key=_sort_key)
+    rate = frame.pivot_table(index=[y, x], columns="method", values="collided", aggfunc="mean")
+    worst = frame.pivot_table(index=[y, x], columns="method", values="min_clearance", aggfunc="min")
+    bound = max(float(np.nanmax(np.abs(worst.to_numpy(dtype=float)))), 1e-3)
+    panels = (
+        (rate, "Reds", matplotlib.colors.Normalize(0.0, 1.0), "{:.0%}", "collision rate"),
+        (worst, "RdBu", TwoSlopeNorm(0.0, -bound, bound), "{:+.3f}", "worst clearance (m)"),
+    )
+    fig = _figure(
+        figsize=(3.4 * len(methods) + 1.6, 2 * (0.42 * len(ys) + 1.5)), layout="constrained"
+    )
+    axes = fig.subplots(2, len(methods), squeeze=False, sharex=True, sharey=True)
+    for i, (table, cmap_name, norm, fmt, label) in enumerate(panels):
+        cmap = matplotlib.colormaps[cmap_name].with_extremes(bad="0.85")
+        for j, method in enumerate(methods):
+            grid = np.full((len(ys), len(xs)), np.nan)
+            for (yv, xv), value in table[method].items() if method in table else ():
+                grid[ys.index(yv), xs.index(xv)] = value
+            ax = axes[i, j]
+            image = ax.imshow(
+                np.ma.masked_invalid(grid), origin="lower", aspect="auto", cmap=cmap, norm=norm
+            )
+            for (r, c), value in np.ndenumerate(grid):
+                if np.isfinite(value):
+                    dark = abs(norm(value) - (0.0 if i == 0 else 0.5)) > (0.6 if i == 0 else 0.3)
+                    ax.text(c, r, fmt.format(value), ha="center", va="center", fontsize=7,
+                            color="white" if dark else "black")  # fmt: skip
+            ax.set_xticks(range(len(xs)), [_label(x, v) for v in xs], fontsize=8)
+            ax.set_yticks(range(len(ys)), [_label(y, v) for v in ys], fontsize=8)
+            if i == 0:
+                ax.set_title(method)
+            else:
+                ax.set_xlabel(x)
+            if j == 0:
+                ax.set_ylabel(y)
+        fig.colorbar(image, ax=axes[i, :].tolist(), label=label)
+    fig.suptitle(
+        f"Collision rate and worst clearance over {x} and {y} (pooled over the other factors "
+        f"and {frame['seed'].nunique()} seeds; grey: not run)"
+    )
+    fig.savefig(path, dpi=110)
+
+
+def plot_curves(path: Path, frame, x: str) -> None:
+    """Per method: collision rate and worst clearance along x, the mean across seeds (each
+    seed pooled over the other factors) with the seeds' range: a band along a numeric
+    factor, bars at each value of a categorical one (the scenario)."""
+    from agents.paper import METHOD_COLORS
+
+    xs = sorted(frame[x].unique(), key=_sort_key)
+    numeric = _numeric(xs)
+    methods = _methods(frame)
+    fig = _figure(figsize=(9, 6), layout="constrained")
+    ax_rate, ax_clear = fig.subplots(2, 1, sharex=True)
+    for k, method in enumerate(methods):
+        rs = frame[frame["method"] == method]
+        color = METHOD_COLORS.get(method, f"C{k}")
+        pos = (
+            np.asarray(xs, float)
+            if numeric
+            else np.arange(len(xs)) + 0.12 * (k - (len(methods) - 1) / 2)
+        )
+        for ax, column, agg in ((ax_rate, "collided", "mean"), (ax_clear, "min_clearance", "min")):
+            per_seed = rs.pivot_table(index=x, columns="seed", values=column, aggfunc=agg)
+            per_seed = per_seed.reindex(xs).astype(float)
+            mean = per_seed.mean(axis=1).to_numpy()
+            lo, hi = per_seed.min(axis=1).to_numpy(), per_seed.max(axis=1).to_numpy()
+            if numeric:
+                ax.plot(pos, mean, "o-", color=color, label=method, lw=1.5, ms=4)
+                ax.fill_between(pos, lo, hi, color=color, alpha=0.2)
+            else:
+                ax.errorbar(pos, mean, yerr=[mean - lo, hi - mean], fmt="o", color=color,
+                            label=method, capsize=3, ms=5)  # fmt: skip
+    ax_clear.axhline(0.0, color="r", ls="--", lw=0.8)
+    ax_rate.set_ylabel("collision rate")
+    ax_rate.set_ylim(-0.05, 1.05)
+    ax_clear.set_ylabel("worst clearance (m)")
+    ax_clear.set_xlabel(x)
+    if not numeric:
+        ax_clear.set_xticks(range(len(xs)), [_label(x, v) for v in xs])
+    ax_rate.legend(fontsize=8, ncol=min(len(methods), 4))
+    fig.suptitle(
+        f"Along {x}: mean across {frame['seed'].nunique()} seeds (each pooled over the "
+        f"other factors), {'shaded' if numeric else 'bars'}: the seeds' range"
+    )
+    fig.savefig(path, dpi=110)
+
+
+def _numeric(values: Sequence[Any]) -> bool:
+    return all(isinstance(v, (int, float, np.integer, np.floating)) for v in values)
+
+
+def _sort_key(value: Any) -> tuple:
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        return (0, float(value), "")
+    text = str(value)
+    if text.startswith("random:"):
+        return (1, float(text.split(":", 1)[1]), "")
+    return (0 if text == "paper" else 2, 0.0, text)
+
+
+def write_report(
+    grid: Grid, out: str | Path, heatmaps: Iterable[tuple[str, str]] = ()
+) -> list[Path]:
+    """summary.md, the heatmaps and the curves of the grid's stored rows; the paths written."""
+    out = Path(out)
+    frame, _ = grid_results(grid, out)
+    if frame.empty:
+        return []
+    varied = [f for f in grid.varied if f in PLOT_FACTORS]
+    written = [out / "summary.md"]
+    written[0].write_text(summary_table(frame, grid.varied))
+    pairs = list(heatmaps) or list(itertools.combinations(varied, 2))[:6]
+    for x, y in pairs:
+        if x not in frame or y not in frame:
+            raise SweepError(f"heatmap: {x!r} or {y!r} is not a factor of this sweep")
+        path = out / f"heatmap_{x}_{y}.png"
+        plot_heatmap(path, frame, x, y)
+        written.append(path)
+    for x in varied:
+        path = out / f"curves_{x}.png"
+        plot_curves(path, frame, x)
+        written.append(path)
+    return written
