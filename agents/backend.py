@@ -17,15 +17,23 @@ outcome's ``error`` (its traceback); the other items go on. A worker process tha
 segfault, the OOM killer, SIGKILL) is replaced and its item retried ``retries`` times, then
 reported as an error. Ray does that itself (actors with ``max_restarts`` and
 ``max_task_retries``); the process pool is rebuilt and the items that were in flight are
-submitted again.
+submitted again. The other way round, a pool worker does not outlive its driver: killed
+with ``kill -9`` or by the OOM killer, the driver takes its workers with it
+(:func:`_exit_with_driver`), where they would otherwise sleep on the pool's queue for ever,
+holding whatever the driver had open when it forked them.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
+import multiprocessing
 import os
+import signal
 import socket
 import sys
+import threading
+import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -104,7 +112,13 @@ class SerialBackend:
 
 class ProcessBackend:
     """A :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes, kept for
-    the backend's life; at most ``2 * workers`` items in flight."""
+    the backend's life; at most ``2 * workers`` items in flight.
+
+    The workers end with the driver (:func:`_exit_with_driver`). On Linux they end with the
+    thread that started them, too (that is how ``PR_SET_PDEATHSIG`` counts a parent): the
+    pool starts them from the first :meth:`imap`, so call it from a thread that outlives
+    the backend, such as the main thread.
+    """
 
     name = "process"
 
@@ -115,7 +129,13 @@ class ProcessBackend:
 
     def _executor(self) -> ProcessPoolExecutor:
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=self.workers)
+            context = multiprocessing.get_context()
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers,
+                mp_context=context,
+                initializer=_exit_with_driver,
+                initargs=(os.getpid(), context.get_start_method()),
+            )
         return self._pool
 
     def imap(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Outcome]:
@@ -152,6 +172,56 @@ class ProcessBackend:
         if self._pool is not None:  # items not started yet are dropped (an interrupt)
             self._pool.shutdown(cancel_futures=True)
             self._pool = None
+
+
+PR_SET_PDEATHSIG = 1
+"""``prctl`` option of ``<linux/prctl.h>``: the signal this process gets when its parent dies."""
+
+
+def _exit_with_driver(driver: int, start_method: str) -> None:
+    """Initializer of a pool worker: end it when its driver (pid ``driver``) ends.
+
+    A worker waits for items on a pipe that it holds both ends of, so it never sees its
+    driver die. On Linux the kernel kills it with its parent (``PR_SET_PDEATHSIG``); the
+    parent is the driver, or the ``forkserver`` process, which exits with the driver.
+    Elsewhere a thread watches for a new parent. A driver gone before that was set up is
+    seen here: the parent is no longer the driver.
+    """
+    watched = _kill_with_parent()
+    parent = os.getppid()
+    if (parent != driver and start_method != "forkserver") or not _alive(driver):
+        os._exit(1)
+    if not watched:
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+
+
+def _kill_with_parent() -> bool:
+    """SIGKILL this process when its parent ends (Linux); False where that is not possible."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(parent: int, interval: float = 0.5) -> None:
+    """End this process once its parent has changed (the parent died, the orphan was
+    adopted): the portable, polling form of ``PR_SET_PDEATHSIG``."""
+    while os.getppid() == parent:
+        time.sleep(interval)
+    os._exit(1)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # a process of another user's
+        pass
+    return True
 
 
 class RayBackend:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -79,6 +80,68 @@ def test_backends_report_errors_per_item_and_survive_a_dying_worker():
         make_backend("dask")
     with pytest.raises(ValueError, match="--address joins a Ray cluster"):
         make_backend("process", address="auto")
+
+
+def _parent_of(pid: int) -> int | None:
+    """The parent pid of a live process, None once it is gone or a zombie (Linux)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            state, parent = fh.read().rsplit(")", 1)[1].split()[:2]
+    except OSError:
+        return None
+    return None if state in ("Z", "X") else int(parent)
+
+
+def _children(pid: int) -> set[int]:
+    """The live child processes of ``pid`` (Linux)."""
+    names = (name for name in os.listdir("/proc") if name.isdigit())
+    return {int(name) for name in names if _parent_of(int(name)) == pid}
+
+
+def _wait_gone(pids: set[int], timeout: float) -> set[int]:
+    """Wait up to ``timeout`` s for ``pids`` to end; those still running."""
+    deadline = time.monotonic() + timeout
+    while (left := {p for p in pids if _parent_of(p) is not None}) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return left
+
+
+def _kill_leftovers(pids: set[int]) -> None:
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+POOL_DRIVER = """
+import os, sys, time
+import agents.backend
+if sys.argv[1] == "thread":  # as where prctl is missing: the watching thread alone
+    agents.backend._kill_with_parent = lambda: False
+def report_and_wait(item):
+    print(os.getpid(), flush=True)
+    time.sleep(60)
+for _ in agents.backend.ProcessBackend(1).imap(report_and_wait, [0]):
+    pass
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("watch", ["prctl", "thread"])
+def test_pool_workers_end_with_their_driver(watch):
+    driver = subprocess.Popen([sys.executable, "-c", POOL_DRIVER, watch], stdout=subprocess.PIPE,
+                              text=True)  # fmt: skip
+    worker = set()
+    try:
+        worker.add(int(driver.stdout.readline()))  # busy with its item
+        assert _parent_of(next(iter(worker))) == driver.pid
+        os.kill(driver.pid, signal.SIGKILL)  # the driver alone
+        driver.wait()
+        assert _wait_gone(worker, timeout=5.0) == set(), "the worker outlived its driver"
+    finally:
+        _kill_leftovers(worker)
+        driver.stdout.close()
 
 
 @pytest.fixture(scope="module")
@@ -162,3 +225,51 @@ def test_a_sweep_killed_part_way_and_resumed_equals_an_uninterrupted_one(tmp_pat
     # the resumed run skipped what the killed one had finished
     keys = [r["key"] for r in ResultStore(store).rows()]
     assert len(keys) == len(set(keys)) == 8
+
+
+KILL_CELLS = ["--method", "cbf,rcbf", "--amplitude-scale", "0.5,1.5", "--seeds", "0",
+              "--duration", "3"]  # fmt: skip
+"""Four cells of 3 s, on the paper layout."""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_kill_9_of_the_driver_alone_lets_resume_run_at_once(tmp_path):
+    """``kill -9`` of a sweep's driver (a user's kill, the OOM killer), not of its process
+    group: its pool worker must neither hold the store's lock nor live on, so that
+    ``--resume`` right after runs the rest, and the rows equal an uninterrupted run's."""
+    exe = shutil.which("auv-safe")
+    assert exe is not None, "auv-safe is not installed (pip install -e .)"
+    killed = tmp_path / "killed"
+    command = [exe, "sweep", *KILL_CELLS, "--backend", "process", "--workers", "1", "--out",
+               str(killed), "--no-progress"]  # fmt: skip
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    driver = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)  # fmt: skip
+    store = killed / STORE_NAME
+    workers: set[int] = set()
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and driver.poll() is None:
+            workers |= _children(driver.pid)
+            if store.is_file() and store.read_bytes().count(b"\n") >= 1:
+                break
+            time.sleep(0.02)
+        workers |= _children(driver.pid)
+        os.kill(driver.pid, signal.SIGKILL)
+        driver.wait()
+        rows_at_kill = store.read_bytes().count(b"\n")
+        resumed = subprocess.run([*command, "--resume"], env=env, capture_output=True,
+                                 text=True, timeout=300)  # fmt: skip
+        left = _wait_gone(workers, timeout=2.0)
+    finally:
+        _kill_leftovers(workers)
+    assert driver.returncode == -signal.SIGKILL
+    assert 1 <= rows_at_kill < 4, "the sweep was not killed part-way"
+    assert len(workers) == 1 and left == set(), f"pool workers outlived their driver: {left}"
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert f"{4 - rows_at_kill} cells run, {rows_at_kill} already done, 0 failed" in resumed.stdout
+
+    whole = tmp_path / "whole"
+    assert main(["sweep", *KILL_CELLS, "--backend", "serial", "--out", str(whole),
+                 "--no-progress"]) == 0  # fmt: skip
+    assert len(records(killed)) == 4 and records(killed) == records(whole)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import sys
 
 import pytest
 
@@ -53,3 +55,54 @@ def test_load_results_is_a_dataframe_of_configuration_record_and_timing(tmp_path
                "solve_ms_median", "key", "worker", "finished_at", "amplitude_scale")  # fmt: skip
     for column in columns:
         assert column in frame.columns, column
+
+
+def _open_files(pid: int) -> set[str]:
+    """The files a process holds open (Linux)."""
+    folder = f"/proc/{pid}/fd"
+    paths = set()
+    for fd in os.listdir(folder):
+        try:
+            paths.add(os.readlink(f"{folder}/{fd}"))
+        except OSError:  # closed meanwhile
+            pass
+    return paths
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
+def test_a_forked_child_of_the_stores_owner_does_not_hold_its_lock(tmp_path):
+    """What a pool worker forked by the driver has: neither the store's descriptor nor its
+    lock, so that when the driver dies (kill -9) the store is free at once."""
+    path = tmp_path / STORE_NAME
+    store = ResultStore(path)
+    store.open(resume=False)
+    store.append({"key": "a"})
+    ready_r, ready_w = os.pipe()
+    hold_r, hold_w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child reports what it holds, then waits as an idle worker does
+        try:
+            os.close(ready_r)
+            os.close(hold_w)
+            linux = sys.platform.startswith("linux")
+            held = linux and str(path.resolve()) in _open_files(os.getpid())
+            os.write(ready_w, b"closed" if store._fd is None and not held else b"held")
+            os.read(hold_r, 1)  # until the parent closes its end
+        finally:
+            os._exit(0)
+    os.close(ready_w)
+    os.close(hold_r)
+    try:
+        assert os.read(ready_r, 16) == b"closed"
+        with pytest.raises(StoreError, match="another sweep is writing"):
+            ResultStore(path).open(resume=True)  # the owner still holds it
+        store.close()  # the owner ends, as at a kill -9; the child lives on
+        again = ResultStore(path)
+        assert [r["key"] for r in again.open(resume=True)] == ["a"]
+        again.append({"key": "b"})
+        again.close()
+        assert [r["key"] for r in ResultStore(path).rows()] == ["a", "b"]
+    finally:
+        os.close(hold_w)  # ends the child
+        os.close(ready_r)
+        os.waitpid(pid, 0)

@@ -7,13 +7,24 @@ line, which :class:`ResultStore` detects and cuts on resume (its cell runs again
 is readable with ``head``, ``grep`` and ``pandas.read_json(lines=True)``, diffs and merges
 as text, and a sweep's folder can be copied off a cluster node as it is.
 
+The store's lock is the driver's alone. It is an ``flock``, held by the open file
+description: unlike a POSIX record lock (``fcntl.lockf``) it is not dropped when the process
+closes some other descriptor of the file (a reader's :meth:`ResultStore.rows`), and a second
+store in the same process is refused. But a ``fork`` copies the descriptor and with it the
+lock, so a process-pool worker forked while the store is open would keep the store locked
+after a ``kill -9`` of its driver, and ``--resume`` would be refused for as long as the
+orphan lived. So a forked child closes every open store's descriptor at once
+(:func:`os.register_at_fork`), and an ``exec``'d one never gets it (the descriptor is not
+inheritable); :mod:`agents.backend` makes the workers end with their driver as well.
 """
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import json
 import os
+import weakref
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -35,7 +46,8 @@ class ResultStore:
     fsync'ed before the next, so a killed run keeps every row it reported. A torn last line
     (a write cut short by a crash of the machine) is cut off on :meth:`open` and its cell
     runs again; a malformed line anywhere else is an error, never skipped. One sweep at a
-    time writes a store (an exclusive ``flock``).
+    time writes a store (an exclusive ``flock``, held by this process only: see the module
+    docstring).
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -70,6 +82,7 @@ class ResultStore:
             os.fsync(fd)
             self.repaired_bytes = size - good
         self._fd = fd
+        _OPEN_STORES.add(self)
         _fsync_dir(self.path.parent)
         return rows
 
@@ -86,6 +99,25 @@ class ResultStore:
         if self._fd is not None:
             os.close(self._fd)  # releases the lock
             self._fd = None
+        _OPEN_STORES.discard(self)
+
+
+_OPEN_STORES: weakref.WeakSet[ResultStore] = weakref.WeakSet()
+"""The stores this process holds open (and locked)."""
+
+
+def _drop_stores_in_child() -> None:
+    """In a forked child: close the inherited descriptors of the open stores, which leaves
+    their locks with the parent alone."""
+    for store in list(_OPEN_STORES):
+        if store._fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(store._fd)
+            store._fd = None
+    _OPEN_STORES.clear()
+
+
+os.register_at_fork(after_in_child=_drop_stores_in_child)
 
 
 def _fsync_dir(path: Path) -> None:
