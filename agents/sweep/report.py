@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from agents import tables
 from agents.sweep.grid import FACTORS, Grid, SweepError
 from agents.sweep.runner import grid_results
 
@@ -32,37 +33,42 @@ def summary_table(frame, varied: Sequence[str]) -> str:
     """Per method: cells, collision rate, worst and median clearance, reached B, solver
     failures, solve time, and where it first collides along each varied factor."""
     along = [f for f in varied if f in PLOT_FACTORS and f != "scenario"]
-    head = [
-        "method",
-        "cells",
-        "collision rate",
-        "worst clearance (m)",
-        "median clearance (m)",
-        "reached B",
-        "solver failures",
-        "solve ms, median",
-    ] + [f"first collides at {f}" for f in along]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for method in _methods(frame):
-        rs = frame[frame["method"] == method]
-        clear = rs["min_clearance"].astype(float)
-        solve = rs["solve_ms_median"].dropna().astype(float) if "solve_ms_median" in rs else []
-        cells = [
-            method,
-            str(len(rs)),
-            f"{rs['collided'].mean():.0%}",
-            f"{clear.min():+.3f}",
-            f"{clear.median():+.3f}",
-            f"{rs['reached_goal'].mean():.0%}",
-            str(int(rs["solver_failures"].sum())),
-            f"{np.median(solve):.2f}" if len(solve) else "-",
-        ]
-        for f in along:
-            rate = rs.groupby(f)["collided"].mean().sort_index()
-            hit = rate[rate > 0]
-            cells.append(f"{_label(f, hit.index[0])} ({hit.iloc[0]:.0%})" if len(hit) else "none")
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    columns = [
+        tables.label("method", "method"),
+        tables.count("cells"),
+        tables.rate("collision rate", "collided"),
+        tables.Column("worst clearance (m)", lambda rs: f"{min(_clearances(rs)):+.3f}"),
+        tables.Column("median clearance (m)", lambda rs: f"{np.median(_clearances(rs)):+.3f}"),
+        tables.rate("reached B", "reached_goal"),
+        tables.solver_failures(),
+        tables.Column("solve ms, median", _solve_ms),
+    ] + [tables.Column(f"first collides at {f}", _first_collision(f)) for f in along]
+    records = frame.to_dict("records")
+    return tables.markdown_table(records, by=[tables.field("method")], columns=columns)
+
+
+def _clearances(rs: Sequence[dict[str, Any]]) -> list[float]:
+    return [float(r["min_clearance"]) for r in rs]
+
+
+def _solve_ms(rs: Sequence[dict[str, Any]]) -> str:
+    solve = [v for v in tables.known(rs, "solve_ms_median") if not np.isnan(v)]
+    return f"{np.median(solve):.2f}" if solve else "-"
+
+
+def _first_collision(factor: str):
+    """The cell: the smallest value of ``factor`` at which the method collides in some
+    cells, with the share of that value's cells that collide; ``none`` if it never does."""
+
+    def cell(rs: Sequence[dict[str, Any]]) -> str:
+        values = sorted({r[factor] for r in rs if r[factor] is not None})
+        for value in values:
+            hits = [bool(r["collided"]) for r in rs if r[factor] == value]
+            if any(hits):
+                return f"{_label(factor, value)} ({np.mean(hits):.0%})"
+        return "none"
+
+    return cell
 
 
 def _figure(*args, **kwargs):
