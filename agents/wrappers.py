@@ -32,7 +32,6 @@ from gymnasium import spaces
 
 from agents.evaluate import cbf_rows_infeasible
 from agents.scripted import GoToGoalGains, VelocityLoop
-from auv_gym.disturbances import TimeShiftedDisturbance, make_disturbance
 from auv_gym.env import N_NEAREST, N_OWN, AUVObstacleEnv
 from auv_gym.scenario import Scenario, make_scenario, random_scenario
 
@@ -358,12 +357,11 @@ class CurriculumSchedule:
     """What :class:`Curriculum` draws at each reset. Step counts are control steps of one env
     (divide a total budget by the number of envs)."""
 
-    disturbance: str = "paper"
-    """The disturbance preset whose scale ramps (:func:`~auv_gym.disturbances.make_disturbance`)."""
     scale: float = 1.0
-    """The disturbance scale once the ramp is over."""
+    """The factor on the env's own disturbance once the ramp is over (1: the disturbance as
+    ``gym.make`` built it, its ``disturbance_scale`` included)."""
     start_scale: float = 0.0
-    """The disturbance scale at step 0 of the ramp."""
+    """The factor on the env's disturbance at step 0 of the ramp."""
     ramp_steps: int = 0
     """Length of the linear ramp from ``start_scale`` to ``scale`` (0: no ramp)."""
     random_fraction: float = 0.0
@@ -413,11 +411,13 @@ class Curriculum(gym.Wrapper):
     """Draw each episode's disturbance, layout, start and success radius at reset, as
     ``schedule`` (a :class:`CurriculumSchedule`) says.
 
-    * The disturbance scale ramps linearly over the first ``schedule.ramp_steps`` steps.
+    * The factor on the env's disturbance (its ``disturbance_scale`` reset option) ramps
+      linearly over the first ``schedule.ramp_steps`` steps.
     * With probability ``random_fraction`` an episode runs on a random layout (drawn from
       this wrapper's ``seed``), otherwise on ``scenario``.
     * With probability ``random_start_fraction`` it starts on the way to B, at a random time
-      of the current (the current's time is shifted; the env's ``t`` still starts at 0).
+      of the current (the env's ``current_time_shift`` reset option; its ``t`` still starts
+      at 0).
     * The radius around B that counts as reaching it (the env's ``goal_tolerance`` reset
       option) follows the schedule's geometric shrink, or a radius set from outside with
       :meth:`set_goal_tolerance` (the training's success-driven curriculum,
@@ -425,8 +425,10 @@ class Curriculum(gym.Wrapper):
     * ``start_step``: steps this env's schedule has already run (a later training phase goes
       on where the earlier one stopped, instead of starting the ramps again).
 
-    ``info["curriculum"]`` at reset says what was drawn; every step's ``info`` carries the
-    episode's ``goal_tolerance`` (None: the scenario's).
+    Everything drawn reaches the env through ``reset(options=...)``; the env's own objects
+    (its disturbance, as ``gym.make`` built it) are never replaced. ``info["curriculum"]`` at
+    reset says what was drawn; every step's ``info`` carries the episode's ``goal_tolerance``
+    (None: the scenario's).
     """
 
     def __init__(
@@ -440,7 +442,7 @@ class Curriculum(gym.Wrapper):
         if start_step < 0:
             raise ValueError(f"start_step must be >= 0, got {start_step}")
         super().__init__(env)
-        self._base = _auv(env)
+        _auv(env)  # the reset options below are AUVObstacle-v0's
         self.scenario = scenario
         self.schedule = schedule or CurriculumSchedule()
         self.steps = int(start_step)
@@ -499,23 +501,22 @@ class Curriculum(gym.Wrapper):
         moved = False
         if "scenario" not in options:
             options["scenario"], moved = self._scenario()
-        disturbance = make_disturbance(self.schedule.disturbance, scale)
-        shift = 0.0
+        options.setdefault("disturbance_scale", scale)
         if moved:
-            shift = float(self._rng.uniform(0.0, options["scenario"].duration))
-            disturbance = TimeShiftedDisturbance(disturbance, shift)
-        self._base.disturbance = disturbance
+            options["current_time_shift"] = float(
+                self._rng.uniform(0.0, options["scenario"].duration)
+            )
         tolerance = self.current_goal_tolerance()
         if tolerance is not None:
             options.setdefault("goal_tolerance", tolerance)
         self._goal_tolerance = options.get("goal_tolerance")
         obs, info = self.env.reset(options=options, **kwargs)
         info["curriculum"] = {
-            "disturbance_scale": scale,
+            "disturbance_scale": options["disturbance_scale"],
             "random_layout": info["scenario"].name == "random",
             "goal_tolerance": self._goal_tolerance,
             "start": info["scenario"].start if moved else None,
-            "current_time_shift": shift,
+            "current_time_shift": options.get("current_time_shift", 0.0),
         }
         info["goal_tolerance"] = self._goal_tolerance
         return obs, info

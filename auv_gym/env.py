@@ -13,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from auv_gym.disturbances import Disturbance, make_disturbance
+from auv_gym.disturbances import Disturbance, TimeShiftedDisturbance, make_disturbance
 from auv_gym.dynamics import PlantConstants, earth_to_body, plant_step, ssa
 from auv_gym.geometry import sphere_safety
 from auv_gym.params import InputBounds, VehicleParams, get_vehicle
@@ -223,10 +223,16 @@ class AUVObstacleEnv(gym.Env):
     * ``measurement_noise`` (default 0): std of Gaussian noise on y (m, rad).
     * ``terminate_on_goal`` (True), ``terminate_on_collision`` (False), ``reward_weights``.
 
-    ``reset(options=...)`` takes ``scenario`` (a new scenario spec, kept for later resets) and
+    ``reset(options=...)`` takes ``scenario`` (a new scenario spec, kept for later resets),
     ``goal_tolerance`` (m, a positive number: the radius around B that counts as reaching it
     in this episode only, e.g. for a curriculum that shrinks it during training; the episode's
-    ``info["scenario"]`` carries it).
+    ``info["scenario"]`` carries it), and two options on the disturbance of this episode only:
+    ``disturbance_scale`` (a finite factor on the env's disturbance, on top of the
+    ``disturbance_scale`` given to ``gym.make``, e.g. for a curriculum that ramps the current
+    up) and ``current_time_shift`` (s, finite: the disturbance as it would be that much later,
+    to start at another phase of a periodic current; the env's ``t`` still starts at 0).
+    ``env.disturbance`` stays the one ``gym.make`` built; ``env.episode_disturbance`` is the
+    one the episode runs with.
 
     ## Version History
 
@@ -358,6 +364,20 @@ class AUVObstacleEnv(gym.Env):
                     f"got {tolerance!r}"
                 )
             scenario = dataclasses.replace(scenario, goal_tolerance=float(tolerance))
+        for name in ("disturbance_scale", "current_time_shift"):
+            value = options.get(name)
+            if value is not None and (
+                isinstance(value, bool)
+                or not isinstance(value, numbers.Real)
+                or not math.isfinite(value)
+            ):
+                raise ValueError(f"reset option {name!r} must be a finite number, got {value!r}")
+        disturbance = self.disturbance  # gym.make's, never replaced: the options wrap it
+        if options.get("disturbance_scale") is not None:
+            disturbance = make_disturbance(disturbance, float(options["disturbance_scale"]))
+        if options.get("current_time_shift") is not None:
+            disturbance = TimeShiftedDisturbance(disturbance, float(options["current_time_shift"]))
+        self.episode_disturbance = disturbance
         self._set_geometry(scenario)
         err = self.map_error
         self.map_radii = self._radii * (1.0 + err.radius_scale_error)
@@ -372,8 +392,8 @@ class AUVObstacleEnv(gym.Env):
         self._steps = 0
         self._collisions = set()
         self._reached = False
-        self.disturbance.reset(self.np_random)
-        self._last_p = self.disturbance.force(0.0)
+        self.episode_disturbance.reset(self.np_random)
+        self._last_p = self.episode_disturbance.force(0.0)
         self._path = [tuple(self._state[:3])]
         self._dist = math.dist(self._state[:3], self._goal)
         h, clearance = self._safety()
@@ -393,9 +413,9 @@ class AUVObstacleEnv(gym.Env):
         s = self._tau_scale
         tau = (a[0] * s[0], a[1] * s[1], a[2] * s[2], a[3] * s[3])
 
-        self.disturbance.begin_step(self._t, self.np_random)
-        self._last_p = self.disturbance.force(self._t)
-        self._state = plant_step(self._state, tau, self.disturbance.force, self._t, self._k)
+        self.episode_disturbance.begin_step(self._t, self.np_random)
+        self._last_p = self.episode_disturbance.force(self._t)
+        self._state = plant_step(self._state, tau, self.episode_disturbance.force, self._t, self._k)
         self._steps += 1
         self._t = self._steps * self.dt
         position = (self._state[0], self._state[1], self._state[2])

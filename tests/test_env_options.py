@@ -79,3 +79,34 @@ def test_the_proximity_term_is_a_bell_shaped_progress_that_telescopes():
     assert RewardWeights().proximity == 0.0  # off by default
     with pytest.raises(ValueError, match="'proximity_radius' must be > 0 \\(m"):
         RewardWeights(proximity=1.0, proximity_radius=0.0)
+
+
+def test_the_disturbance_reset_options_change_one_episode_and_keep_the_envs_own():
+    """disturbance_scale multiplies the env's disturbance (gym.make's disturbance_scale
+    included) and current_time_shift moves it in time, for one episode; env.disturbance
+    stays the object gym.make built."""
+    from auv_gym.disturbances import SinusoidalDisturbance
+
+    paper = SinusoidalDisturbance()  # the env's default current, eq. (31)
+    env = tiny_env(disturbance_scale=0.5)
+    base = env.unwrapped
+    own = base.disturbance
+    _, info = env.reset(seed=0, options={"disturbance_scale": 0.4, "current_time_shift": 30.0})
+    assert base.disturbance is own
+    want = [0.4 * 0.5 * f for f in paper.force(30.0)[:3]]
+    np.testing.assert_allclose(info["disturbance"][:3], want, rtol=1e-12)
+    np.testing.assert_allclose(
+        base.episode_disturbance.force(2.0)[:3],
+        [0.2 * f for f in paper.force(32.0)[:3]],
+        rtol=1e-12,
+    )
+    *_, info = env.step(np.zeros(4, dtype=np.float32))
+    np.testing.assert_allclose(info["disturbance"][:3], want, rtol=1e-12)  # held from t = 0
+    _, info = env.reset(seed=0)  # the options last one episode
+    assert base.episode_disturbance is own and base.disturbance is own
+    assert env.reset(seed=0, options={"disturbance_scale": 1.0})[1]["t"] == 0.0
+    assert base.episode_disturbance is own  # a factor of 1 is the env's own disturbance
+    for name in ("disturbance_scale", "current_time_shift"):
+        for bad in (float("nan"), float("inf"), "1", True):
+            with pytest.raises(ValueError, match=f"reset option '{name}' must be a finite"):
+                env.reset(options={name: bad})

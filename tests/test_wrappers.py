@@ -206,9 +206,10 @@ def test_curriculum_ramps_the_disturbance_and_mixes_layouts():
 
     ramp = CurriculumSchedule(ramp_steps=10, start_scale=0.0)
     env = Curriculum(tiny_env(), scenario=TINY, schedule=ramp, seed=0)
+    own = env.unwrapped.disturbance
     _, info = env.reset(seed=0)
     assert info["curriculum"]["disturbance_scale"] == 0.0
-    assert env.unwrapped.disturbance.force(20.0)[0] == 0.0
+    assert env.unwrapped.episode_disturbance.force(20.0)[0] == 0.0
     for _ in range(5):
         env.step(np.zeros(4, dtype=np.float32))
     _, info = env.reset()
@@ -217,7 +218,15 @@ def test_curriculum_ramps_the_disturbance_and_mixes_layouts():
         env.step(np.zeros(4, dtype=np.float32))
     _, info = env.reset()
     assert info["curriculum"]["disturbance_scale"] == 1.0
-    assert env.unwrapped.disturbance.force(20.0)[0] == pytest.approx(20 * np.sin(0.08 * 20))
+    assert env.unwrapped.episode_disturbance.force(20.0)[0] == pytest.approx(20 * np.sin(0.08 * 20))
+    assert env.unwrapped.disturbance is own  # never replaced: the ramp is a reset option
+    # the ramp is a factor on the env's disturbance: gym.make's disturbance_scale holds
+    half = Curriculum(tiny_env(disturbance_scale=0.5), scenario=TINY, schedule=ramp, seed=0)
+    half.steps = ramp.ramp_steps
+    half.reset(seed=0)
+    assert half.unwrapped.episode_disturbance.force(20.0)[0] == pytest.approx(
+        0.5 * 20 * np.sin(0.08 * 20)
+    )
     mixed = Curriculum(
         tiny_env(), scenario=TINY, schedule=CurriculumSchedule(random_fraction=1.0), seed=0
     )
@@ -288,7 +297,7 @@ def test_random_starts_lie_on_the_way_clear_of_obstacles_at_a_shifted_current_ti
         assert np.linalg.norm(start - np.array(scenario.goal)) >= 2 * scenario.goal_tolerance
         shift = info["curriculum"]["current_time_shift"]
         assert 0.0 <= shift <= scenario.duration
-        dist = env.unwrapped.disturbance
+        dist = env.unwrapped.episode_disturbance
         assert isinstance(dist, TimeShiftedDisturbance)
         expected = SinusoidalDisturbance().force(shift + 1.0)[:3]
         assert dist.force(1.0)[:3] == pytest.approx(expected)
@@ -303,3 +312,67 @@ def test_random_starts_lie_on_the_way_clear_of_obstacles_at_a_shifted_current_ti
     assert info["scenario"].start == make_scenario("paper").start
     with pytest.raises(ValueError, match="random_start_fraction"):
         CurriculumSchedule(random_start_fraction=-0.1)
+
+
+class _PutsItsDisturbanceIntoTheEnv(gym.Wrapper):
+    """For reference, the curriculum's former way: it took the disturbance options itself and
+    replaced the env's disturbance with one of its own making."""
+
+    def __init__(self, env: gym.Env, preset: str) -> None:
+        super().__init__(env)
+        self.preset = preset
+
+    def reset(self, *, seed=None, options=None):
+        from auv_gym.disturbances import TimeShiftedDisturbance, make_disturbance
+
+        options = dict(options or {})
+        disturbance = make_disturbance(self.preset, options.pop("disturbance_scale"))
+        shift = options.pop("current_time_shift", None)
+        if shift is not None:
+            disturbance = TimeShiftedDisturbance(disturbance, shift)
+        self.env.unwrapped.disturbance = disturbance
+        return self.env.reset(seed=seed, options=options)
+
+
+def test_the_curriculum_keeps_the_envs_disturbance_and_the_rollouts_as_they_were(monkeypatch):
+    """The training stack's curriculum (disturbance ramp, random layouts, random starts) hands
+    what it draws to the env through reset options: the env keeps the disturbance gym.make
+    built, and the same seeds give the same rollouts, step for step, as the same stack whose
+    curriculum replaced the env's disturbance."""
+    import agents.ppo.envs
+    from agents.ppo.envs import EnvRole, make_env
+
+    settings = TrainSettings(scenario=TINY, use_filter=False, curriculum_steps=100)
+    settings.max_episode_steps = 60
+    stack = make_env(settings, role=EnvRole(n_envs=1))()
+    make = gym.make
+    monkeypatch.setattr(
+        agents.ppo.envs.gym,
+        "make",
+        lambda *a, **k: _PutsItsDisturbanceIntoTheEnv(make(*a, **k), settings.disturbance),
+    )
+    reference = make_env(settings, role=EnvRole(n_envs=1))()
+    monkeypatch.undo()
+    own = stack.unwrapped.disturbance
+    actions = np.random.default_rng(0).uniform(-1.0, 1.0, size=(12, 4)).astype(np.float32)
+    drawn = []
+    for seed in range(8):
+        runs = []
+        for env in (stack, reference):
+            obs, info = env.reset(seed=seed)
+            drawn.append(info["curriculum"])
+            run = [obs, info["state"]]
+            for action in actions:
+                obs, reward, terminated, truncated, info = env.step(action)
+                run += [obs, reward, info["state"], info["disturbance"]]
+                if terminated or truncated:
+                    break
+            runs.append(run)
+        assert len(runs[0]) == len(runs[1])
+        for ours, theirs in zip(*runs, strict=True):
+            np.testing.assert_array_equal(ours, theirs)
+        assert stack.unwrapped.disturbance is own
+    assert drawn[0::2] == drawn[1::2]  # the two curricula drew the same
+    scales = [d["disturbance_scale"] for d in drawn]
+    assert scales[0] == 0.0 and any(0.0 < s < 1.0 for s in scales) and scales[-1] == 1.0
+    assert any(d["start"] is not None for d in drawn) and any(d["random_layout"] for d in drawn)

@@ -176,9 +176,7 @@ class _EnvBuilder:
         if not any(wanted):
             return env
         per_env = max(role.n_envs, 1)
-        schedule = CurriculumSchedule(
-            disturbance=s.disturbance,
-            scale=s.disturbance_scale,
+        schedule = CurriculumSchedule(  # ramps 0 -> 1 x the env's disturbance_scale
             ramp_steps=s.curriculum_steps // per_env,
             random_fraction=s.random_layout_fraction,
             random_start_fraction=s.random_start_fraction,
