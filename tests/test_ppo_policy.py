@@ -145,8 +145,8 @@ def test_the_shipped_policy_loads_with_one_call_and_acts_behind_its_bounds():
 
 def test_the_shipped_policy_reaches_b_behind_the_filter_and_collides_without_it():
     """The shipped policy's documented result (docs/ppo/fifth/compare_shipped), re-run on the
-    default scenario's seed 0: behind the rcbf filter it reaches B in 39.15 s without
-    touching a sphere; without the filter it reaches B through one."""
+    default scenario's seed 0: behind the rcbf filter it reaches B at the recorded time
+    without touching a sphere; without the filter it reaches B through one."""
     from agents.evaluate import rollout
     from agents.ppo.policy import load_default_policy
 
