@@ -107,6 +107,40 @@ def parse_names(text: str) -> list[str]:
     return names
 
 
+def add_condition_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of :class:`agents.episode.Conditions` (read back by
+    :meth:`~agents.episode.Conditions.from_args`): one declaration for every command that
+    runs episodes."""
+    parser.add_argument(
+        "--scenario",
+        default="paper",
+        help="paper, diagonal, random (the layout of --scenario-seed), random:K, or a "
+        ".json/.yaml file (default paper)",
+    )
+    parser.add_argument(
+        "--scenario-seed", type=int, default=None, help="seed of a random layout (default 0)"
+    )
+    parser.add_argument(
+        "--disturbance", default="paper", help="paper (eq. 31), none or constant (default paper)"
+    )
+    parser.add_argument(
+        "--disturbance-scale",
+        type=float,
+        default=1.0,
+        help="factor on the whole disturbance (default 1)",
+    )
+    parser.add_argument(
+        "--duration", type=float, default=None, help="seconds (default: the scenario's)"
+    )
+    parser.add_argument(
+        "--mismatch",
+        type=parse_mismatch,
+        default=None,
+        help="plant vs model, e.g. inertia=1.2,damping=0.8 (scale factors)",
+    )
+    add_solver_arguments(parser)
+
+
 def add_solver_arguments(parser: argparse.ArgumentParser) -> None:
     """``--solver rti|ipopt`` and ``--no-compile``: how the safety layer's MPC is solved."""
     from safety.mpc import SOLVERS
@@ -129,6 +163,7 @@ def add_solver_arguments(parser: argparse.ArgumentParser) -> None:
 
 __all__ = [
     "MISMATCH_KEYS",
+    "add_condition_arguments",
     "add_names_argument",
     "add_seeds_argument",
     "add_solver_arguments",

@@ -12,62 +12,30 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from agents.arguments import (
-    add_names_argument,
-    add_seeds_argument,
-    add_solver_arguments,
-    parse_mismatch,
-)
+from agents.arguments import add_condition_arguments, add_names_argument, add_seeds_argument
 
 
 def _add_paper(sub: argparse._SubParsersAction) -> None:
     from agents.paper import DEFAULT_METHODS
+    from agents.video.recorder import add_video_arguments
 
     p = sub.add_parser("paper", help="the paper's comparison of CBF variants (Fig. 1-4)")
     add_names_argument(p, "--methods", DEFAULT_METHODS, "CBF variants: cbf, dcbf:GAMMA, rcbf")
     add_seeds_argument(p, help="seeds of the yaw noise")
-    p.add_argument(
-        "--scenario",
-        default="paper",
-        help="paper, diagonal, random, or a .json/.yaml file (default paper)",
-    )
-    p.add_argument("--scenario-seed", type=int, default=None, help="seed of a random layout")
-    p.add_argument("--disturbance", default="paper", help="paper, none or constant")
-    p.add_argument("--disturbance-scale", type=float, default=1.0)
-    p.add_argument("--duration", type=float, default=None, help="seconds (default: scenario's)")
-    p.add_argument(
-        "--mismatch",
-        type=parse_mismatch,
-        default=None,
-        help="plant vs model, e.g. inertia=1.2,damping=0.8 (scale factors)",
-    )
+    add_condition_arguments(p)
     p.add_argument("--out", default="results/paper", help="output folder")
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
-    add_solver_arguments(p)
     p.add_argument("--no-progress", action="store_true")
-    from agents.video import add_video_arguments
-
     add_video_arguments(p)
     p.set_defaults(func=_cmd_paper)
 
 
 def _cmd_paper(args: argparse.Namespace) -> int:
-    from agents.episode import BatchOptions
-    from agents.paper import PaperConditions, run_paper
+    from agents.episode import BatchOptions, Conditions
+    from agents.paper import run_paper, summary_table
 
-    conditions = PaperConditions(
-        scenario=args.scenario,
-        scenario_seed=args.scenario_seed,
-        disturbance=args.disturbance,
-        disturbance_scale=args.disturbance_scale,
-        duration=args.duration,
-        mismatch=args.mismatch or {},
-    )
-    records = run_paper(
-        args.methods, args.seeds, conditions, BatchOptions.from_args(args), out=args.out
-    )
-    from agents.paper import summary_table
-
+    batch = BatchOptions.from_args(args)
+    records = run_paper(args.methods, args.seeds, Conditions.from_args(args), batch, out=args.out)
     print(summary_table(records))
     print(f"wrote {args.out}/results.json, table.md and fig1-4 PNGs")
     return 0

@@ -18,7 +18,13 @@ from pathlib import Path
 from typing import Any
 
 from agents import tables
-from agents.episode import AGENTS, BatchOptions, make_agent  # noqa: F401  (one make_agent)
+from agents.episode import (  # noqa: F401  (one make_agent)
+    AGENTS,
+    BatchOptions,
+    Conditions,
+    Episode,
+    make_agent,
+)
 
 AGENT_COLORS = {
     "random": "0.6",
@@ -31,28 +37,37 @@ AGENT_COLORS = {
 
 
 @dataclass(frozen=True)
-class CompareConditions:
-    """What every run of ``auv-safe compare`` shares."""
+class CompareSetup:
+    """What every run of ``auv-safe compare`` shares: its conditions, the random layouts
+    beside them, and what the agents' safety layers and PPO model are."""
 
-    scenario: str = "paper"
-    """The named layout of the seeded runs: ``paper``, ``diagonal`` or a file."""
+    conditions: Conditions = Conditions()
+    """The seeded runs' conditions (``conditions.scenario`` their layout); the random layouts
+    run under the same conditions otherwise."""
     n_random: int = 0
-    """Also run on this many random layouts (layout K drawn from seed K)."""
+    """Also run on this many random layouts (layout K drawn from seed K, run with seed K)."""
     method: str = "rcbf"
     """CBF variant of the filter and of the MPC planner."""
     model: str | None = None
     """A trained PPO model for the ``ppo`` agents (None: the shipped one)."""
-    disturbance_scale: float = 1.0
 
 
 @dataclass(frozen=True)
 class CompareRun:
     agent: str
     seed: int
-    scenario: str
-    """``"paper"``, ``"diagonal"``, a file, or ``"random:K"`` (the layout drawn from seed K)."""
-    conditions: CompareConditions = CompareConditions()
+    conditions: Conditions = Conditions()
+    """The run's conditions; ``conditions.scenario`` is its layout: ``"paper"``,
+    ``"diagonal"``, a file, or ``"random:K"`` (the layout drawn from seed K)."""
+    method: str = "rcbf"
+    """CBF variant of the filter and of the MPC planner."""
+    model: str | None = None
+    """A trained PPO model for the ``ppo`` agents."""
     batch: BatchOptions = BatchOptions()
+
+    @property
+    def scenario(self) -> str:
+        return self.conditions.scenario
 
     @property
     def video_name(self) -> str:
@@ -60,20 +75,9 @@ class CompareRun:
 
         return run_name(self.agent, self.scenario, f"seed{self.seed}") + ".mp4"
 
-    def episode(self):
+    def episode(self) -> Episode:
         """This run as an :class:`~agents.episode.Episode` (ends at B or the duration)."""
-        from agents.episode import Episode
-
-        return Episode(
-            agent=self.agent,
-            method=self.conditions.method,
-            seed=self.seed,
-            scenario=self.scenario,
-            disturbance_scale=self.conditions.disturbance_scale,
-            model=self.conditions.model,
-            compile=self.batch.compile,
-            solver=self.batch.solver,
-        )
+        return Episode(self.agent, self.method, self.seed, self.conditions, model=self.model)
 
 
 def run_one(run: CompareRun) -> dict[str, Any]:
@@ -93,11 +97,11 @@ def run_one(run: CompareRun) -> dict[str, Any]:
 def run_compare(
     agents: Sequence[str] = AGENTS,
     seeds: Sequence[int] = (0,),
-    conditions: CompareConditions = CompareConditions(),
+    setup: CompareSetup = CompareSetup(),
     batch: BatchOptions = BatchOptions(),
     out: str | Path = "results/compare",
 ) -> list[dict[str, Any]]:
-    """Run each agent on ``conditions.scenario`` for every seed, and on the random layouts.
+    """Run each agent under ``setup.conditions`` for every seed, and on the random layouts.
 
     ``batch.video``: a folder for one MP4 per run (``AGENT_SCENARIO_seedS.mp4``) and, with
     several agents, one grid per layout and seed (``SCENARIO_seedS_grid.mp4``)."""
@@ -107,13 +111,15 @@ def run_compare(
     for a in agents:
         if a not in AGENTS:
             raise ValueError(f"unknown agent {a!r}; choose from {AGENTS}")
-    agents, model = _with_model(list(agents), conditions.model)
-    conditions = dataclasses.replace(conditions, model=model)
+    agents, model = _with_model(list(agents), setup.model)
+    conditions = setup.conditions
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    layouts = [(s, conditions.scenario) for s in seeds]
-    layouts += [(k, f"random:{k}") for k in range(conditions.n_random)]
-    runs = [CompareRun(a, s, scen, conditions, batch) for s, scen in layouts for a in agents]
+    layouts = [(s, conditions) for s in seeds]
+    layouts += [
+        (k, dataclasses.replace(conditions, scenario=f"random:{k}")) for k in range(setup.n_random)
+    ]
+    runs = [CompareRun(a, s, c, setup.method, model, batch) for s, c in layouts for a in agents]
     results = run_episodes(run_one, runs, BackendSpec(workers=batch.workers), batch.progress)
     if batch.video and len(agents) > 1:
         _tile_videos(runs, Path(batch.video))
@@ -212,12 +218,13 @@ def plot_paths(path: Path, results: Sequence[dict[str, Any]]) -> None:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from agents.arguments import add_names_argument, add_seeds_argument, add_solver_arguments
+    from agents.arguments import add_condition_arguments, add_names_argument, add_seeds_argument
+    from agents.video.recorder import add_video_arguments
 
     p = sub.add_parser("compare", help="all agents, with and without the safety filter")
     add_names_argument(p, "--agents", AGENTS, "agents")
     add_seeds_argument(p, help="seeds on --scenario")
-    p.add_argument("--scenario", default="paper")
+    add_condition_arguments(p)
     p.add_argument(
         "--random-scenarios",
         type=int,
@@ -230,27 +237,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="trained PPO model (.zip) for the ppo agents (default: the shipped one)",
     )
-    p.add_argument("--disturbance-scale", type=float, default=1.0)
-    p.add_argument("--out", default="results/compare")
-    p.add_argument("--workers", type=int, default=None)
-    add_solver_arguments(p)
+    p.add_argument("--out", default="results/compare", help="output folder")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
     p.add_argument("--no-progress", action="store_true")
-    from agents.video.recorder import add_video_arguments
-
     add_video_arguments(p)
     p.set_defaults(func=_cmd)
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    conditions = CompareConditions(
-        scenario=args.scenario,
+    setup = CompareSetup(
+        conditions=Conditions.from_args(args),
         n_random=args.random_scenarios,
         method=args.method,
         model=args.model,
-        disturbance_scale=args.disturbance_scale,
     )
     records = run_compare(
-        args.agents, args.seeds, conditions, BatchOptions.from_args(args), out=args.out
+        args.agents, args.seeds, setup, BatchOptions.from_args(args), out=args.out
     )
     print(compare_table(records))
     print(f"wrote {args.out}/results.json, table.md, paths.png")

@@ -1,16 +1,20 @@
 """One episode of any agent in any condition: what ``paper``, ``compare`` and ``sweep`` run.
 
-An :class:`Episode` is a small, frozen, picklable description of one closed-loop run: the
-agent and its CBF variant, the seed, the scenario, the disturbance, the model mismatch and
-the map error. :func:`run_episode` builds the env and the agent where it runs (a worker of
+:class:`Conditions` is the one description of what an episode runs under, whatever the
+agent: the scenario, the disturbance, the model mismatch, the map error, the duration and
+how the safety layer is solved. ``paper``, ``compare`` and ``sweep`` all build their runs
+from it (the first two from the same command-line flags, :func:`add_condition_arguments`,
+:meth:`Conditions.from_args`). An :class:`Episode` is one closed-loop run: an agent with
+its CBF variant and seed, under some conditions; small, frozen and picklable.
+:func:`run_episode` builds the env and the agent where it runs (a worker of
 :mod:`agents.backend`) and returns the :class:`~agents.evaluate.EpisodeRecord` of
 :func:`~agents.evaluate.rollout`.
 
 The safety layers (the MPC planner's and the filter's CasADi solvers) are built once per
 worker process and reused by every later episode that needs the same configuration
 (:class:`SafetyCache`); a solver is never pickled. Reuse does not change a result: the
-controller is reset at every episode (tests/test_sweep_runner.py checks that an episode run after
-others in a worker is bit-identical to one run in a fresh worker).
+controller is reset at every episode (tests/test_sweep_runner.py checks that an episode run
+after others in a worker is bit-identical to one run in a fresh worker).
 """
 
 from __future__ import annotations
@@ -31,15 +35,10 @@ MISMATCH_KEYS = ("inertia", "damping", "buoyancy")
 
 @dataclass(frozen=True)
 class BatchOptions:
-    """How ``paper`` and ``compare`` run their episodes: what does not change a result
-    (apart from the solver), shared by both commands' flags."""
+    """How ``paper`` and ``compare`` run their episodes: what does not change a result."""
 
     workers: int | None = None
     """Worker processes (None: the CPU count, at most one per run)."""
-    compile: bool = True
-    """Compile the solvers to C (cached on disk)."""
-    solver: str = "rti"
-    """The safety layer's MPC solver: ``"rti"`` or ``"ipopt"``."""
     progress: bool = True
     video: str | None = None
     """A folder for one MP4 per run (None: no videos)."""
@@ -51,8 +50,6 @@ class BatchOptions:
         """From the flags of ``auv-safe paper`` / ``compare`` (videos under ``--out``)."""
         return cls(
             workers=args.workers,
-            compile=args.compile,
-            solver=args.solver,
             progress=not args.no_progress,
             video=f"{args.out}/videos" if args.video else None,
             video_frame_skip=args.video_frame_skip,
@@ -60,20 +57,15 @@ class BatchOptions:
 
 
 @dataclass(frozen=True)
-class Episode:
-    """One closed-loop run, everything that decides its result.
+class Conditions:
+    """What an episode runs under, whatever the agent: everything but the agent, its CBF
+    variant and the seed that decides a result.
 
     The disturbance is the ``disturbance`` preset times ``disturbance_scale``; for the
     ``"paper"`` current (eq. 31) ``amplitude_scale``, ``omega`` and ``yaw_noise_std`` change
     its parts (None: the paper's 0.08 rad/s and 0.1 N m).
     """
 
-    agent: str = "mpc"
-    """One of :data:`AGENTS`."""
-    method: str = "rcbf"
-    """CBF variant of the MPC planner or of the filter: ``cbf``, ``dcbf:GAMMA``, ``rcbf``."""
-    seed: int = 0
-    """``env.reset(seed=...)``: the yaw noise, a random map error, a random agent."""
     scenario: str = "paper"
     """``"paper"``, ``"diagonal"``, ``"random:K"`` (the layout drawn from seed K) or a file."""
     disturbance: str = "paper"
@@ -87,29 +79,46 @@ class Episode:
     yaw_noise_std: float | None = None
     """Standard deviation of the yaw moment (N m)."""
     mismatch: tuple[tuple[str, float], ...] = ()
-    """Plant parameter scales against the nominal model, e.g. (("inertia", 1.2),)."""
+    """Plant parameter scales against the nominal model
+    (:meth:`~auv_gym.params.VehicleParams.scaled`), e.g. (("inertia", 1.2),); a dict is
+    accepted."""
     map_radius_error: float = 0.0
     """The safety layer's radii are ``(1 + map_radius_error)`` times the true ones."""
     map_center_error: float = 0.0
     """Std (m) of the error of the map's centres, drawn per axis at reset."""
     duration: float | None = None
     """Seconds; None: the scenario's."""
-    hold_at_goal: bool = False
-    """Keep going at B until the duration ends (the paper's runs) instead of stopping there."""
-    model: str | None = None
-    """A trained PPO model for the ``ppo`` agents."""
     solver: str = "rti"
     """The safety layer's MPC solver: ``"rti"`` (real-time iteration) or ``"ipopt"``."""
     compile: bool = True
     """Compile the solvers to C (cached on disk)."""
 
-    def make_env(self, policy=None):
-        """The ``AUVObstacle-v0`` env of this episode (``gym.make``, time limit included).
+    def __post_init__(self) -> None:
+        if isinstance(self.mismatch, dict):
+            check_mismatch(self.mismatch)
+            object.__setattr__(self, "mismatch", tuple(sorted(self.mismatch.items())))
 
-        A ``ppo`` agent's env takes the filter bounds its model was trained behind: from
-        ``policy`` (the loaded :class:`~agents.ppo.policy.TrainedPolicy`, which read its
-        settings once) when given, else from the model's ``settings.json``.
-        """
+    @classmethod
+    def from_args(cls, args: Any) -> Conditions:
+        """From the flags of :func:`add_condition_arguments` (``--scenario random`` with
+        ``--scenario-seed K`` is the layout ``random:K``)."""
+        scenario = args.scenario
+        if scenario == "random":
+            scenario = f"random:{args.scenario_seed or 0}"
+        return cls(
+            scenario=scenario,
+            disturbance=args.disturbance,
+            disturbance_scale=args.disturbance_scale,
+            mismatch=args.mismatch or {},
+            duration=args.duration,
+            solver=args.solver,
+            compile=args.compile,
+        )
+
+    def make_env(self, *, hold_at_goal: bool = False, **env_kwargs: Any):
+        """The ``AUVObstacle-v0`` env of these conditions (``gym.make``, time limit
+        included); ``hold_at_goal`` keeps an episode going at B; ``env_kwargs`` go to the
+        env as they are."""
         import gymnasium as gym
 
         import auv_gym  # noqa: F401  (registers the env)
@@ -122,25 +131,20 @@ class Episode:
             if (self.map_radius_error or self.map_center_error)
             else None
         )
-        extra = {}
-        if self.agent.startswith("ppo") and self.model is not None:
-            from agents.ppo.policy import learner_bounds, load_settings
-
-            trained = load_settings(self.model) if policy is None else policy.settings
-            extra = learner_bounds(trained)  # the filter's speed bound of its training
         return gym.make(
             "AUVObstacle-v0",
             scenario=scenario,
-            disturbance=self._disturbance(),
+            disturbance=self.disturbance_model(),
             disturbance_scale=self.disturbance_scale,
-            terminate_on_goal=not self.hold_at_goal,
+            terminate_on_goal=not hold_at_goal,
             max_episode_steps=steps,
             model_mismatch=dict(self.mismatch) or None,
             map_error=map_error,
-            **extra,
+            **env_kwargs,
         )
 
-    def _disturbance(self):
+    def disturbance_model(self):
+        """The disturbance preset's name, or the ``"paper"`` current with its parts changed."""
         from auv_gym.disturbances import SinusoidalDisturbance
 
         parts = {}
@@ -160,6 +164,45 @@ class Episode:
                 f"not to disturbance {self.disturbance!r}"
             )
         return dataclasses.replace(SinusoidalDisturbance(), **parts)
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One closed-loop run: an agent with its CBF variant and seed, under ``conditions``."""
+
+    agent: str = "mpc"
+    """One of :data:`AGENTS`."""
+    method: str = "rcbf"
+    """CBF variant of the MPC planner or of the filter: ``cbf``, ``dcbf:GAMMA``, ``rcbf``."""
+    seed: int = 0
+    """``env.reset(seed=...)``: the yaw noise, a random map error, a random agent."""
+    conditions: Conditions = Conditions()
+    hold_at_goal: bool = False
+    """Keep going at B until the duration ends (the paper's runs) instead of stopping there."""
+    model: str | None = None
+    """A trained PPO model for the ``ppo`` agents."""
+
+    def flat(self) -> dict[str, Any]:
+        """Every field, the conditions' at the top level: what a sweep's row stores as its
+        ``episode`` (and hashes into the cell's key)."""
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        conditions = dataclasses.asdict(fields.pop("conditions"))
+        return {**fields, **conditions}
+
+    def make_env(self, policy=None):
+        """The ``AUVObstacle-v0`` env of this episode (``gym.make``, time limit included).
+
+        A ``ppo`` agent's env takes the filter bounds its model was trained behind: from
+        ``policy`` (the loaded :class:`~agents.ppo.policy.TrainedPolicy`, which read its
+        settings once) when given, else from the model's ``settings.json``.
+        """
+        extra = {}
+        if self.agent.startswith("ppo") and self.model is not None:
+            from agents.ppo.policy import learner_bounds, load_settings
+
+            trained = load_settings(self.model) if policy is None else policy.settings
+            extra = learner_bounds(trained)  # the filter's speed bound of its training
+        return self.conditions.make_env(hold_at_goal=self.hold_at_goal, **extra)
 
 
 def load_scenario(spec: str):
@@ -249,7 +292,7 @@ def make_agent(episode: Episode, env, cache: SafetyCache | None = None):
     if agent not in AGENTS:
         raise ValueError(f"unknown agent {agent!r}; choose from {AGENTS}")
     cache = cache or SafetyCache()
-    config = MPCConfig(solver=episode.solver, compile=episode.compile)
+    config = MPCConfig(solver=episode.conditions.solver, compile=episode.conditions.compile)
     if agent.endswith("+filter"):
         env = cache.safety_filter(env, method, config)
     base = agent.split("+")[0]

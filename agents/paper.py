@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from agents import tables
-from agents.episode import BatchOptions
+from agents.episode import BatchOptions, Conditions, Episode
 
 DEFAULT_METHODS = ("cbf", "dcbf:0.01", "dcbf:0.05", "dcbf:0.1", "rcbf")
 METHOD_COLORS = {
@@ -30,53 +30,22 @@ METHOD_COLORS = {
 
 
 @dataclass(frozen=True)
-class PaperConditions:
-    """The conditions every run of ``auv-safe paper`` shares."""
-
-    scenario: str = "paper"
-    """``paper``, ``diagonal``, ``random`` (the layout of ``scenario_seed``) or a file."""
-    scenario_seed: int | None = None
-    disturbance: str = "paper"
-    disturbance_scale: float = 1.0
-    duration: float | None = None
-    """Seconds (None: the scenario's)."""
-    mismatch: tuple[tuple[str, float], ...] = ()
-    """Plant parameter scales against the model the safety layer uses
-    (:meth:`~auv_gym.params.VehicleParams.scaled`), e.g. (("inertia", 1.2),); a dict is
-    accepted."""
-
-    def __post_init__(self) -> None:
-        if isinstance(self.mismatch, dict):
-            object.__setattr__(self, "mismatch", tuple(sorted(self.mismatch.items())))
-
-
-@dataclass(frozen=True)
 class PaperRun:
     """One (method, seed) episode to run."""
 
     method: str
     seed: int
-    conditions: PaperConditions = PaperConditions()
+    conditions: Conditions = Conditions()
     batch: BatchOptions = BatchOptions()
 
-    def episode(self):
+    def episode(self) -> Episode:
         """This run as an :class:`~agents.episode.Episode` of the MPC planner, kept going at B."""
-        from agents.episode import Episode
-
-        c = self.conditions
-        scenario = f"random:{c.scenario_seed or 0}" if c.scenario == "random" else c.scenario
         return Episode(
             agent="mpc",
             method=self.method,
             seed=self.seed,
-            scenario=scenario,
-            disturbance=c.disturbance,
-            disturbance_scale=c.disturbance_scale,
-            mismatch=c.mismatch,
-            duration=c.duration,
+            conditions=self.conditions,
             hold_at_goal=True,
-            compile=self.batch.compile,
-            solver=self.batch.solver,
         )
 
 
@@ -112,7 +81,7 @@ def run_one(run: PaperRun) -> dict[str, Any]:
 def run_paper(
     methods: Sequence[str] = DEFAULT_METHODS,
     seeds: Sequence[int] = (0,),
-    conditions: PaperConditions = PaperConditions(),
+    conditions: Conditions = Conditions(),
     batch: BatchOptions = BatchOptions(),
     out: str | Path = "results/paper",
 ) -> list[dict[str, Any]]:

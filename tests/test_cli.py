@@ -351,13 +351,13 @@ def test_compare_ppo_with_missing_model(tmp_path, capsys):
     assert err.startswith("auv-safe compare: error:")
     assert "missing.zip" in err and "does not exist" in err
 
-    from agents.compare import CompareConditions, run_compare
+    from agents.compare import CompareSetup, run_compare
     from agents.episode import BatchOptions
 
     with pytest.raises(FileNotFoundError, match="missing.zip"):
         run_compare(
             ["ppo"],
-            conditions=CompareConditions(model=str(missing)),
+            setup=CompareSetup(model=str(missing)),
             batch=BatchOptions(workers=1, progress=False),
             out=tmp_path / "out",
         )

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import pytest
 
-from agents.episode import BatchOptions
-from agents.paper import DEFAULT_METHODS, PaperConditions, run_paper
+from agents.episode import BatchOptions, Conditions
+from agents.paper import DEFAULT_METHODS, run_paper
 
-QUIET = BatchOptions(compile=True, progress=False)
+QUIET = BatchOptions(progress=False)
 
 
 @pytest.mark.slow
@@ -23,6 +23,6 @@ def test_robust_cbf_alone_is_collision_free_and_reaches_b(tmp_path):
 
 @pytest.mark.slow
 def test_without_disturbance_nobody_collides(tmp_path):
-    conditions = PaperConditions(disturbance="none")
+    conditions = Conditions(disturbance="none")
     records = run_paper(DEFAULT_METHODS, [0], conditions, QUIET, out=tmp_path)
     assert not any(r["collided"] for r in records)

@@ -96,18 +96,18 @@ def test_a_model_trained_with_another_speed_bound_is_evaluated_behind_it(tmp_pat
     through :func:`~agents.episode.run_episode` reads the model's settings.json once (the
     loaded policy carries them to the env)."""
     import agents.ppo.policy
-    from agents.episode import Episode, SafetyCache, run_episode
+    from agents.episode import Conditions, Episode, SafetyCache, run_episode
     from agents.ppo.policy import learner_bounds, load_settings
 
     settings = tiny_settings(tmp_path, use_filter=False)
     settings.filter_speed_max = 0.5
     model = train(settings)
     assert learner_bounds(load_settings(model))["bounds"].speed_max == 0.5
-    env = Episode(agent="ppo+filter", scenario="paper", model=str(model)).make_env()
+    env = Episode(agent="ppo+filter", model=str(model)).make_env()
     assert env.unwrapped.bounds.speed_max == 0.5
     policy = TrainedPolicy(model)
     assert policy.make_eval_env(TINY).unwrapped.bounds.speed_max == 0.5
-    episode = Episode(agent="ppo+filter", scenario="paper", model=str(model))
+    episode = Episode(agent="ppo+filter", model=str(model))
     assert episode.make_env(policy).unwrapped.bounds.speed_max == 0.5
     assert Episode(agent="mpc").make_env().unwrapped.bounds.speed_max == 0.2
     # the run folder works too
@@ -120,7 +120,8 @@ def test_a_model_trained_with_another_speed_bound_is_evaluated_behind_it(tmp_pat
     )
     short = tmp_path / "short.json"
     short.write_text(json.dumps(dict(TINY, duration=1.0)))
-    record = run_episode(Episode(agent="ppo", scenario=str(short), model=str(model)), SafetyCache())
+    episode = Episode(agent="ppo", conditions=Conditions(scenario=str(short)), model=str(model))
+    record = run_episode(episode, SafetyCache())
     assert len(reads) == 1 and len(record.rewards) == 20
 
 
@@ -170,15 +171,15 @@ def test_the_shipped_policy_reaches_b_behind_the_filter_and_collides_without_it(
 
 
 def test_compare_uses_the_shipped_policy_without_model(tmp_path):
-    from agents.compare import CompareConditions, run_compare
-    from agents.episode import BatchOptions
+    from agents.compare import CompareSetup, run_compare
+    from agents.episode import BatchOptions, Conditions
 
     scenario = tmp_path / "short.json"
     scenario.write_text(json.dumps(dict(TINY, duration=1.0)))
     records = run_compare(
         ["ppo"],
         [0],
-        CompareConditions(scenario=str(scenario)),
+        CompareSetup(Conditions(scenario=str(scenario))),
         BatchOptions(workers=1, progress=False),
         out=tmp_path,
     )

@@ -17,7 +17,7 @@ from sweep_support import needs_ray, records
 
 from agents.backend import BackendSpec, ProcessBackend, SerialBackend, make_backend
 from agents.cli import main
-from agents.episode import Episode, SafetyCache, run_episode
+from agents.episode import Conditions, Episode, SafetyCache, run_episode
 from agents.sweep import STORE_NAME, ResultStore, build_grid, run_sweep
 
 TINY = {
@@ -40,9 +40,14 @@ def _same_episode(a, b) -> None:
 
 def test_a_worker_reuses_its_solvers_without_changing_a_result():
     cache = SafetyCache()
-    first = Episode(method="rcbf", scenario="random:1", amplitude_scale=2.0, duration=3.0)
-    target = Episode(method="rcbf", seed=3, duration=3.0, map_radius_error=0.1)
-    filtered = Episode(agent="scripted+filter", duration=3.0)
+    first = Episode(
+        method="rcbf",
+        conditions=Conditions(scenario="random:1", amplitude_scale=2.0, duration=3.0),
+    )
+    target = Episode(
+        method="rcbf", seed=3, conditions=Conditions(duration=3.0, map_radius_error=0.1)
+    )
+    filtered = Episode(agent="scripted+filter", conditions=Conditions(duration=3.0))
     run_episode(first, cache)
     reused = run_episode(target, cache)
     run_episode(filtered, cache)

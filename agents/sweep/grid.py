@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.episode import AGENTS, MISMATCH_KEYS, Episode
+from agents.episode import AGENTS, MISMATCH_KEYS, Conditions, Episode
 from auv_gym.disturbances import SinusoidalDisturbance
 
 _PAPER_CURRENT = SinusoidalDisturbance()
@@ -228,7 +228,8 @@ class Cell:
     def config(self) -> dict[str, Any]:
         """The cell's full configuration, as its row records it."""
         agent, cbf = split_method(self.factors["method"], self.settings.filter_method)
-        omega = self.episode.omega if self.episode.omega is not None else PAPER_OMEGA
+        omega = self.episode.conditions.omega
+        omega = omega if omega is not None else PAPER_OMEGA
         return {
             **self.factors,
             "period": 2 * math.pi / omega
@@ -435,10 +436,7 @@ def _make_cell(factors: dict[str, Any], settings: Settings) -> Cell:
     omega = 2 * math.pi / factors["period"] if factors["period"] is not None else factors["omega"]
     # sorted by name: the order is part of the episode, and so of the cell's key
     mismatch = tuple((k, float(factors[k])) for k in sorted(MISMATCH_KEYS) if factors[k] != 1.0)
-    episode = Episode(
-        agent=agent,
-        method=cbf or settings.filter_method,
-        seed=int(factors["seed"]),
+    conditions = Conditions(
         scenario=factors["scenario"],
         amplitude_scale=float(factors["amplitude_scale"]),
         omega=float(omega),
@@ -447,12 +445,18 @@ def _make_cell(factors: dict[str, Any], settings: Settings) -> Cell:
         map_radius_error=float(factors["map_radius_error"]),
         map_center_error=float(factors["map_center_error"]),
         duration=settings.duration,
-        hold_at_goal=settings.hold_at_goal,
-        model=settings.model if agent.startswith("ppo") else None,
         solver=settings.solver,
         compile=settings.compile,
     )
-    text = json.dumps(dataclasses.asdict(episode), sort_keys=True)  # the solver included
+    episode = Episode(
+        agent=agent,
+        method=cbf or settings.filter_method,
+        seed=int(factors["seed"]),
+        conditions=conditions,
+        hold_at_goal=settings.hold_at_goal,
+        model=settings.model if agent.startswith("ppo") else None,
+    )
+    text = json.dumps(episode.flat(), sort_keys=True)  # the solver included
     key = hashlib.sha256(text.encode()).hexdigest()[:16]
     return Cell(key, dict(factors), settings, episode)
 

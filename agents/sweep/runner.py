@@ -9,7 +9,6 @@ cell's full configuration, the package version and the records of ``paper`` / ``
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import sys
 import time
@@ -39,7 +38,7 @@ def run_cell(cell: Cell) -> dict[str, Any]:
         "row_format": ROW_FORMAT,
         "package_version": package_version(),
         "config": cell.config(),
-        "episode": dataclasses.asdict(cell.episode),
+        "episode": cell.episode.flat(),
         "result": summary,
         "timing": timing,
     }
