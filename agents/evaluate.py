@@ -23,12 +23,6 @@ from auv_gym.dynamics import disturbance_acceleration
 from safety.report import CBF_SLACK_TOL, SafetyReport
 
 
-def cbf_rows_infeasible(report: dict[str, Any]) -> bool:
-    """Whether a safety layer's step report (``info["filter"]``) says its CBF rows could not
-    all hold: their largest slack is above :data:`~safety.report.CBF_SLACK_TOL`."""
-    return float(report.get("cbf_slack", 0.0)) > CBF_SLACK_TOL
-
-
 @runtime_checkable
 class Policy(Protocol):
     """Anything that maps an observation to an action, SB3-style."""

@@ -30,10 +30,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.evaluate import cbf_rows_infeasible
 from agents.scripted import GoToGoalGains, VelocityLoop
 from auv_gym.env import N_NEAREST, N_OWN, AUVObstacleEnv
 from auv_gym.scenario import Scenario, make_scenario, random_scenario
+from safety.report import SafetyReport
 
 CURRENT_CLIP = 3.0
 """Bound of the appended current estimate (m/s^2, rad/s^2); the paper's current peaks at
@@ -80,12 +80,12 @@ class ActionRepeat(gym.Wrapper):
             steps += 1
             cost += float(info.get("cost", 0.0))
             collision |= bool(info.get("collision", False))
-            report = info.get("filter")
-            if report is not None:
-                interventions += bool(report["intervened"])
-                failures += not bool(report["success"])
-                slack_steps += cbf_rows_infeasible(report)
-                solve_time += float(report.get("solve_time", 0.0))
+            if "filter" in info:
+                report = SafetyReport.from_info(info["filter"])
+                interventions += report.intervened
+                failures += not report.success
+                slack_steps += report.rows_infeasible
+                solve_time += report.solve_time
             if terminated or truncated:
                 break
         info["repeat"] = {
@@ -323,11 +323,10 @@ class CurrentObservation(gym.Wrapper):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
-        report = info.get("filter")
         if self.source == "truth":
             w_f = self._true_w_f(info)
-        elif report is not None:
-            w_f = report["w_f"]
+        elif "filter" in info:
+            w_f = SafetyReport.from_info(info["filter"]).w_f
         else:
             if not self._own:
                 raise RuntimeError("CurrentObservation.step() called before reset()")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import types
 
 import numpy as np
@@ -9,21 +10,36 @@ import pytest
 from stable_baselines3.common.logger import configure
 
 from agents.ppo.callbacks import SafetyMetricsCallback
+from safety.report import SafetyReport
+
+NEUTRAL = SafetyReport(
+    method="rcbf", layer="filter", applied=np.zeros(4), proposed=np.zeros(4), intervened=False,
+    success=True, status="Solve_Succeeded", fallback=None, cbf_slack=0.0, x_hat=np.zeros(8),
+    w_f=np.zeros(8), e_h=np.zeros(1), e_grad=np.zeros(1), predicted_path=np.zeros((9, 3)),
+    slots=np.zeros(1, int), reach=1.0, slot_overflow=False, solve_time=0.0, mhe_time=0.0,
+    mpc_time=0.0, mpc_iterations=1, qp_iterations=3, soft=False, failures=0, interventions=0,
+    slot_overflows=0, env_reward=0.0,
+)  # fmt: skip
+
+
+def _filter(**fields) -> dict:
+    """A filter's ``info["filter"]`` with ``fields`` changed from a step that did nothing."""
+    return dataclasses.replace(NEUTRAL, **fields).as_info()
 
 
 def test_safety_callback_computes_the_rates():
     cb = SafetyMetricsCallback()
     logger = configure(None, [])
     cb.model = types.SimpleNamespace(logger=logger)
-    step = {"cost": 0.0, "filter": {"intervened": True, "success": True}, "collisions": []}
+    step = {"cost": 0.0, "filter": _filter(intervened=True), "collisions": []}
     hit = {
         "cost": 1.0,
-        "filter": {"intervened": False, "success": False, "interventions": 3, "cbf_slack": 0.2},
+        "filter": _filter(success=False, interventions=3, cbf_slack=0.2),
         "collisions": [0],
     }
     goal = {
         "cost": 0.0,
-        "filter": {"intervened": False, "success": True, "interventions": 1},
+        "filter": _filter(interventions=1),
         "collisions": [],
         "is_success": True,
     }

@@ -84,6 +84,7 @@ def test_a_cells_key_is_the_hash_of_its_episode():
     """``--resume`` finds a finished cell by its key: the same cell keeps its key."""
     grid = build_grid({"method": ["rcbf"], "inertia": 1.2, "buoyancy": 1.05, "damping": 0.8})
     (cell,) = grid.cells
-    assert cell.episode.conditions.mismatch == (("buoyancy", 1.05), ("damping", 0.8), ("inertia", 1.2))
+    mismatch = cell.episode.conditions.mismatch
+    assert mismatch == (("buoyancy", 1.05), ("damping", 0.8), ("inertia", 1.2))
     assert cell.key == "0a7e407636607e63"
     assert build_grid({"method": ["cbf"]}).cells[0].key == "7907e4ad145c977e"

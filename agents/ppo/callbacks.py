@@ -13,7 +13,7 @@ import math
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from agents.evaluate import cbf_rows_infeasible
+from safety.report import SafetyReport
 
 
 class SafetyMetricsCallback(BaseCallback):
@@ -72,7 +72,7 @@ class SafetyMetricsCallback(BaseCallback):
         dones = self.locals.get("dones", np.zeros(len(infos), dtype=bool))
         for info, done in zip(infos, dones, strict=False):
             repeat = info.get("repeat")
-            report = info.get("filter")
+            report = SafetyReport.from_info(info["filter"]) if "filter" in info else None
             if repeat is not None:
                 n, cost = int(repeat["steps"]), float(repeat["cost"])
                 interventions, failures = repeat["interventions"], repeat["solver_failures"]
@@ -80,10 +80,10 @@ class SafetyMetricsCallback(BaseCallback):
                 solve_time = float(repeat.get("solve_time", 0.0))
             else:
                 n, cost = 1, float(info.get("cost", 0.0))
-                interventions = bool(report["intervened"]) if report is not None else 0
-                failures = (not bool(report["success"])) if report is not None else 0
-                slack_steps = int(cbf_rows_infeasible(report)) if report is not None else 0
-                solve_time = float(report.get("solve_time", 0.0)) if report is not None else 0.0
+                interventions = report is not None and report.intervened
+                failures = report is not None and not report.success
+                slack_steps = int(report is not None and report.rows_infeasible)
+                solve_time = report.solve_time if report is not None else 0.0
             self.filter_time_s += solve_time
             self._steps += n
             self._cost += cost
@@ -100,7 +100,7 @@ class SafetyMetricsCallback(BaseCallback):
                 if info.get("goal_tolerance") is not None:
                     self._tolerances.append(float(info["goal_tolerance"]))
                 if report is not None:
-                    self._episode_interventions += int(report.get("interventions", 0))
+                    self._episode_interventions += int(report.interventions or 0)
         return True
 
     def _on_rollout_end(self) -> None:
