@@ -13,22 +13,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from auv_gym.env import AUVObstacleEnv
+from auv_gym.env import unwrap_auv
 from safety.cbf import CBFSpec
 from safety.controller import ControlStep, SafetyController, Task
 from safety.mhe import MHEConfig
 from safety.mpc import MPCConfig
 from safety.report import SafetyReport
-
-
-def unwrap_auv(env: gym.Env) -> AUVObstacleEnv:
-    """The :class:`AUVObstacleEnv` under any wrappers, or a TypeError naming what was given."""
-    base = getattr(env, "unwrapped", env)
-    if not isinstance(base, AUVObstacleEnv):
-        raise TypeError(
-            f"expected an AUVObstacle-v0 env (possibly wrapped), got {type(base).__name__}"
-        )
-    return base
 
 
 class MPCPolicy:
@@ -62,7 +52,7 @@ class MPCPolicy:
         mpc_config: MPCConfig = MPCConfig(),
         mhe_config: MHEConfig = MHEConfig(),
     ) -> None:
-        base = unwrap_auv(env)
+        base = unwrap_auv(env, "MPCPolicy")
         self.method = CBFSpec.parse(method)
         self.controller = SafetyController.for_env(
             base, self.method, "track", mpc_config=mpc_config, mhe_config=mhe_config

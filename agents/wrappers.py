@@ -31,7 +31,7 @@ import numpy as np
 from gymnasium import spaces
 
 from agents.scripted import GoToGoalGains, VelocityLoop
-from auv_gym.env import N_NEAREST, N_OWN, AUVObstacleEnv
+from auv_gym.env import N_NEAREST, N_OWN, unwrap_auv
 from auv_gym.scenario import Scenario, make_scenario, random_scenario
 from safety.report import SafetyReport
 
@@ -44,13 +44,6 @@ GOAL_DISTANCE_FLOOR = 0.01
 """Distance (m) below which :class:`GoalDirection`'s log distance is held."""
 GOAL_LOG_DISTANCE_MAX = 3.0
 """Bound of :class:`GoalDirection`'s log10 distance (1 km)."""
-
-
-def _auv(env: gym.Env) -> AUVObstacleEnv:
-    base = env.unwrapped
-    if not isinstance(base, AUVObstacleEnv):
-        raise TypeError(f"this wrapper needs an AUVObstacle-v0 env, got {type(base).__name__}")
-    return base
 
 
 class ActionRepeat(gym.Wrapper):
@@ -155,7 +148,7 @@ class VelocityCommand(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, tracking: VelocityTracking | None = None) -> None:
-        base = _auv(env)
+        base = unwrap_auv(env, type(self).__name__)
         box = env.observation_space
         if not (isinstance(box, spaces.Box) and box.shape == (N_OWN + 4 * N_NEAREST,)):
             raise TypeError(
@@ -274,7 +267,7 @@ class CurrentObservation(gym.Wrapper):
         if source not in ("estimate", "truth"):
             raise ValueError(f"source must be 'estimate' or 'truth', got {source!r}")
         super().__init__(env)
-        self._base = _auv(env)
+        self._base = unwrap_auv(env, type(self).__name__)
         self.source = source
         self._mhe_config = mhe_config
         self._mhe: Any = None
@@ -441,7 +434,7 @@ class Curriculum(gym.Wrapper):
         if start_step < 0:
             raise ValueError(f"start_step must be >= 0, got {start_step}")
         super().__init__(env)
-        _auv(env)  # the reset options below are AUVObstacle-v0's
+        unwrap_auv(env, type(self).__name__)  # the reset options below are AUVObstacle-v0's
         self.scenario = scenario
         self.schedule = schedule or CurriculumSchedule()
         self.steps = int(start_step)

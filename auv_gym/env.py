@@ -525,3 +525,14 @@ class AUVObstacleEnv(gym.Env):
 
 
 __all__ = ["AUVObstacleEnv", "DT", "MapError", "RewardWeights", "Sphere", "ssa"]
+
+
+def unwrap_auv(env: gym.Env, needed_by: str = "this") -> AUVObstacleEnv:
+    """The :class:`AUVObstacleEnv` under any wrappers, or a TypeError that names who needs it
+    (``needed_by``, e.g. ``"SafetyFilter"``) and what was given instead."""
+    base = getattr(env, "unwrapped", env)
+    if not isinstance(base, AUVObstacleEnv):
+        raise TypeError(
+            f"{needed_by} needs an AUVObstacle-v0 env (possibly wrapped), got {type(base).__name__}"
+        )
+    return base

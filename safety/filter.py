@@ -15,7 +15,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.utils import RecordConstructorArgs
 
-from auv_gym.env import AUVObstacleEnv
+from auv_gym.env import unwrap_auv
 from safety.cbf import CBFSpec
 from safety.controller import SafetyController, Task
 from safety.mhe import MHEConfig
@@ -103,12 +103,7 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
             intervention_penalty=intervention_penalty,
         )
         gym.Wrapper.__init__(self, env)
-        base = getattr(env, "unwrapped", None)
-        if not isinstance(base, AUVObstacleEnv):
-            raise TypeError(
-                "SafetyFilter needs an AUVObstacle-v0 env (it reads the vehicle model, the "
-                f"obstacle map and the measurements), got {type(base).__name__}"
-            )
+        base = unwrap_auv(env, "SafetyFilter (it reads the vehicle model, the map and y)")
         self.method = CBFSpec.parse(method)
         self.mpc_config = mpc_config or MPCConfig()
         self.mhe_config = mhe_config or MHEConfig()

@@ -11,10 +11,11 @@ import pytest
 import auv_gym  # noqa: F401
 from agents.backend import BackendSpec
 from agents.evaluate import rollout, run_episodes
-from agents.mpc_policy import MPCPolicy, unwrap_auv
+from agents.mpc_policy import MPCPolicy
 from agents.scripted import GoToGoalPolicy, RandomPolicy
 from agents.wrappers import ActionRepeat
 from auv_gym.disturbances import ConstantCurrent, SinusoidalDisturbance
+from auv_gym.env import unwrap_auv
 from safety import SafetyFilter
 
 FREE = {"start": [0, 0, 0, 0], "goal": [2.0, 0, 0], "obstacles": []}
@@ -65,7 +66,9 @@ def test_rollout_rejects_non_policies_and_unreadable_envs():
     env = gym.make("AUVObstacle-v0", scenario=ONE)
     with pytest.raises(TypeError, match="predict"):
         rollout(env, object(), seed=0)
-    with pytest.raises(TypeError, match="AUVObstacle-v0"):
+    with pytest.raises(TypeError, match="MPCPolicy needs an AUVObstacle-v0 env .* CartPoleEnv"):
+        MPCPolicy(gym.make("CartPole-v1"))
+    with pytest.raises(TypeError, match="^this needs an AUVObstacle-v0 env"):
         unwrap_auv(gym.make("CartPole-v1"))
 
 

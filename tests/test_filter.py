@@ -79,7 +79,7 @@ def test_bad_actions_raise_clear_errors():
 
 
 def test_filter_refuses_an_env_it_cannot_read():
-    with pytest.raises(TypeError, match="AUVObstacle-v0"):
+    with pytest.raises(TypeError, match="SafetyFilter .* needs an AUVObstacle-v0 env"):
         SafetyFilter(gym.make("CartPole-v1"))
 
 

@@ -95,7 +95,7 @@ def test_video_recorder_refuses_bad_arguments(tmp_path: Path) -> None:
         VideoSpec(tmp_path / "x.mp4", frame_skip=0)
     with pytest.raises(ValueError, match="fps"):
         VideoSpec(tmp_path / "x.mp4", fps=0.0)
-    with pytest.raises(TypeError, match="AUVObstacle-v0"):
+    with pytest.raises(TypeError, match="VideoRecorder needs an AUVObstacle-v0 env"):
         VideoRecorder(gym.make("CartPole-v1"), tmp_path / "x.mp4")
     rec = VideoRecorder(gym.make(ENV_ID), tmp_path / "x.mp4")  # a path: the defaults
     assert rec.video == VideoSpec(tmp_path / "x.mp4") and rec.fps == 20.0

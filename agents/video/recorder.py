@@ -113,12 +113,9 @@ class VideoRecorder(gym.Wrapper):
         self, env: gym.Env, video: VideoSpec | str | os.PathLike, policy: Any = None
     ) -> None:
         super().__init__(env)
-        from auv_gym.env import AUVObstacleEnv
+        from auv_gym.env import unwrap_auv
 
-        if not isinstance(env.unwrapped, AUVObstacleEnv):
-            raise TypeError(
-                f"VideoRecorder films AUVObstacle-v0 envs, got {type(env.unwrapped).__name__}"
-            )
+        unwrap_auv(env, "VideoRecorder")
         self.video = video if isinstance(video, VideoSpec) else VideoSpec(video)
         """Where the episodes go and how they are filmed."""
         self.fps = float(self.video.fps or env.metadata.get("render_fps", 20))
