@@ -25,8 +25,7 @@ import casadi as ca
 import numpy as np
 
 from auv_gym.dynamics import N_INPUTS, N_STATES
-from safety import codegen
-from safety.codegen import compiled_nlpsol
+from safety.codegen import LAST, compiled_nlpsol
 from safety.fastcall import RebuildsFunctions
 from safety.ocp import (
     DEFAULT_SLOTS,
@@ -205,7 +204,7 @@ class _Ipopt(RebuildsFunctions, _Solver):
         opts.update(config.solver_options)
         if config.compile:
             self.solver = compiled_nlpsol("safe_mpc", "ipopt", nlp, opts, config.toolchain)
-            self.compiled = not codegen.LAST.get("fallback")
+            self.compiled = not LAST.get("fallback")
         else:
             self.solver = ca.nlpsol("safe_mpc", "ipopt", nlp, opts)
             self.compiled = False

@@ -65,3 +65,56 @@ def test_the_tests_compile_solvers_outside_the_users_cache():
     code = "from safety.codegen import cache_dir; print(cache_dir())"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert Path(out.stdout.strip()) == folder == Path(os.environ[codegen.CACHE_ENV])
+
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+PACKAGES = ("auv_gym", "safety", "agents")
+
+
+def _modules() -> dict:
+    """Module name -> file of every module of the three packages."""
+    out = {}
+    for package in PACKAGES:
+        for path in (ROOT / package).rglob("*.py"):
+            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+            out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return out
+
+
+def _imports(path, modules) -> set:
+    """The package modules a file imports, at module level or inside functions."""
+    import ast
+
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+        else:
+            continue
+        found |= {n for n in names if n in modules}
+    return found
+
+
+def test_no_module_imports_itself_back_through_others():
+    modules = _modules()
+    graph = {m: _imports(p, modules) - {m} for m, p in modules.items()}
+
+    def reach(start):
+        seen, todo = set(), list(graph[start])
+        while todo:
+            m = todo.pop()
+            if m not in seen:
+                seen.add(m)
+                todo.extend(graph[m])
+        return seen
+
+    circles = sorted(m for m in graph if m in reach(m))
+    assert not circles, f"import circles through {circles}"
+
+
+def test_each_module_stays_a_room_a_reader_can_hold():
+    long = {str(p.relative_to(ROOT)): n for p in _modules().values()
+            if (n := len(p.read_text().splitlines())) > 600}  # fmt: skip
+    assert not long, f"modules over 600 lines: {long}"
