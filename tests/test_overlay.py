@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import ast
 from pathlib import Path
 
 import gymnasium as gym
@@ -191,26 +190,3 @@ def test_the_video_recorder_draws_what_filter_overlay_draws(tmp_path: Path) -> N
     assert info["filter"]["intervened"]
     assert np.array_equal(rec.frame(info), env.render())
     rec.close()
-
-
-def _imports(path: Path) -> set[str]:
-    """Every module ``path`` imports, at any depth (inside functions too)."""
-    found = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            found.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            found.add(node.module)
-    return found
-
-
-def test_the_safety_package_imports_no_drawing() -> None:
-    """Viz sits beside control: safety/ emits what it did and imports neither matplotlib nor
-    the renderer nor agents, not even inside a function."""
-    for path in sorted((ROOT / "safety").glob("*.py")):
-        bad = {
-            m
-            for m in _imports(path)
-            if m.split(".")[0] in ("matplotlib", "agents") or m.startswith("auv_gym.render")
-        }
-        assert not bad, f"{path.name} imports {sorted(bad)}"

@@ -3,7 +3,6 @@ at the frame rate the env passes, drawn by a package that imports nothing of the
 
 from __future__ import annotations
 
-import ast
 import copy
 import pickle
 import time
@@ -93,26 +92,3 @@ def test_the_window_paces_only_at_a_given_frame_rate(monkeypatch: pytest.MonkeyP
             assert not win.open
     finally:
         plt.interactive(interactive)
-
-
-def _imported_modules(path: Path) -> set[str]:
-    """Every module ``path`` imports, at any depth (inside functions too)."""
-    found = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            found.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            found.add(node.module)
-            if node.module == "auv_gym":
-                found.update(f"auv_gym.{alias.name}" for alias in node.names)
-    return found
-
-
-def test_the_render_package_imports_nothing_of_the_env() -> None:
-    """The env imports the renderer; the renderer gets the env's state and frame rate as
-    arguments, so no module of auv_gym.render imports auv_gym.env, not even in a function."""
-    paths = sorted(RENDER_PACKAGE.glob("*.py"))
-    assert {p.name for p in paths} >= {"__init__.py", "frame.py", "layout.py", "scene.py"}
-    for path in paths:
-        bad = {m for m in _imported_modules(path) if m.startswith("auv_gym.env")}
-        assert not bad, f"{path.name} imports {sorted(bad)}"

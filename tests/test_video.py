@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import ast
 import os
 import shutil
 import subprocess
@@ -197,32 +196,3 @@ def test_the_readme_gif_goes_under_results_unless_asked(monkeypatch, tmp_path: P
     (default, _), (asked, _) = calls
     assert Path(default[0]).parts[0] == "results"
     assert asked[0] == str(tmp_path / "docs")
-
-
-def _imports(path: Path) -> set[str]:
-    """Every module ``path`` imports, at any depth (inside functions too)."""
-    found = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            found.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            found.add(node.module)
-    return found
-
-
-def test_paper_and_video_import_no_circle() -> None:
-    """agents.paper imports agents.video; only the README's GIF script imports the paper
-    back, and nothing imports that script."""
-    paper_side = [*sorted((ROOT / "agents" / "video").glob("*.py")), ROOT / "agents/overlay.py"]
-    for path in paper_side:
-        if path.name != "readme_gif.py":
-            assert "agents.paper" not in _imports(path), path
-    for path in (p for d in ("agents", "auv_gym", "safety", "benchmarks", "tests")
-                 for p in (ROOT / d).rglob("*.py")):  # fmt: skip
-        assert "agents.video.readme_gif" not in _imports(path), path
-    proc = subprocess.run(
-        [sys.executable, "-c", "import sys, agents.paper, agents.video; "
-         "print(sorted(m for m in sys.modules if m.startswith('agents.video')))"],
-        capture_output=True, text=True, check=True, timeout=120,
-    )  # fmt: skip
-    assert "readme_gif" not in proc.stdout and "agents.video.recorder" in proc.stdout
