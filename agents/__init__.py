@@ -13,8 +13,9 @@ cheap (the MPC needs CasADi, the trained policy torch).
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from agents.lazy import lazy_exports
 
 _EXPORTS = {
     "EpisodeRecord": "agents.evaluate",
@@ -52,15 +53,4 @@ if TYPE_CHECKING:
     from agents.ppo.trainer import train
     from agents.scripted import GoToGoalGains, GoToGoalPolicy, RandomPolicy
 
-
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'agents' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # imported once
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS)

@@ -41,8 +41,9 @@ settings, the command line) does not load torch and stable-baselines3 until they
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from agents.lazy import lazy_exports
 
 _EXPORTS = {
     "ACTIONS": "agents.ppo.settings",
@@ -101,15 +102,4 @@ if TYPE_CHECKING:
     from agents.ppo.settings import ACTIONS, ENV_ID, TrainSettings
     from agents.ppo.trainer import train
 
-
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'agents.ppo' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # imported once
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS)
