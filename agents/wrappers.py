@@ -31,6 +31,7 @@ import numpy as np
 from gymnasium import spaces
 
 from agents.scripted import GoToGoalGains, VelocityLoop
+from auv_gym.dynamics import earth_to_body
 from auv_gym.env import N_NEAREST, N_OWN, unwrap_auv
 from auv_gym.scenario import Scenario, make_scenario, random_scenario
 from safety.report import SafetyReport
@@ -302,8 +303,7 @@ class CurrentObservation(gym.Wrapper):
         extra = np.zeros(4)
         if w_f is not None:
             ax, ay, az, ar = (float(v) for v in np.asarray(w_f)[4:8])
-            c, s = math.cos(psi), math.sin(psi)
-            extra[:] = (c * ax + s * ay, -s * ax + c * ay, az, ar)
+            extra[:] = (*earth_to_body(psi, ax, ay), az, ar)  # the current in body axes
         extra = np.clip(extra, -CURRENT_CLIP, CURRENT_CLIP)
         return np.concatenate([np.asarray(obs, dtype=np.float32), extra.astype(np.float32)])
 
