@@ -19,7 +19,7 @@ solution, so all rows see identical closed-loop states:
 Printed per row, in ms: the solve (median, p99) and ``MHE+MPC``, the whole filter step (for
 ``rti`` its measured ``SafetyController.step``; for a replayed row the recorded MHE and slot
 time plus its own solve). Agreement: the first input against ipopt's converged one, max-norm
-relative to tau_max (median, p95, worst). Targets (issue 7): rti MHE+MPC median <= 1 ms,
+relative to tau_max (median, p95, worst). Targets: rti MHE+MPC median <= 1 ms,
 p99 <= 3 ms, >= 15x faster than Opti+ipopt, agreement median <= 1%.
 
 ``--qp`` adds the QP solvers that were candidates for the RTI step, on the QPs of the same

@@ -11,7 +11,7 @@ second of ``model.learn`` and the collision episodes; then the ratio.
 however long it runs. So each configuration also runs a short budget (``--short``), and
 the steady rate is the difference of the two runs' steps over the difference of their
 times: what every step after the start costs.
-Target (issue 7): >= 600 filtered env steps/s on 2 cores.
+Target: >= 600 filtered env steps/s on 2 cores.
 
     python benchmarks/bench_train_throughput.py [--steps 20480] [--short 5120]
 """

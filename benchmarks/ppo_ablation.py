@@ -465,8 +465,8 @@ def probe_episodes(policy: TrainedPolicy, n_random: int = 12) -> list[tuple]:
     ``random:0`` to ``random:{n_random - 1}``, 120 s each. One (label, reached, closest
     approach, final distance, t, steps inside an obstacle, horizontal and vertical parts of
     the miss at the closest approach) per episode; the obstacles cost nothing here, but the
-    steps inside them are counted. (Lines of ``probes.jsonl`` written before 2026-12-15 03:00
-    carry the first five or six fields.)"""
+    steps inside them are counted. (Older lines of ``probes.jsonl`` carry only the first five
+    or six fields.)"""
     import gymnasium as gym
 
     import auv_gym  # noqa: F401

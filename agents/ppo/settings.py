@@ -98,8 +98,8 @@ class TrainSettings:
     """Control steps (0.05 s) each decision is held for; the filter projects at every one."""
     observe_current: bool = False
     """Append the MHE's current estimate (w_f, body frame) to the observation (off in the
-    recipe: with the velocity action, the loop's integrators take the current over, and the
-    estimate cost the policy arrivals, docs/ppo/README.md)."""
+    recipe: with the velocity action the loop's integrators take the current over; the
+    ablation is in the PPO guide of the docs)."""
     observe_obstacles: bool = True
     """Keep the nearest obstacles in the observation; off: the policy sees the goal, its
     velocities and the current only (:class:`~agents.wrappers.ObstacleBlind`), and the filter
