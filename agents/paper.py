@@ -18,15 +18,17 @@ import numpy as np
 
 from agents import tables
 from agents.episode import BatchOptions, Conditions, Episode
+from agents.figures import OKABE_ITO
 
 DEFAULT_METHODS = ("cbf", "dcbf:0.01", "dcbf:0.05", "dcbf:0.1", "rcbf")
 METHOD_COLORS = {
-    "cbf": "magenta",
-    "dcbf:0.01": "tab:blue",
-    "dcbf:0.05": "purple",
-    "dcbf:0.1": "black",
-    "rcbf": "tab:cyan",
+    "cbf": OKABE_ITO["orange"],
+    "dcbf:0.01": OKABE_ITO["sky blue"],
+    "dcbf:0.05": OKABE_ITO["bluish green"],
+    "dcbf:0.1": OKABE_ITO["reddish purple"],
+    "rcbf": OKABE_ITO["blue"],
 }
+"""Each method's colour in the figures (colour-blind safe, :mod:`agents.figures`)."""
 
 
 @dataclass(frozen=True)
@@ -176,10 +178,12 @@ def _figure(*args, **kwargs):
 
 
 def plot_fig1(path: Path, scenario, results: dict[str, dict[str, Any]]) -> None:
-    """Fig. 1: the paths of all methods among the spheres, red crosses at collisions."""
+    """Fig. 1: the paths of all methods among the spheres; red crosses where a path first
+    enters each obstacle and where it is deepest inside."""
+    from agents.figures import finish_scene_figure, marks_of
     from auv_gym.render import plot_scene
 
-    fig = _figure(figsize=(13, 5.5))
+    fig = _figure(figsize=(13, 6.2))
     ax3d = fig.add_subplot(1, 2, 1, projection="3d")
     ax_top = fig.add_subplot(1, 2, 2)
     paths, cols, hits = {}, [], {}
@@ -189,13 +193,14 @@ def plot_fig1(path: Path, scenario, results: dict[str, dict[str, Any]]) -> None:
         cols.append(METHOD_COLORS.get(m, None))
         inside = (res["arrays"]["clearance"] < 0).any(axis=1)
         hits[m] = X[inside, :3]
-    plot_scene(ax3d, ax_top, scenario, paths, colors=cols, collisions=hits)
+    marks = marks_of(scenario, hits)
+    plot_scene(ax3d, ax_top, scenario, paths, colors=cols, collisions=marks)
     seed = next(iter(results.values()))["record"]["seed"]
     fig.suptitle(
-        f"Fig. 1: paths of the MPC with each CBF variant (seed {seed}); "
-        "red crosses mark positions inside an obstacle"
+        f"Fig. 1: paths of the MPC with each CBF variant (seed {seed}); red: obstacles entered, "
+        "crosses at each path's first and deepest point inside"
     )
-    fig.tight_layout()
+    finish_scene_figure(fig, ax3d, ax_top, marks)
     fig.savefig(path, dpi=110)
 
 
@@ -219,20 +224,34 @@ def plot_fig2(path: Path, res: dict[str, Any]) -> None:
 
 
 def plot_fig3(path: Path, res: dict[str, Any]) -> None:
-    """Fig. 3: the MHE's w_f (acceleration part) against the true perturbation M^-1 p."""
+    """Fig. 3: the MHE's w_f (acceleration part) against the true perturbation M^-1 p (left),
+    and the estimate's error, estimate minus truth (right), per degree of freedom."""
     a = res["arrays"]
+    method, seed = res["record"]["method"], res["record"]["seed"]
+    color = METHOD_COLORS.get(method, OKABE_ITO["blue"])
     labels = ["ẍ (m/s²)", "ÿ (m/s²)", "z̈ (m/s²)", "ψ̈ (rad/s²)"]
-    fig = _figure(figsize=(10, 7))
-    axes = fig.subplots(4, 1, sharex=True)
-    for i, ax in enumerate(axes):
-        ax.plot(a["t"], a["d_true"][:, i], color="0.5", lw=1.0, label="true M(η)⁻¹p")
-        ax.plot(a["t"], a["w_f"][:, 4 + i], color="tab:cyan", lw=1.0, label="MHE w_f")
+    fig = _figure(figsize=(12, 7))
+    axes = fig.subplots(4, 2, sharex=True, gridspec_kw={"width_ratios": (3, 2)})
+    for i, (ax, ax_err) in enumerate(axes):
+        truth, estimate = a["d_true"][:, i], a["w_f"][:, 4 + i]
+        error = estimate - truth
+        ax.plot(a["t"], truth, color="0.6", lw=2.4, label="true M(η)⁻¹p")  # a rim under w_f
+        ax.plot(a["t"], estimate, color=color, lw=1.0, label="MHE w_f")
         ax.set_ylabel(labels[i])
-    axes[0].legend(ncol=2, fontsize=8)
-    axes[-1].set_xlabel("t (s)")
-    axes[0].set_title(
-        f"Fig. 3: estimated perturbation, {res['record']['method']}, seed {res['record']['seed']}"
-    )
+        ax_err.axhline(0.0, color="0.3", lw=0.6)
+        ax_err.plot(a["t"], error, color=color, lw=0.8)
+        rms = float(np.sqrt(np.nanmean(error**2)))
+        ax_err.text(0.99, 0.95, f"rms {rms:.3g}", transform=ax_err.transAxes, ha="right",
+                    va="top", fontsize=8, color="0.2", zorder=5,
+                    bbox={"facecolor": "white", "edgecolor": "0.8", "pad": 2})  # fmt: skip
+        for a_ in (ax, ax_err):
+            a_.grid(alpha=0.3)
+    axes[0, 0].legend(ncol=2, fontsize=8, loc="lower left")
+    axes[0, 0].set_title("estimate and truth")
+    axes[0, 1].set_title("error: estimate minus truth (same units)")
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
+    fig.suptitle(f"Fig. 3: estimated perturbation, {method}, seed {seed}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -244,10 +263,11 @@ def plot_fig4(path: Path, res: dict[str, Any]) -> None:
     a = res["arrays"]
     bounds = InputBounds().tau_max
     labels = ["τ₁ (N)", "τ₂ (N)", "τ₃ (N)", "τ₄ (N m)"]
+    color = METHOD_COLORS.get(res["record"]["method"], OKABE_ITO["blue"])
     fig = _figure(figsize=(10, 7))
     axes = fig.subplots(4, 1, sharex=True)
     for i, ax in enumerate(axes):
-        ax.plot(a["t"], a["tau"][:, i], color="tab:cyan", lw=1.0)
+        ax.plot(a["t"], a["tau"][:, i], color=color, lw=1.0)
         for sgn in (-1, 1):
             ax.axhline(sgn * bounds[i], color="r", ls="--", lw=0.8)
         ax.set_ylabel(labels[i])
