@@ -77,12 +77,35 @@ def _figure(*args, **kwargs):
     return Figure(*args, **kwargs)
 
 
+CLEARANCE_BINS = (-0.1, -0.03, -0.01, 0.0, 0.01, 0.03, 0.1)
+"""Edges (m) of the worst-clearance colours: every cell inside an obstacle is red and every
+cell outside blue, however small the margin; the shade says centimetres or decimetres."""
+
+
+def _clearance_scale():
+    """A diverging map in bins (:data:`CLEARANCE_BINS`) with no white middle: the sign of a
+    millimetre shows as plainly as that of half a metre."""
+    import matplotlib
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    rdbu = matplotlib.colormaps["RdBu"]
+    shades = [0.0, 0.12, 0.24, 0.34, 0.66, 0.76, 0.88, 1.0]  # reds, then blues
+    cmap = ListedColormap([rdbu(v) for v in shades]).with_extremes(bad="0.85")
+    return cmap, BoundaryNorm(CLEARANCE_BINS, cmap.N, extend="both")
+
+
+def _ink(rgba) -> str:
+    """Black or white text, whichever reads better on the colour ``rgba``."""
+    r, g, b = rgba[:3]
+    return "white" if 0.299 * r + 0.587 * g + 0.114 * b < 0.5 else "black"
+
+
 def plot_heatmap(path: Path, frame, x: str, y: str) -> None:
     """Per method (columns): collision rate (top) and worst clearance (bottom) over x and y,
-    pooled over every other factor and the seeds. Grey: no cell run there. A categorical
-    factor (the scenario) goes on the vertical axis."""
+    pooled over every other factor and the seeds, the value written in each cell. The
+    clearance's colours come in bins (:data:`CLEARANCE_BINS`), red inside, blue outside.
+    Grey: no cell run there. A categorical factor (the scenario) goes on the vertical axis."""
     import matplotlib
-    from matplotlib.colors import TwoSlopeNorm
 
     if not _numeric(list(frame[x].unique())) and _numeric(list(frame[y].unique())):
         x, y = y, x
@@ -91,30 +114,30 @@ def plot_heatmap(path: Path, frame, x: str, y: str) -> None:
     ys = sorted(frame[y].unique(), key=_sort_key)
     rate = frame.pivot_table(index=[y, x], columns="method", values="collided", aggfunc="mean")
     worst = frame.pivot_table(index=[y, x], columns="method", values="min_clearance", aggfunc="min")
-    bound = max(float(np.nanmax(np.abs(worst.to_numpy(dtype=float)))), 1e-3)
+    rate_cmap = matplotlib.colormaps["Reds"].with_extremes(bad="0.85")
     panels = (
-        (rate, "Reds", matplotlib.colors.Normalize(0.0, 1.0), "{:.0%}", "collision rate"),
-        (worst, "RdBu", TwoSlopeNorm(0.0, -bound, bound), "{:+.3f}", "worst clearance (m)"),
+        (rate, rate_cmap, matplotlib.colors.Normalize(0.0, 1.0), "{:.0%}", "collision rate"),
+        (worst, *_clearance_scale(), "{:+.3f}", "worst clearance (m)"),
     )
     fig = _figure(
         figsize=(3.4 * len(methods) + 1.6, 2 * (0.42 * len(ys) + 1.5)), layout="constrained"
     )
     axes = fig.subplots(2, len(methods), squeeze=False, sharex=True, sharey=True)
-    for i, (table, cmap_name, norm, fmt, label) in enumerate(panels):
-        cmap = matplotlib.colormaps[cmap_name].with_extremes(bad="0.85")
+    missing = False
+    for i, (table, cmap, norm, fmt, label) in enumerate(panels):
         for j, method in enumerate(methods):
             grid = np.full((len(ys), len(xs)), np.nan)
             for (yv, xv), value in table[method].items() if method in table else ():
                 grid[ys.index(yv), xs.index(xv)] = value
+            missing |= bool(np.isnan(grid).any())
             ax = axes[i, j]
             image = ax.imshow(
                 np.ma.masked_invalid(grid), origin="lower", aspect="auto", cmap=cmap, norm=norm
             )
             for (r, c), value in np.ndenumerate(grid):
                 if np.isfinite(value):
-                    dark = abs(norm(value) - (0.0 if i == 0 else 0.5)) > (0.6 if i == 0 else 0.3)
                     ax.text(c, r, fmt.format(value), ha="center", va="center", fontsize=7,
-                            color="white" if dark else "black")  # fmt: skip
+                            color=_ink(cmap(norm(value))))  # fmt: skip
             ax.set_xticks(range(len(xs)), [_label(x, v) for v in xs], fontsize=8)
             ax.set_yticks(range(len(ys)), [_label(y, v) for v in ys], fontsize=8)
             if i == 0:
@@ -123,10 +146,14 @@ def plot_heatmap(path: Path, frame, x: str, y: str) -> None:
                 ax.set_xlabel(x)
             if j == 0:
                 ax.set_ylabel(y)
-        fig.colorbar(image, ax=axes[i, :].tolist(), label=label)
+        bar = fig.colorbar(image, ax=axes[i, :].tolist(), label=label)
+        if i == 1:
+            bar.set_ticks(CLEARANCE_BINS, labels=[f"{v:+g}" if v else "0" for v in CLEARANCE_BINS])
+    grey = "; grey: not run" if missing else ""
     fig.suptitle(
-        f"Collision rate and worst clearance over {x} and {y} (pooled over the other factors "
-        f"and {frame['seed'].nunique()} seeds; grey: not run)"
+        f"Collision rate and worst clearance over {x} and {y}, pooled over the other "
+        f"factors and {frame['seed'].nunique()} seeds\n(clearance: red inside an obstacle, "
+        f"blue outside, in bins of centimetres{grey})"
     )
     fig.savefig(path, dpi=110)
 
