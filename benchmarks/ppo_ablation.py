@@ -346,75 +346,163 @@ def _trailing_mean(y: np.ndarray, k: int) -> np.ndarray:
     return (c[i] - c[lo]) / (i - lo)
 
 
-def cmd_plot(args: argparse.Namespace) -> None:
-    import matplotlib
+CURVE_PANELS = (
+    ("success", "success rate (training episodes)", True),
+    ("collision", "collision rate behind the filter (training episodes)", False),
+    ("interventions", "filter interventions / episode", False),
+    ("return", "episode return (training)", True),
+    ("final_distance", "distance to B at episode end (m, training)", True),
+    ("goal_tolerance", "success radius of training episodes (m)", True),
+)
+"""(column, title, drawn in the pre-training too): the pre-training has no filter and its
+obstacles are ghosts, so its contacts are not collisions and it has no interventions."""
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+RUN_COLORS = ("#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#000000")
+"""Okabe and Ito's colour-blind-safe colours (no yellow: too pale on white), one per run."""
+
+
+def _length_classes(runs: list[dict[str, Any]], ratio: float = 2.0) -> list[list[dict]]:
+    """The runs in classes of similar length (env steps within ``ratio`` of the class's
+    shortest), shortest first: each class gets panels with an axis of its own length."""
+    classes: list[list[dict[str, Any]]] = []
+    for r in sorted(runs, key=lambda r: r["env_steps"]):
+        if classes and r["env_steps"] <= ratio * classes[-1][0]["env_steps"]:
+            classes[-1].append(r)
+        else:
+            classes.append([r])
+    return [sorted(c, key=lambda r: r["variant"]) for c in classes]
+
+
+def _pretrain_end(data: dict[str, np.ndarray]) -> float:
+    """Env steps at the end of a run's pre-training (0 without one)."""
+    pre = data["env_steps"][data.get("main_phase", np.ones(1)) == 0.0]
+    return float(pre.max()) if pre.size else 0.0
+
+
+def _plot_class(sub, runs: list[dict[str, Any]], filtered: bool) -> None:
+    """One class of runs (:func:`_length_classes`) in a subfigure: a panel per column of
+    :data:`CURVE_PANELS`, the pre-training shaded, a legend naming each run."""
+    axes = sub.subplots(2, 3, sharex=True)
+    handles, ends = [], []
+    for k, r in enumerate(runs):
+        color = RUN_COLORS[k % len(RUN_COLORS)]
+        style = "-" if k < len(RUN_COLORS) else "--"
+        handles.append(matplotlib_line(color, style, r["variant"]))
+        ends.append(_plot_run(axes, _curve(Path(r["curve"])), filtered, color, style))
+    last = max(r["env_steps"] for r in runs)
+    for ax, (key, title, _) in zip(axes.flat, CURVE_PANELS, strict=True):
+        _dress_panel(ax, key, title, last)
+        if filtered:
+            _shade_pretraining(ax, ends)
+    if filtered and max(ends, default=0.0) > 0:
+        top = axes[0, 1]
+        where = "shaded" if _shared(ends) else "shaded, to the last run's dotted line"
+        top.text(0.02, 0.97, f"pre-training, no filter ({where}):\nghost contacts not shown",
+                 transform=top.transAxes, ha="left", va="top", fontsize=8, color="0.3")  # fmt: skip
+        top.text(0.98, 0.97, "behind the\nrcbf filter", transform=top.transAxes, ha="right",
+                 va="top", fontsize=8, color="0.3")  # fmt: skip
+    for ax in axes[1]:
+        ax.set_xlabel("env steps (0.05 s control steps)")
+    sub.suptitle(f"runs of {_steps(last)} env steps", fontsize=10, fontweight="bold")
+    sub.legend(handles=handles, loc="outside lower center", ncol=2, fontsize=8)
+
+
+def _plot_run(axes, data: dict[str, np.ndarray], filtered: bool, color: str, style: str) -> float:
+    """A run's curves on the panels of :data:`CURVE_PANELS`; a filtered run's collisions and
+    interventions only from its filtered phase. Returns the end of its pre-training."""
+    main = data.get("main_phase", np.ones_like(data["env_steps"])) != 0.0
+    for ax, (key, _title, in_pretraining) in zip(axes.flat, CURVE_PANELS, strict=True):
+        if key not in data:  # a curve written before the column existed
+            continue
+        y = data[key]
+        if key == "goal_tolerance":  # unlogged: the last radius, else the scenario's
+            y = _forward_fill(y, 0.2)
+        ok = np.isfinite(y) & np.isfinite(data["env_steps"])
+        if filtered and not in_pretraining:
+            ok &= main
+        if ok.any():
+            smooth = 1 if key == "goal_tolerance" else 5
+            ax.plot(data["env_steps"][ok], _trailing_mean(y[ok], smooth), color=color, ls=style,
+                    lw=1.3)  # fmt: skip
+    return _pretrain_end(data)
+
+
+def _dress_panel(ax, key: str, title: str, last: float) -> None:
+    """A panel's title, grid, axis to the class's length, and scale."""
+    from matplotlib.ticker import FuncFormatter
+
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.set_xlim(0, last * 1.02)
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: _steps(v) if v else "0"))
+    if not ax.lines:  # runs logged before this column existed
+        ax.text(0.5, 0.5, "not logged by these runs", ha="center", transform=ax.transAxes)
+    elif key in ("final_distance", "goal_tolerance"):
+        ax.set_yscale("log")
+    elif key == "collision":  # from 0, and a single collided episode still shows
+        ax.set_ylim(-0.002, max(0.05, ax.get_ylim()[1]))
+
+
+def _shared(ends: list[float]) -> bool:
+    """Whether the runs' pre-trainings end together (within 5 %)."""
+    return bool(ends) and max(ends) > 0 and max(ends) - min(ends) <= 0.05 * max(ends)
+
+
+def _shade_pretraining(ax, ends: list[float]) -> None:
+    """The pre-training in grey: to its common end, or to the last one with each run's end
+    dotted in its colour."""
+    if max(ends, default=0.0) <= 0:
+        return
+    shared = _shared(ends)
+    ax.axvspan(0, min(ends) if shared else max(ends), color="0.88", zorder=0, lw=0)
+    if not shared:
+        for k, end in enumerate(ends):
+            if end:
+                ax.axvline(end, color=RUN_COLORS[k % len(RUN_COLORS)], ls=":", lw=1)
+
+
+def matplotlib_line(color: str, style: str, label: str):
+    """A legend entry: a line of ``color`` and ``style``."""
+    from matplotlib.lines import Line2D
+
+    return Line2D([], [], color=color, ls=style, label=label)
+
+
+def _steps(n: float) -> str:
+    """Env steps in words: 300k, 1.0M."""
+    return f"{n / 1e6:.1f}M" if n >= 1e6 else f"{n / 1e3:.0f}k"
+
+
+def cmd_plot(args: argparse.Namespace) -> None:
+    from matplotlib.figure import Figure
 
     out = Path(args.out)
     lines = [json.loads(s) for s in (out / "ablation.jsonl").read_text().splitlines() if s]
     groups = {"no-filter": [r for r in lines if not r["use_filter"]]}
     groups["filter"] = [r for r in lines if r["use_filter"]]
-    panels = [
-        ("success", "success rate (training episodes)"),
-        ("collision", "collision rate (training episodes)"),
-        ("interventions", "filter interventions / episode"),
-        ("return", "episode return (training)"),
-        ("final_distance", "distance to B at episode end (m, training)"),
-        ("goal_tolerance", "success radius of training episodes (m)"),
-    ]
     for group, runs in groups.items():
-        if not runs:
+        once = list({r["curve"]: r for r in runs}.values())  # a run evaluated twice: once
+        if not once:
             continue
-        fig, axes = plt.subplots(2, 3, figsize=(16, 8), sharex=True)
-        seen: set[str] = set()
-        colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-        handles = []
-        for r in runs:
-            if r["curve"] in seen:  # one run evaluated twice: its curve once
-                continue
-            seen.add(r["curve"])
-            color = colors[(len(seen) - 1) % len(colors)]
-            handles.append(plt.Line2D([], [], color=color, label=r["variant"]))
-            data = _curve(Path(r["curve"]))
-            pre = data["env_steps"][data.get("main_phase", np.ones(1)) == 0.0]
-            for ax, (key, _title) in zip(axes.flat, panels, strict=True):
-                if key not in data:  # a curve written before the column existed
-                    continue
-                y = data[key]
-                if key == "goal_tolerance":  # unlogged: the last radius, else the scenario's
-                    y = _forward_fill(y, 0.2)
-                ok = np.isfinite(y) & np.isfinite(data["env_steps"])
-                if ok.any():
-                    smooth = 1 if key == "goal_tolerance" else 5
-                    ax.plot(data["env_steps"][ok], _trailing_mean(y[ok], smooth), color=color)
-                    if pre.size:  # the pre-training phase: no filter, obstacles as ghosts
-                        ax.axvline(pre.max(), color=color, ls=":", lw=1)
-        for ax, (key, title) in zip(axes.flat, panels, strict=True):
-            ax.set_title(title, fontsize=10)
-            ax.grid(alpha=0.3)
-            if not ax.lines:  # runs logged before this column existed
-                ax.text(0.5, 0.5, "not logged by these runs", ha="center", transform=ax.transAxes)
-            elif key in ("final_distance", "goal_tolerance"):
-                ax.set_yscale("log")
-        for ax in axes[1]:
-            ax.set_xlabel("env steps (0.05 s control steps)")
-        fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=8)
-        how = "behind the rcbf filter" if group == "filter" else "without the filter"
-        note = (
-            "\ndotted: end of the pre-training without the filter (obstacles as ghosts: its "
-            "collisions are driven through)"
-            if group == "filter"
-            else ""
-        )
+        classes = _length_classes(once)
+        heights = [4.2 + 0.2 * ((len(c) + 1) // 2) + 2.6 for c in classes]
+        fig = Figure(figsize=(16, sum(heights) + 0.6), layout="constrained")
+        subs = fig.subfigures(len(classes), 1, height_ratios=heights, squeeze=False)[:, 0]
+        for sub, runs_of_class in zip(subs, classes, strict=True):
+            _plot_class(sub, runs_of_class, group == "filter")
+        if group == "filter":
+            how = (
+                "a pre-training without the filter (shaded grey: obstacles are ghosts, "
+                "driven through; their contacts are not plotted), then behind the rcbf filter"
+            )
+        else:
+            how = "without the filter"
         fig.suptitle(
-            f"PPO learning curves, trained {how} (trailing mean of 5 rollouts){note}",
-            fontsize=10,
+            f"PPO learning curves: {how}\n(trailing mean of 5 rollouts; each length of run "
+            "on an axis of its own)",
+            fontsize=11,
         )
-        fig.tight_layout(rect=(0, 0.03 + 0.022 * ((len(handles) + 1) // 2), 1, 1))
         fig.savefig(out / f"curves_{group}.png", dpi=100)
-        plt.close(fig)
     (out / "table.md").write_text(table(lines))
     print(table(lines))
 
