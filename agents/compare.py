@@ -17,6 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from agents import tables
 from agents.episode import (  # noqa: F401  (one make_agent)
     AGENTS,
@@ -25,15 +27,21 @@ from agents.episode import (  # noqa: F401  (one make_agent)
     Episode,
     make_agent,
 )
+from agents.figures import OKABE_ITO
 
 AGENT_COLORS = {
     "random": "0.6",
-    "scripted": "tab:orange",
-    "scripted+filter": "tab:green",
-    "ppo": "tab:red",
-    "ppo+filter": "tab:purple",
-    "mpc": "tab:cyan",
+    "scripted": OKABE_ITO["orange"],
+    "scripted+filter": OKABE_ITO["bluish green"],
+    "ppo": OKABE_ITO["reddish purple"],
+    "ppo+filter": OKABE_ITO["sky blue"],
+    "mpc": OKABE_ITO["blue"],
 }
+"""Each agent's colour in ``paths.png`` (colour-blind safe, :mod:`agents.figures`)."""
+
+VIEW_MARGIN = 1.0
+"""Metres of room that ``paths.png`` keeps around the scene and the goal-seeking paths; the
+random agent's drift is cut at its edge."""
 
 
 @dataclass(frozen=True)
@@ -194,52 +202,97 @@ COMPARE_COLUMNS = (
 
 
 def plot_paths(path: Path, results: Sequence[dict[str, Any]]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """The agents' paths on one layout and seed, in 3-D and from above; red crosses where a
+    path first enters each obstacle and where it is deepest inside. The views cover the
+    scene and the paths of the agents that seek B, with :data:`VIEW_MARGIN`; the random
+    agent's path is cut where it leaves them."""
+    from agents.figures import finish_scene_figure, marks_of
     from auv_gym.render import plot_scene
 
-    fig = plt.figure(figsize=(13, 5.5))
+    scenario = results[0]["scenario"]
+    paths = {r["record"]["agent"]: np.asarray(r["path"], float) for r in results}
+    hits = {r["record"]["agent"]: np.asarray(r["hits"], float) for r in results}
+    box = _view_box(scenario, [p for a, p in paths.items() if a != "random"])
+    cut = [a for a in paths if a == "random" and _outside(paths[a], box).any()]
+    for a in cut:
+        paths[a] = np.where(_outside(paths[a], box)[:, None], np.nan, paths[a])
+        hits[a] = hits[a].reshape(-1, 3)[~_outside(hits[a].reshape(-1, 3), box)]
+    fig = _figure(figsize=(13, 6.2))
     ax3d = fig.add_subplot(1, 2, 1, projection="3d")
     ax_top = fig.add_subplot(1, 2, 2)
-    paths = {r["record"]["agent"]: r["path"] for r in results}
-    hits = {r["record"]["agent"]: r["hits"] for r in results}
     colors = [AGENT_COLORS.get(a) for a in paths]
-    plot_scene(ax3d, ax_top, results[0]["scenario"], paths, colors=colors, collisions=hits)
+    marks = marks_of(scenario, hits)
+    plot_scene(ax3d, ax_top, scenario, paths, colors=colors, collisions=marks)
+    for ax in (ax3d, ax_top):  # the legend says which path is cut
+        for line in ax.get_lines():
+            if line.get_label() in cut:
+                line.set_label(f"{line.get_label()} (cut at the view's edge)")
     fig.suptitle(
         f"Agents on scenario {results[0]['record']['scenario']!r}, seed "
-        f"{results[0]['record']['seed']}; red crosses: inside an obstacle"
+        f"{results[0]['record']['seed']}; red: obstacles entered, crosses at each path's "
+        "first and deepest point inside"
     )
-    fig.tight_layout()
+    finish_scene_figure(fig, ax3d, ax_top, marks)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
+
+
+def _figure(*args, **kwargs):
+    # a Figure outside pyplot's registry: nothing stays open after savefig
+    from matplotlib.figure import Figure
+
+    return Figure(*args, **kwargs)
+
+
+def _view_box(scenario, paths: Sequence[np.ndarray]) -> np.ndarray:
+    """(3, 2) [min, max] per axis: the scene (A, B, the obstacles) and ``paths``, widened by
+    :data:`VIEW_MARGIN`."""
+    from auv_gym.render.layout import scene_bounds
+
+    bounds = scene_bounds(scenario, paths)
+    return bounds + np.array([-VIEW_MARGIN, VIEW_MARGIN])
+
+
+def _outside(points: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """Which of the (N, 3) ``points`` lie outside ``box``."""
+    points = np.asarray(points, float).reshape(-1, 3)
+    return ((points < box[:, 0]) | (points > box[:, 1])).any(axis=1)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from agents.arguments import add_condition_arguments, add_names_argument, add_seeds_argument
+    from agents import arguments
     from agents.video.recorder import add_video_arguments
 
-    p = sub.add_parser("compare", help="all agents, with and without the safety filter")
-    add_names_argument(p, "--agents", AGENTS, "agents")
-    add_seeds_argument(p, help="seeds on --scenario")
-    add_condition_arguments(p)
+    p = arguments.add_command(
+        sub,
+        "compare",
+        help="all agents, with and without the safety filter",
+        description=__doc__.split("\n\n")[0].replace("``", ""),
+    )
+    arguments.add_names_argument(p, "--agents", AGENTS, f"agents of {', '.join(AGENTS)}")
+    arguments.add_seeds_argument(p, help="seeds of every layout (the yaw noise, a random agent)")
+    arguments.add_condition_arguments(p)
     p.add_argument(
         "--random-scenarios",
-        type=int,
+        type=arguments.non_negative_int,
         default=0,
-        help="also run on this many random layouts (layout K uses seed K)",
+        metavar="N",
+        help="also run the layouts random:0 to random:N-1 beside --scenario, layout K with "
+        "seed K alone (--scenario random:A-B runs each layout with every seed)",
     )
-    p.add_argument("--method", default="rcbf", help="CBF variant of the filter and the MPC")
+    method = p.add_argument(
+        "--filter-method",
+        default="rcbf",
+        metavar="CBF",
+        help="CBF variant of the filter and of the MPC planner: cbf, dcbf:GAMMA or rcbf",
+    )
+    arguments.add_alias(p, "--method", method)
     p.add_argument(
         "--model",
         default=None,
+        metavar="PATH",
         help="trained PPO model (.zip) for the ppo agents (default: the shipped one)",
     )
-    p.add_argument("--out", default="results/compare", help="output folder")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
-    p.add_argument("--no-progress", action="store_true")
+    arguments.add_run_arguments(p, out="results/compare")
     add_video_arguments(p)
     p.set_defaults(func=_cmd)
 
