@@ -25,6 +25,10 @@ from agents.video.montage import Footage, gif_times, make_gif, make_stills
 SANDWICH_CROP = (410, 0, 1112, 448)
 """The close-up, the side view and the panel of a frame (pixels: left, top, right, bottom)."""
 
+SANDWICH_SCALE = 1.25
+"""The crop enlarged to 878 px, about the width of a README column on a code host, so that
+the panel's 10 px text shows at 12 px and the axes' at about 9 px."""
+
 SANDWICH_STILLS = (55.0, 94.0)
 """Seconds: the nominal CBF deepest in O1 (about 55 s) and in O4 (about 94 s), seed 0."""
 
@@ -52,7 +56,7 @@ def sandwich(
         Footage(tuple(videos), crop=SANDWICH_CROP),
         out / "sandwich.gif",
         gif_times(46.0, 102.0, 0.8),
-        scale=0.8,
+        scale=SANDWICH_SCALE,
     )
     stills = make_stills(Footage(tuple(videos)), out, SANDWICH_STILLS, prefix="sandwich")
     table = out / "table.md"  # what the two filmed runs gave
