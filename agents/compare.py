@@ -109,11 +109,11 @@ def run_compare(
     batch: BatchOptions = BatchOptions(),
     out: str | Path = "results/compare",
 ) -> list[dict[str, Any]]:
-    """Run each agent under ``setup.conditions`` for every seed, and on the random layouts.
+    """Run each agent under ``setup.conditions`` for every seed (on every layout of
+    ``setup.conditions.layouts()``), and on the ``setup.n_random`` random layouts.
 
     ``batch.video``: a folder for one MP4 per run (``AGENT_SCENARIO_seedS.mp4``) and, with
     several agents, one grid per layout and seed (``SCENARIO_seedS_grid.mp4``)."""
-    from agents.backend import BackendSpec
     from agents.evaluate import run_episodes
 
     for a in agents:
@@ -123,12 +123,13 @@ def run_compare(
     conditions = setup.conditions
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    layouts = [(s, conditions) for s in seeds]
+    named = conditions.layouts()
+    layouts = [(s, c) for c in named for s in seeds]
     layouts += [
         (k, dataclasses.replace(conditions, scenario=f"random:{k}")) for k in range(setup.n_random)
     ]
     runs = [CompareRun(a, s, c, setup.method, model, batch) for s, c in layouts for a in agents]
-    results = run_episodes(run_one, runs, BackendSpec(workers=batch.workers), batch.progress)
+    results = run_episodes(run_one, runs, batch.engine(), batch.progress)
     if batch.video and len(agents) > 1:
         _tile_videos(runs, Path(batch.video))
     records = [r["record"] for r in results]
@@ -137,7 +138,7 @@ def run_compare(
     first = [
         r
         for r in results
-        if r["record"]["scenario"] == conditions.scenario and r["record"]["seed"] == seeds[0]
+        if r["record"]["scenario"] == named[0].scenario and r["record"]["seed"] == seeds[0]
     ]
     if first:
         plot_paths(out / "paths.png", first)
@@ -301,7 +302,7 @@ def _cmd(args: argparse.Namespace) -> int:
     setup = CompareSetup(
         conditions=Conditions.from_args(args),
         n_random=args.random_scenarios,
-        method=args.method,
+        method=args.filter_method,
         model=args.model,
     )
     records = run_compare(

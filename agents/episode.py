@@ -44,6 +44,10 @@ class BatchOptions:
     """A folder for one MP4 per run (None: no videos)."""
     video_frame_skip: int = 4
     """Film every this many steps."""
+    backend: str = "auto"
+    """Where the episodes run: one of :data:`agents.backend.BACKENDS`."""
+    address: str | None = None
+    """A Ray cluster to join (``backend`` auto or ray)."""
 
     @classmethod
     def from_args(cls, args: Any) -> BatchOptions:
@@ -53,7 +57,15 @@ class BatchOptions:
             progress=not args.no_progress,
             video=f"{args.out}/videos" if args.video else None,
             video_frame_skip=args.video_frame_skip,
+            backend=args.backend,
+            address=args.address,
         )
+
+    def engine(self):
+        """The :class:`~agents.backend.BackendSpec` the episodes run on."""
+        from agents.backend import BackendSpec
+
+        return BackendSpec(self.backend, self.workers, self.address)
 
 
 @dataclass(frozen=True)
@@ -67,7 +79,8 @@ class Conditions:
     """
 
     scenario: str = "paper"
-    """``"paper"``, ``"diagonal"``, ``"random:K"`` (the layout drawn from seed K) or a file."""
+    """``"paper"``, ``"diagonal"``, ``"random:K"`` (the layout drawn from seed K) or a file;
+    ``"random:A-B"`` names the layouts A to B (:meth:`layouts`: one conditions each)."""
     disturbance: str = "paper"
     """Preset of :data:`auv_gym.disturbances.DISTURBANCES`."""
     disturbance_scale: float = 1.0
@@ -100,20 +113,37 @@ class Conditions:
 
     @classmethod
     def from_args(cls, args: Any) -> Conditions:
-        """From the flags of :func:`add_condition_arguments` (``--scenario random`` with
-        ``--scenario-seed K`` is the layout ``random:K``)."""
+        """From the flags of :func:`~agents.arguments.add_condition_arguments`
+        (``--scenario random`` with ``--scenario-seed K``, an older spelling, is the layout
+        ``random:K``)."""
         scenario = args.scenario
+        if args.scenario_seed is not None and scenario != "random":
+            raise ValueError(
+                f"--scenario-seed goes with --scenario random, not {scenario!r} "
+                "(or write --scenario random:K)"
+            )
         if scenario == "random":
             scenario = f"random:{args.scenario_seed or 0}"
+        map_error = args.map_error or {}
         return cls(
             scenario=scenario,
             disturbance=args.disturbance,
             disturbance_scale=args.disturbance_scale,
             mismatch=args.mismatch or {},
+            map_radius_error=map_error.get("radius", 0.0),
+            map_center_error=map_error.get("center", 0.0),
             duration=args.duration,
             solver=args.solver,
             compile=args.compile,
         )
+
+    def layouts(self) -> list[Conditions]:
+        """These conditions on each layout ``scenario`` names (``"random:A-B"``: A to B;
+        any other scenario: itself alone)."""
+        names = scenario_layouts(self.scenario)
+        if names == [self.scenario]:
+            return [self]
+        return [dataclasses.replace(self, scenario=name) for name in names]
 
     def make_env(self, *, hold_at_goal: bool = False, **env_kwargs: Any):
         """The ``AUVObstacle-v0`` env of these conditions (``gym.make``, time limit
@@ -205,11 +235,35 @@ class Episode:
         return self.conditions.make_env(hold_at_goal=self.hold_at_goal, **extra)
 
 
+def scenario_layouts(spec: str) -> list[str]:
+    """The layouts a scenario names: ``"random:A-B"`` -> ``["random:A", ..., "random:B"]``;
+    ``"random:K"``, a name or a file -> ``[spec]``. A ValueError names a bad ``random:``
+    form."""
+    if not spec.startswith("random:"):
+        return [spec]
+    arg = spec.split(":", 1)[1].strip()
+    lo, sep, hi = arg.partition("-")
+    try:
+        first = int(lo)
+        last = int(hi) if sep else first
+    except ValueError:
+        raise ValueError(
+            f"bad random layout {spec!r}: use random:K or random:A-B (integers >= 0)"
+        ) from None
+    if last < first:
+        raise ValueError(f"{spec!r} is an empty range of layouts: {first} > {last}")
+    if not sep:
+        return [spec]
+    return [f"random:{k}" for k in range(first, last + 1)]
+
+
 def load_scenario(spec: str):
     """A scenario by name, ``"random:K"`` (the layout drawn from seed K) or file path."""
     from auv_gym.scenario import make_scenario
 
     if spec.startswith("random:"):
+        if scenario_layouts(spec) != [spec]:
+            raise ValueError(f"{spec!r} names several layouts: run each (Conditions.layouts())")
         return make_scenario("random", np.random.default_rng(int(spec.split(":", 1)[1])))
     return make_scenario(spec)
 

@@ -3,11 +3,13 @@
 ``auv-safe paper`` calls :func:`run_paper`. Every (method, seed) pair is one episode of the
 default 120 s scenario with the episode kept going at the goal (the paper runs each planner
 for a fixed time; holding station at B is where the nominal CBFs fail in the ``paper``
-layout). Seeds change the disturbance's yaw noise (and the layout for ``random``).
+layout). Seeds change the disturbance's yaw noise; ``--scenario random:K`` is the layout drawn
+from seed K, ``random:A-B`` runs every (method, seed) pair on each of the layouts A to B.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -62,7 +64,7 @@ def run_one(run: PaperRun) -> dict[str, Any]:
     record = {
         "method": run.method,
         "seed": run.seed,
-        "scenario": scenario.name,
+        "scenario": run.conditions.scenario if _is_random(run.conditions) else scenario.name,
         "disturbance_scale": run.conditions.disturbance_scale,
         "model_mismatch": dict(run.conditions.mismatch),
         **rec.summary(),
@@ -80,6 +82,11 @@ def run_one(run: PaperRun) -> dict[str, Any]:
     return {"record": record, "arrays": arrays, "scenario": scenario}
 
 
+def _is_random(conditions: Conditions) -> bool:
+    """A ``random:K`` layout, whose scenario name (``random``) does not say which."""
+    return conditions.scenario.startswith("random:")
+
+
 def run_paper(
     methods: Sequence[str] = DEFAULT_METHODS,
     seeds: Sequence[int] = (0,),
@@ -87,12 +94,12 @@ def run_paper(
     batch: BatchOptions = BatchOptions(),
     out: str | Path = "results/paper",
 ) -> list[dict[str, Any]]:
-    """Run every method on every seed; write results.json, table.md and Fig. 1-4 to ``out``.
+    """Run every method on every seed (on every layout of ``conditions.layouts()``); write
+    results.json, table.md and Fig. 1-4 (of the first layout and seed) to ``out``.
 
     ``batch.video``: a folder for one MP4 per run (``METHOD_seedS.mp4``) and, with several
     methods, ``seedS_grid.mp4`` with them side by side.
     """
-    from agents.backend import BackendSpec
     from agents.evaluate import run_episodes
     from safety.cbf import CBFSpec
 
@@ -100,8 +107,11 @@ def run_paper(
         CBFSpec.parse(m)  # fail early on a bad method name
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    runs = [PaperRun(m, int(s), conditions, batch) for s in seeds for m in methods]
-    results = run_episodes(run_one, runs, BackendSpec(workers=batch.workers), batch.progress)
+    layouts = conditions.layouts()
+    if batch.video and len(layouts) > 1:
+        raise ValueError(f"videos film one layout: {conditions.scenario!r} names several")
+    runs = [PaperRun(m, int(s), c, batch) for c in layouts for s in seeds for m in methods]
+    results = run_episodes(run_one, runs, batch.engine(), batch.progress)
     if batch.video and len(methods) > 1:
         from agents.video.montage import tile_videos
         from agents.video.recorder import run_name
@@ -163,6 +173,39 @@ PAPER_COLUMNS = (
     tables.Column("solve ms, median / p95", _solve_ms),
 )
 """The columns of ``table.md``."""
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``auv-safe paper`` (:mod:`agents.cli`)."""
+    from agents import arguments
+    from agents.video.recorder import add_video_arguments
+
+    p = arguments.add_command(
+        sub,
+        "paper",
+        help="the paper's comparison of CBF variants (Fig. 1-4)",
+        description=__doc__.split("\n\n")[0],
+    )
+    variants = "CBF variants: cbf, dcbf:GAMMA, rcbf"
+    arguments.add_names_argument(p, "--methods", DEFAULT_METHODS, variants)
+    arguments.add_seeds_argument(p, help="seeds of the yaw noise (and of a random map error)")
+    arguments.add_condition_arguments(p)
+    arguments.add_run_arguments(p, out="results/paper")
+    add_video_arguments(p)
+    p.set_defaults(func=_cmd)
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    records = run_paper(
+        args.methods,
+        args.seeds,
+        Conditions.from_args(args),
+        BatchOptions.from_args(args),
+        out=args.out,
+    )
+    print(summary_table(records))
+    print(f"wrote {args.out}/results.json, table.md and fig1-4 PNGs")
+    return 0
 
 
 # ---------------------------------------------------------------------------------------------
