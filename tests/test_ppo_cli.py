@@ -57,6 +57,7 @@ NON_DEFAULT = {
     "use_filter": (None, False),
     "filter_method": ("dcbf:0.05", "dcbf:0.05"),
     "compile": (None, False),
+    "solver": ("ipopt", "ipopt"),
     "scenario": ("{name: t, start: [0, 0, 0, 0], goal: [2, 0, 0], obstacles: []}", None),
     "disturbance": ("none", "none"),
     "disturbance_scale": ("0.5", 0.5),

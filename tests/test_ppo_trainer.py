@@ -133,7 +133,7 @@ def test_the_shipped_policy_was_trained_by_the_documented_command():
     change nothing that is learnt (where the run was written, its console output, the
     hyperparameter file's path); resolved against that file they give the shipped run name,
     budget, envs, normalisation and PPO hyperparameters."""
-    from agents.ppo.policy import DEFAULT_MODEL, SETTINGS_FILE
+    from agents.ppo.policy import DEFAULT_MODEL, SETTINGS_FILE, load_settings
     from agents.ppo.trainer import _Run
 
     command = "auv-safe train --seed 100"
@@ -142,7 +142,8 @@ def test_the_shipped_policy_was_trained_by_the_documented_command():
     saved = json.loads((DEFAULT_MODEL / SETTINGS_FILE).read_text())
     not_learnt = {"out", "progress_bar", "verbose", "hyperparams"}
     documented = {k: v for k, v in dataclasses.asdict(settings).items() if k not in not_learnt}
-    assert {k: saved[k] for k in documented} == documented
+    loaded = dataclasses.asdict(load_settings(DEFAULT_MODEL))  # a newer field: its default
+    assert {k: loaded[k] for k in documented} == documented
     run = _Run.resolve(settings)
     assert run.run_dir.name == saved["run_name"]
     assert (run.total, run.n_envs, run.normalize) == (

@@ -146,7 +146,7 @@ class _EnvBuilder:
         return SafetyFilter(
             env,
             method=s.filter_method,
-            mpc_config=MPCConfig(compile=s.compile),
+            mpc_config=MPCConfig(solver=s.solver, compile=s.compile),
             intervention_penalty=0.0 if self.role.evaluation else s.intervention_penalty,
         )
 

@@ -45,6 +45,9 @@ class TrainSettings:
     compile: bool = True
     """Compile the filter's solvers to C (the default; cached, about 20 s the first time per
     problem, then ~1.3-1.5x faster per step; a warned fallback where no compiler exists)."""
+    solver: str = "rti"
+    """The filter's MPC solver: ``rti`` (real-time iteration) or ``ipopt`` (the exact
+    reference, about 10x slower)."""
     scenario: str | dict[str, Any] = "paper"
     """Training scenario: a name (``paper``, ``diagonal``, ``random``), a file or a dict."""
     disturbance: str = "paper"
@@ -136,7 +139,7 @@ class TrainSettings:
     """rl-zoo3 style YAML of PPO hyperparameters, read under the key ``AUVObstacle-v0``."""
     hyperparam_overrides: dict[str, Any] = field(default_factory=dict)
     """Entries that replace those of the hyperparams file (e.g. ``{"n_steps": 64}``)."""
-    out: str = "runs"
+    out: str = "results/runs"
     """Folder under which the run's folder (named by :meth:`run_name`) is written."""
     checkpoint_freq: int = 50_000
     """Save a checkpoint every this many env steps (all envs together); 0: none."""
@@ -165,10 +168,10 @@ class TrainSettings:
 
     def run_name(self, total_timesteps: int) -> str:
         """E.g. ``ppo_rcbf-filter_paper_s0_1000000`` (the recipe): algorithm, safety layer,
-        the levers that differ from the recipe's defaults (``ar1``: action repeat 1,
-        ``no-wf``: no current observation, ``rl0``: layout share, ``pre0``: pre-training
-        share, ``ip0``: intervention penalty, ``vmax0.2``: the filter's speed bound,
-        ``ramp...``: disturbance curriculum), scenario, seed, budget."""
+        the levers that differ from the recipe's defaults (``ipopt``: the filter's solver,
+        ``ar1``: action repeat 1, ``no-wf``: no current observation, ``rl0``: layout share,
+        ``pre0``: pre-training share, ``ip0``: intervention penalty, ``vmax0.2``: the
+        filter's speed bound, ``ramp...``: disturbance curriculum), scenario, seed, budget."""
         d = TrainSettings()
         layer = f"{self.filter_method.replace(':', '')}-filter" if self.use_filter else "no-filter"
         filtered = self.use_filter
@@ -183,6 +186,7 @@ class TrainSettings:
             and self.velocity_max != d.velocity_max
             else "",
             layer,
+            self.solver if filtered and self.solver != d.solver else "",
             f"ip{self.intervention_penalty:g}"
             if filtered and self.intervention_penalty != d.intervention_penalty
             else "",
