@@ -148,7 +148,7 @@ class TrainSettings:
     device: str = "cpu"
     """Torch device of the policy."""
     progress_bar: bool = True
-    """Show SB3's tqdm/rich progress bar."""
+    """Show a progress bar per training phase, in PPO's decisions (whole rollouts)."""
     verbose: int = 0
     """SB3 verbosity; 1 also prints the logger's table to stdout."""
     run_name_suffix: str = ""

@@ -28,6 +28,7 @@ from agents.ppo.callbacks import GoalToleranceCallback, SafetyMetricsCallback
 from agents.ppo.envs import EnvRole, make_vec_env
 from agents.ppo.hyperparams import load_hyperparams
 from agents.ppo.policy import MODEL_FILE, SETTINGS_FILE, VECNORMALIZE_FILE
+from agents.ppo.progress import PhaseProgressBar, phase_decisions
 from agents.ppo.settings import TrainSettings
 
 
@@ -152,13 +153,13 @@ def _learn_phase(
     formats = ["csv", "tensorboard"] + (["stdout"] if s.verbose else [])
     model.set_logger(configure(str(log_dir), formats))
     safety_cb, callbacks = run.callbacks(log_dir)
+    decisions = max(env_steps // s.action_repeat, 1)
+    if s.progress_bar:  # counts the whole rollouts PPO runs (SB3's bar counts past its total)
+        total = phase_decisions(decisions, model.n_steps, env.num_envs)
+        bar = PhaseProgressBar(total, _phase_name(use_filter, s))
+        callbacks = CallbackList([callbacks, bar])
     start = time.perf_counter()
-    model.learn(
-        total_timesteps=max(env_steps // s.action_repeat, 1),
-        callback=callbacks,
-        progress_bar=s.progress_bar,
-        reset_num_timesteps=False,
-    )
+    model.learn(total_timesteps=decisions, callback=callbacks, reset_num_timesteps=False)
     record = {
         "use_filter": use_filter,
         "env_steps": safety_cb.env_steps,
@@ -171,6 +172,13 @@ def _learn_phase(
         "goal_tolerance_at_end": run.goal_cb.tolerance if run.goal_cb is not None else None,
     }
     return model, env, record
+
+
+def _phase_name(use_filter: bool, settings: TrainSettings) -> str:
+    """A phase's progress bar label."""
+    if not use_filter:
+        return "pre-training" if settings.use_filter else "training"
+    return "behind the filter"
 
 
 def train(settings: TrainSettings) -> Path:
