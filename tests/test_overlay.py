@@ -8,17 +8,15 @@ import gymnasium as gym
 import imageio.v2 as imageio
 import numpy as np
 import pytest
+from frames import FULL_AHEAD, H, W, assert_picture
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from agents.overlay import FilterOverlay, SafetyOverlay, filter_view, find_safety_filter
-from auv_gym.render import FRAME_DPI, FRAME_INCHES
 from safety.filter import SafetyFilter
 from safety.slots import robust_radius
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV_ID = "AUVObstacle-v0"
-H, W = round(FRAME_INCHES[1] * FRAME_DPI), round(FRAME_INCHES[0] * FRAME_DPI)
-FULL_AHEAD = np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32)
 
 # a sphere 1 m ahead of the start: full thrust ahead makes the filter step in within a second
 WALL = {
@@ -28,14 +26,6 @@ WALL = {
     "obstacles": [{"center": (1.5, 0.0, 0.0), "radius": 0.5}],
     "duration": 5.0,
 }
-
-
-def _is_picture(frame: np.ndarray) -> None:
-    assert isinstance(frame, np.ndarray) and frame.dtype == np.uint8
-    assert frame.shape == (H, W, 3)
-    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 50
-    assert (frame < 200).any(axis=2).mean() > 0.02  # ink, not a blank page
-    assert (frame > 250).all(axis=2).mean() > 0.2  # and not a black one
 
 
 def _red(frame: np.ndarray) -> int:
@@ -53,7 +43,7 @@ def test_filter_overlay_shows_an_intervention() -> None:
     env = FilterOverlay(_wall_filter())
     env.reset(seed=0)
     calm = env.render()  # before any step: the filter's map over the env's frame
-    _is_picture(calm)
+    assert_picture(calm)
     assert np.array_equal(env.env.render(), env.env.env.render())  # the filter draws nothing
     assert not np.array_equal(calm, env.env.render())  # the map and shell are drawn
     assert _red(calm) == 0
@@ -64,7 +54,7 @@ def test_filter_overlay_shows_an_intervention() -> None:
             intervened = env.render()
             break
     assert intervened is not None, "the filter never stepped in"
-    _is_picture(intervened)
+    assert_picture(intervened)
     plain = env.env.render()  # the same state without the overlay
     assert (intervened != plain).any(axis=2).sum() > 500
     assert _red(intervened) > 100 and _red(plain) == 0  # the marker and the "INTERVENED" line

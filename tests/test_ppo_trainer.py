@@ -128,7 +128,8 @@ def test_pretraining_without_the_filter_then_fine_tuning_with_it(tmp_path):
 
 
 def test_the_shipped_policy_was_trained_by_the_documented_command():
-    """README, "PPO behind the filter": ``auv-safe train --seed 100`` made the shipped policy.
+    """The training guide (docs/training.md): ``auv-safe train --seed 100`` made the shipped
+    policy.
     The settings that command gives are the shipped settings.json's, but for the fields that
     change nothing that is learnt (where the run was written, its console output, the
     hyperparameter file's path); resolved against that file they give the shipped run name,
@@ -137,7 +138,8 @@ def test_the_shipped_policy_was_trained_by_the_documented_command():
     from agents.ppo.trainer import _Run
 
     command = "auv-safe train --seed 100"
-    assert f"`{command}` trains" in (Path(__file__).parents[1] / "README.md").read_text()
+    guide = (Path(__file__).parents[1] / "docs" / "training.md").read_text()
+    assert f"came from `{command}`" in " ".join(guide.split())
     settings = settings_from_args(build_parser().parse_args(command.split()[1:]))
     saved = json.loads((DEFAULT_MODEL / SETTINGS_FILE).read_text())
     not_learnt = {"out", "progress_bar", "verbose", "hyperparams"}

@@ -11,33 +11,24 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from frames import FULL_AHEAD, H, W, assert_picture
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from auv_gym.render import FRAME_DPI, FRAME_INCHES, Renderer
 
 ENV_ID = "AUVObstacle-v0"
-H, W = round(FRAME_INCHES[1] * FRAME_DPI), round(FRAME_INCHES[0] * FRAME_DPI)
-FULL_AHEAD = np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32)
 RENDER_PACKAGE = Path(__file__).resolve().parents[1] / "auv_gym" / "render"
-
-
-def _is_picture(frame: np.ndarray) -> None:
-    assert isinstance(frame, np.ndarray) and frame.dtype == np.uint8
-    assert frame.shape == (H, W, 3)
-    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 50
-    assert (frame < 200).any(axis=2).mean() > 0.02  # ink, not a blank page
-    assert (frame > 250).all(axis=2).mean() > 0.2  # and not a black one
 
 
 def test_rgb_array_frames_are_pictures_and_follow_the_vehicle() -> None:
     env = gym.make(ENV_ID, render_mode="rgb_array")
     env.reset(seed=0)
     first = env.render()
-    _is_picture(first)
+    assert_picture(first)
     for _ in range(40):
         env.step(FULL_AHEAD)
     later = env.render()
-    _is_picture(later)
+    assert_picture(later)
     assert (first != later).any(axis=2).mean() > 0.01  # the path, the close-up, the time
     assert np.array_equal(later, env.render())  # same state, same frame
     env.close()

@@ -8,14 +8,13 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from frames import FULL_AHEAD, H, W
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from auv_gym.dynamics import rotation_J
-from auv_gym.render import FRAME_DPI, FRAME_INCHES, OverlayLayer, blend, rotate_to_earth
+from auv_gym.render import OverlayLayer, blend, rotate_to_earth
 
 ENV_ID = "AUVObstacle-v0"
-H, W = round(FRAME_INCHES[1] * FRAME_DPI), round(FRAME_INCHES[0] * FRAME_DPI)
-FULL_AHEAD = np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32)
 
 
 def _red_mask(frame: np.ndarray) -> np.ndarray:

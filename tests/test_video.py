@@ -12,16 +12,14 @@ import gymnasium as gym
 import imageio.v2 as imageio
 import numpy as np
 import pytest
+from frames import FULL_AHEAD, H, W
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from agents.video.recorder import VideoRecorder, VideoSpec, frame_count, run_name
-from auv_gym.render import FRAME_DPI, FRAME_INCHES
 from safety.filter import SafetyFilter
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV_ID = "AUVObstacle-v0"
-H, W = round(FRAME_INCHES[1] * FRAME_DPI), round(FRAME_INCHES[0] * FRAME_DPI)
-FULL_AHEAD = np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32)
 WALL = {  # a sphere 1 m ahead of the start: the filter steps in within a second
     "name": "wall",
     "start": (0.0, 0.0, 0.0, 0.0),

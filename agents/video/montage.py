@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.video.recorder import DEFAULT_FRAME_SKIP, open_mp4, positive_int
+from agents.arguments import positive_int
+from agents.video.recorder import DEFAULT_FRAME_SKIP, open_mp4
 
 
 def tile_videos(

@@ -26,6 +26,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from agents.arguments import positive_int
 from agents.episode import BatchOptions
 
 DEFAULT_FRAME_SKIP = 4
@@ -207,17 +208,6 @@ class VideoRecorder(gym.Wrapper):
         if self._renderer is not None:
             self._renderer.close()
         super().close()
-
-
-def positive_int(text: str) -> int:
-    """An argparse type: a positive integer, e.g. a frame skip."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return value
 
 
 def add_video_arguments(parser: argparse.ArgumentParser) -> None:
