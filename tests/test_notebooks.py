@@ -78,12 +78,18 @@ def _assert_png(path: Path, min_bytes: int = 10_000) -> None:
     "name", ["01_quickstart.ipynb", "02_paper_reproduction.ipynb", "03_ppo_with_filter.ipynb"]
 )
 def test_notebook_is_clean(name):
-    """Stored without outputs, python3 kernel, a tagged parameters cell reading env vars."""
+    """Stored with the outputs of one run top to bottom (for readers on a code host: in
+    order, no errors, small images), python3 kernel, a tagged parameters cell reading env
+    vars."""
     nb = nbformat.read(NOTEBOOKS / name, as_version=4)
     nbformat.validate(nb)
     assert nb.metadata["kernelspec"]["name"] == "python3"
     code = [c for c in nb.cells if c.cell_type == "code"]
-    assert all(not c.outputs and c.execution_count is None for c in code), "outputs stored"
+    assert [c.execution_count for c in code] == list(range(1, len(code) + 1)), "not one run"
+    assert not _outputs(nb, "error"), "an error stored"
+    for image in _images(nb):
+        assert len(image["data"]["image/png"]) < 200_000, "a stored image over ~150 kB"
+    assert (NOTEBOOKS / name).stat().st_size < 1_500_000
     params = [c for c in code if "parameters" in c.metadata.get("tags", [])]
     assert len(params) == 1 and params[0] is code[0], "the first code cell is the parameters"
     assert 'os.environ.get("AUV_NB_' in params[0].source
@@ -142,10 +148,14 @@ def test_paper_reproduction(tmp_path, monkeypatch):
     assert all(f"| {m} |" in table for m in methods)
     for png in ("fig1_paths.png", "fig2_bounds.png", "fig3_perturbation.png", "fig4_inputs.png"):
         _assert_png(out / png)
-    # the four figures are displayed, and the table rendered as Markdown
-    assert len(_images(nb)) == 4
+    # the four figures are displayed, and the table rendered as Markdown; then the committed
+    # 120 s run's table, obstacles entered and Fig. 1 (docs/paper_rti/, in the checkout)
+    assert len(_images(nb)) == 5
     assert any("text/markdown" in o.get("data", {}) for o in _outputs(nb, "display_data"))
-    assert "3 runs of 2 s" in _stdout(nb)
+    text = _stdout(nb)
+    assert "3 runs of 2 s" in text
+    assert re.search(r"^rcbf +10 +0/10 +0/10 +\+0\.\d+, \+0\.\d+$", text, flags=re.M), text
+    assert not _outputs(nb, "error")
 
 
 def test_ppo_with_filter(tmp_path, monkeypatch):
@@ -160,6 +170,7 @@ def test_ppo_with_filter(tmp_path, monkeypatch):
         n_steps=64,
         episode_steps=40,
         eval_episodes=1,
+        shipped_episode_steps=40,
         out=out,
     )
     models = list(out.glob("*/model.zip"))
@@ -172,6 +183,9 @@ def test_ppo_with_filter(tmp_path, monkeypatch):
     rows = re.findall(r"^(PPO|PPO \+ filter) +0 +(\S+) ", text, flags=re.M)
     assert [r[0] for r in rows] == ["PPO", "PPO + filter"]  # one episode each
     assert all(math.isfinite(float(r[1])) for r in rows)  # the returns
+    # the shipped policy behind the filter: one episode of 40 steps, and its path
+    assert "shipped policy + rcbf filter, seed 0: 40 steps" in text
+    assert len(_images(nb)) == 1
     assert not _outputs(nb, "error")
 
 
