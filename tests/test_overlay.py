@@ -8,7 +8,7 @@ import gymnasium as gym
 import imageio.v2 as imageio
 import numpy as np
 import pytest
-from frames import FULL_AHEAD, H, W, assert_picture
+from frames import FULL_AHEAD, WALL, H, W, assert_picture, red_pixels
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from agents.overlay import FilterOverlay, SafetyOverlay, filter_view, find_safety_filter
@@ -17,21 +17,6 @@ from safety.slots import robust_radius
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV_ID = "AUVObstacle-v0"
-
-# a sphere 1 m ahead of the start: full thrust ahead makes the filter step in within a second
-WALL = {
-    "name": "wall",
-    "start": (0.0, 0.0, 0.0, 0.0),
-    "goal": (4.0, 0.0, 0.0),
-    "obstacles": [{"center": (1.5, 0.0, 0.0), "radius": 0.5}],
-    "duration": 5.0,
-}
-
-
-def _red(frame: np.ndarray) -> int:
-    """Pixels of the overlay's pure red (the intervention marker and text)."""
-    r, g, b = (frame[..., i].astype(int) for i in range(3))
-    return int(((r > 220) & (g < 50) & (b < 50)).sum())
 
 
 def _wall_filter(method: str = "rcbf", render_mode: str | None = "rgb_array") -> SafetyFilter:
@@ -46,7 +31,7 @@ def test_filter_overlay_shows_an_intervention() -> None:
     assert_picture(calm)
     assert np.array_equal(env.env.render(), env.env.env.render())  # the filter draws nothing
     assert not np.array_equal(calm, env.env.render())  # the map and shell are drawn
-    assert _red(calm) == 0
+    assert red_pixels(calm) == 0
     intervened = None
     for _ in range(60):
         _, _, _, _, info = env.step(FULL_AHEAD)
@@ -57,7 +42,9 @@ def test_filter_overlay_shows_an_intervention() -> None:
     assert_picture(intervened)
     plain = env.env.render()  # the same state without the overlay
     assert (intervened != plain).any(axis=2).sum() > 500
-    assert _red(intervened) > 100 and _red(plain) == 0  # the marker and the "INTERVENED" line
+    assert (
+        red_pixels(intervened) > 100 and red_pixels(plain) == 0
+    )  # the marker and the "INTERVENED" line
     env.close()
 
 

@@ -12,7 +12,7 @@ import gymnasium as gym
 import imageio.v2 as imageio
 import numpy as np
 import pytest
-from frames import FULL_AHEAD, H, W
+from frames import FULL_AHEAD, WALL, H, W, red_pixels
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from agents.video.recorder import VideoRecorder, VideoSpec, frame_count, run_name
@@ -20,19 +20,6 @@ from safety.filter import SafetyFilter
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV_ID = "AUVObstacle-v0"
-WALL = {  # a sphere 1 m ahead of the start: the filter steps in within a second
-    "name": "wall",
-    "start": (0.0, 0.0, 0.0, 0.0),
-    "goal": (4.0, 0.0, 0.0),
-    "obstacles": [{"center": (1.5, 0.0, 0.0), "radius": 0.5}],
-    "duration": 5.0,
-}
-
-
-def _red(frame: np.ndarray) -> int:
-    """Pixels of the overlay's pure red (the intervention marker and text)."""
-    r, g, b = (frame[..., i].astype(int) for i in range(3))
-    return int(((r > 220) & (g < 50) & (b < 50)).sum())
 
 
 @pytest.mark.parametrize("frame_skip", [1, 4, 7])
@@ -71,7 +58,7 @@ def test_video_recorder_draws_the_filter_and_the_planner(tmp_path: Path) -> None
         if info["filter"]["intervened"]:
             break
     assert info["filter"]["intervened"]
-    assert _red(env.frame(info)) > 100
+    assert red_pixels(env.frame(info)) > 100
 
     planner_env = gym.make(ENV_ID, max_episode_steps=100)
     policy = MPCPolicy(planner_env, "rcbf")
