@@ -10,37 +10,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from records import COMPARE_KEYS, PAPER_FIGURES, PAPER_KEYS
 
 from agents.arguments import parse_seeds
 from agents.cli import build_parser, main
 
-PAPER_FIGURES = ("fig1_paths.png", "fig2_bounds.png", "fig3_perturbation.png", "fig4_inputs.png")
-PAPER_KEYS = {
-    "method",
-    "seed",
-    "collided",
-    "collisions",
-    "min_clearance",
-    "reached_goal",
-    "time_to_goal",
-    "steps",
-    "solver_failures",
-    "solve_ms_median",
-    "solve_ms_p95",
-}
-COMPARE_KEYS = {
-    "agent",
-    "seed",
-    "scenario",
-    "collided",
-    "min_clearance",
-    "reached_goal",
-    "return",
-    "cost",
-    "interventions",
-    "solver_failures",
-    "steps",
-}
+QUIET = ["--workers", "1", "--no-progress"]
+"""One worker, no progress bar: what the in-process runs add to their flags."""
 HAS_SCRIPTED = importlib.util.find_spec("agents.scripted") is not None
 
 
@@ -87,9 +63,7 @@ def test_paper_writes_results_table_and_figures(tmp_path, capsys):
             "5",
             "--out",
             str(out),
-            "--workers",
-            "1",
-            "--no-progress",
+            *QUIET,
         ]
     )
     assert rc == 0
@@ -187,9 +161,7 @@ def test_paper_unknown_method_is_exit_code_2(tmp_path, capsys):
             "1",
             "--out",
             str(out),
-            "--workers",
-            "1",
-            "--no-progress",
+            *QUIET,
         ]
     )
     assert rc == 2
@@ -209,9 +181,7 @@ def test_paper_bad_dcbf_gamma_is_exit_code_2(tmp_path, capsys):
             "1",
             "--out",
             str(tmp_path),
-            "--workers",
-            "1",
-            "--no-progress",
+            *QUIET,
         ]
     )
     assert rc == 2
@@ -231,9 +201,7 @@ def test_paper_missing_scenario_file(tmp_path, capsys):
             "1",
             "--out",
             str(tmp_path / "out"),
-            "--workers",
-            "1",
-            "--no-progress",
+            *QUIET,
         ]
     )
     assert rc == 2
@@ -280,9 +248,7 @@ def test_compare_writes_results_table_and_paths(tmp_path, capsys):
             str(scenario),
             "--out",
             str(out),
-            "--workers",
-            "1",
-            "--no-progress",
+            *QUIET,
         ]
     )
     assert rc == 0
@@ -317,9 +283,7 @@ def test_compare_filtered_agent_reports_the_filter(tmp_path):
             str(scenario),
             "--out",
             str(out),
-            "--workers",
-            "1",
-            "--no-progress",
+            *QUIET,
         ]
     )
     assert rc == 0
@@ -341,9 +305,7 @@ def test_compare_ppo_with_missing_model(tmp_path, capsys):
             "0",
             "--out",
             str(tmp_path / "out"),
-            "--workers",
-            "1",
-            "--no-progress",
+            *QUIET,
         ]
     )
     assert rc == 2
@@ -371,9 +333,7 @@ def test_compare_unknown_agent_is_exit_code_2(tmp_path, capsys):
             "scripted,teleport",
             "--out",
             str(tmp_path),
-            "--workers",
-            "1",
-            "--no-progress",
+            *QUIET,
         ]
     )
     assert rc == 2
@@ -395,9 +355,7 @@ def test_paper_with_model_mismatch(tmp_path):
             "2",
             "--out",
             str(out),
-            "--workers",
-            "1",
-            "--no-progress",
+            *QUIET,
             "--mismatch",
             "inertia=1.2,damping=0.8",
         ]

@@ -14,6 +14,7 @@ import re
 from pathlib import Path
 
 import pytest
+from records import PAPER_FIGURES, PAPER_KEYS
 
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
@@ -128,25 +129,12 @@ def test_paper_reproduction(tmp_path, monkeypatch):
     )
     runs = json.loads((out / "results.json").read_text())["runs"]
     assert [r["method"] for r in runs] == methods
-    keys = {
-        "method",
-        "seed",
-        "collided",
-        "collisions",
-        "min_clearance",
-        "reached_goal",
-        "time_to_goal",
-        "steps",
-        "solver_failures",
-        "solve_ms_median",
-        "solve_ms_p95",
-    }
     for r in runs:
-        assert keys <= set(r)
+        assert PAPER_KEYS <= set(r)
         assert r["seed"] == 0 and r["steps"] == 40
     table = (out / "table.md").read_text()
     assert all(f"| {m} |" in table for m in methods)
-    for png in ("fig1_paths.png", "fig2_bounds.png", "fig3_perturbation.png", "fig4_inputs.png"):
+    for png in PAPER_FIGURES:
         _assert_png(out / png)
     # the four figures are displayed, and the table rendered as Markdown; then the committed
     # 120 s run's table, obstacles entered and Fig. 1 (docs/paper_rti/, in the checkout)
