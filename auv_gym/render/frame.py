@@ -12,6 +12,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
+import auv_gym.render.style as style
 from auv_gym.render.layout import (
     CLOSE_UP_HALF_WIDTH,
     COMPASS_RANGE,
@@ -27,14 +28,6 @@ from auv_gym.render.layout import (
 )
 from auv_gym.render.overlay import Arrow
 from auv_gym.render.scene import draw_scene_2d, label_scene_2d
-from auv_gym.render.style import (
-    DISTURBANCE_COLOR,
-    GOAL_COLOR,
-    HIT_COLOR,
-    OBSTACLE_COLOR,
-    PATH_COLOR,
-    VEHICLE_COLOR,
-)
 from auv_gym.render.text import FastText, TextLayer
 from auv_gym.render.window import Window
 from auv_gym.scenario import Scenario
@@ -138,23 +131,23 @@ class Renderer:
     def _build_dynamic(self) -> None:
         ax = self.axes
         kw = {"animated": True}
-        (self._path_top,) = ax["top"].plot([], [], color=PATH_COLOR, lw=1.8, **kw)
-        (self._path_side,) = ax["side"].plot([], [], color=PATH_COLOR, lw=1.5, **kw)
-        (self._path_close,) = ax["close"].plot([], [], color=PATH_COLOR, lw=1.8, **kw)
+        (self._path_top,) = ax["top"].plot([], [], color=style.PATH_COLOR, lw=1.8, **kw)
+        (self._path_side,) = ax["side"].plot([], [], color=style.PATH_COLOR, lw=1.5, **kw)
+        (self._path_close,) = ax["close"].plot([], [], color=style.PATH_COLOR, lw=1.8, **kw)
         self._vehicle = {
-            name: ax[name].plot([], [], "o", color=VEHICLE_COLOR, markersize=5, **kw)[0]
+            name: ax[name].plot([], [], "o", color=style.VEHICLE_COLOR, markersize=5, **kw)[0]
             for name in ("top", "side", "close")
         }
         self._heading = {
-            name: ax[name].plot([], [], "-", color=VEHICLE_COLOR, lw=2.0, **kw)[0]
+            name: ax[name].plot([], [], "-", color=style.VEHICLE_COLOR, lw=2.0, **kw)[0]
             for name in ("top", "close")
         }
-        (self._goal_close,) = ax["close"].plot([], [], "*", color=GOAL_COLOR, ms=12, **kw)
+        (self._goal_close,) = ax["close"].plot([], [], "*", color=style.GOAL_COLOR, ms=12, **kw)
         self._goal_tol_close = ax["close"].add_patch(
-            Circle((0, 0), 0.1, fill=False, edgecolor=GOAL_COLOR, ls=":", **kw)
+            Circle((0, 0), 0.1, fill=False, edgecolor=style.GOAL_COLOR, ls=":", **kw)
         )
         (self._clear_line,) = ax["close"].plot([], [], "-", color="0.25", lw=1.0, **kw)
-        self._current = Arrow(ax["compass"], DISTURBANCE_COLOR, head=9.0, width=4.0, **kw)
+        self._current = Arrow(ax["compass"], style.DISTURBANCE_COLOR, head=9.0, width=4.0, **kw)
         self._dynamic: list[Artist] = [
             self._path_top,
             self._path_side,
@@ -169,7 +162,7 @@ class Renderer:
         self._lines = [
             self.text.add("panel", xy=(0.03, panel_line(k))) for k in range(ENV_PANEL_LINES)
         ]
-        self._lines[3].color = DISTURBANCE_COLOR
+        self._lines[3].color = style.DISTURBANCE_COLOR
         self._scenario_name = self.text.add("title", xy=(0.0, 0.5), color="0.35", anchor="lm")
 
     def _setup(self, scenario: Scenario, hit: frozenset[int], g: FrameGeometry) -> None:
@@ -196,7 +189,7 @@ class Renderer:
         ax["top"].set_ylabel("y (m)", fontsize=8, labelpad=1)
         close = ax["close"]
         for n in range(len(scenario.radii)):
-            color = HIT_COLOR if n in hit else OBSTACLE_COLOR
+            color = style.HIT_COLOR if n in hit else style.OBSTACLE_COLOR
             circle = close.add_patch(
                 Circle((0, 0), 0.0, facecolor=color, alpha=0.25, edgecolor=color, animated=True)
             )
