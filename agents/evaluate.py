@@ -36,6 +36,26 @@ class Policy(Protocol):
     ) -> tuple[np.ndarray, Any]: ...
 
 
+class BasePolicy:
+    """:class:`Policy`'s ``predict`` written once, as stable-baselines3's ``BasePolicy`` does:
+    an agent gives ``_predict(observation, state, episode_start, deterministic)`` and returns
+    ``(action, state)``; keyword extras (the MPC planner's ``info``) pass through to it."""
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+        **extra: Any,
+    ) -> tuple[np.ndarray, Any]:
+        """The action for ``observation`` (and the recurrent ``state``, passed on)."""
+        return self._predict(observation, state, episode_start, deterministic, **extra)
+
+    def _predict(self, observation, state, episode_start, deterministic, **extra):
+        raise NotImplementedError(f"{type(self).__name__} must implement _predict")
+
+
 @dataclass
 class EpisodeRecord:
     """Per-step arrays of one episode (length T, or T + 1 for the states)."""

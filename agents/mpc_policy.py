@@ -13,6 +13,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from agents.evaluate import BasePolicy
 from auv_gym.env import unwrap_auv
 from safety.cbf import CBFSpec
 from safety.controller import ControlStep, SafetyController, Task
@@ -21,7 +22,7 @@ from safety.mpc import MPCConfig
 from safety.report import SafetyReport
 
 
-class MPCPolicy:
+class MPCPolicy(BasePolicy):
     """MHE + MPC with one CBF variant, driving an ``AUVObstacle-v0`` env.
 
     Like the paper's planner it does not plan from the observation vector: it reads the
@@ -75,15 +76,7 @@ class MPCPolicy:
         self.last_report = None
         self._ready = True
 
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-        *,
-        info: dict[str, Any] | None = None,
-    ) -> tuple[np.ndarray, Any]:
+    def _predict(self, observation, state, episode_start, deterministic, info=None):
         """The normalised action in [-1, 1]^4 for the measurement in ``info`` (the latest
         reset's or step's)."""
         if info is None or not self._ready:

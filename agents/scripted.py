@@ -26,11 +26,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from agents.evaluate import BasePolicy
 from auv_gym.env import DT
 
 
@@ -109,7 +109,7 @@ class VelocityLoop:
         return self.k_v * error + self.integral
 
 
-class GoToGoalPolicy:
+class GoToGoalPolicy(BasePolicy):
     """Drive straight at B from the observation alone, ignoring obstacles.
 
     Example::
@@ -141,13 +141,7 @@ class GoToGoalPolicy:
         self.velocity_loop.reset()
         self.heading_loop.reset()
 
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
+    def _predict(self, observation, state, episode_start, deterministic):
         """The normalised action in [-1, 1]^4 (a batch for a batch of observations)."""
         obs = np.asarray(observation, dtype=np.float64)
         single = obs.ndim == 1
@@ -170,7 +164,7 @@ class GoToGoalPolicy:
         return (action[0] if single else action), state
 
 
-class RandomPolicy:
+class RandomPolicy(BasePolicy):
     """Uniform random actions from ``action_space``, reproducible from ``seed``."""
 
     def __init__(self, action_space: gym.spaces.Box, seed: int | None = None) -> None:
@@ -183,13 +177,7 @@ class RandomPolicy:
     def reset(self) -> None:
         """Nothing to forget: the stream of actions goes on across episodes."""
 
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
+    def _predict(self, observation, state, episode_start, deterministic):
         """A uniform draw in the action bounds (one per observation of a batch)."""
         obs = np.asarray(observation)
         space = self.action_space

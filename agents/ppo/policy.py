@@ -19,6 +19,7 @@ import numpy as np
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
+from agents.evaluate import BasePolicy
 from agents.ppo.envs import EnvRole, make_env, wrap_policy_side
 from agents.ppo.settings import TrainSettings
 from auv_gym.params import InputBounds
@@ -63,7 +64,7 @@ def load_settings(path: str | Path) -> TrainSettings:
     return TrainSettings(**{k: v for k, v in saved.items() if k in known})
 
 
-class TrainedPolicy:
+class TrainedPolicy(BasePolicy):
     """A trained model as a :class:`~agents.evaluate.Policy`.
 
     It applies the saved VecNormalize observation statistics before ``model.predict`` and
@@ -123,13 +124,8 @@ class TrainedPolicy:
         )
         return make_env(self.settings, role=role)()
 
-    def predict(
-        self,
-        observation: np.ndarray,
-        state: Any = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
+    def _predict(self, observation, state, episode_start, deterministic):
+        """The model's action, held for its ``action_repeat`` steps."""
         if episode_start is not None and np.any(episode_start):
             self.reset()
         repeat = max(int(self.settings.action_repeat), 1)
