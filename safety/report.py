@@ -63,6 +63,9 @@ class SafetyReport:
     """Indices of the map obstacles the MPC held this step."""
     reach: float
     slot_overflow: bool
+    clearance: float
+    """m: the estimated position's clearance to the nearest obstacle's robust surface
+    sqrt(r^2 + e_h), as the MHE saw it this step (inf without obstacles)."""
     solve_time: float
     """Seconds: MHE + MPC of this step."""
     mhe_time: float
@@ -115,6 +118,7 @@ class SafetyReport:
             slots=step.slots.index.copy(),
             reach=step.slots.reach,
             slot_overflow=step.slots.overflow,
+            clearance=step.slots.nearest,
             solve_time=step.solve_time,
             mhe_time=est.solve_time,
             mpc_time=sol.solve_time,
@@ -146,6 +150,7 @@ class SafetyReport:
             "reach": self.reach,
             "slot_overflow": self.slot_overflow,
             "predicted_path": self.predicted_path,
+            "clearance": self.clearance,
         }
         if self.layer == "filter":
             info.update(
@@ -183,6 +188,7 @@ class SafetyReport:
             slots=np.asarray(info["slots"]),
             reach=float(info["reach"]),
             slot_overflow=bool(info["slot_overflow"]),
+            clearance=float(info["clearance"]),
             solve_time=float(info["solve_time"]),
             mhe_time=float(info["mhe_time"]),
             mpc_time=float(info["mpc_time"]),

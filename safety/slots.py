@@ -61,6 +61,9 @@ class SlotSelection:
     """m: the farthest the vehicle can move within the horizon."""
     nearest_left_out: float
     """m: clearance of the nearest obstacle not in a slot (inf if none)."""
+    nearest: float = np.inf
+    """m: the estimated position's clearance to the nearest obstacle's robust surface
+    (radius :func:`robust_radius`), the first slot's; inf without obstacles."""
 
     @property
     def overflow(self) -> bool:
@@ -140,4 +143,5 @@ def select_slots(
         e_grad=eg,
         reach=float(reach),
         nearest_left_out=nearest_left_out,
+        nearest=float(clearance[index[0]]) if k else np.inf,
     )

@@ -16,9 +16,9 @@ NEUTRAL = SafetyReport(
     method="rcbf", layer="filter", applied=np.zeros(4), proposed=np.zeros(4), intervened=False,
     success=True, status="Solve_Succeeded", fallback=None, cbf_slack=0.0, x_hat=np.zeros(8),
     w_f=np.zeros(8), e_h=np.zeros(1), e_grad=np.zeros(1), predicted_path=np.zeros((9, 3)),
-    slots=np.zeros(1, int), reach=1.0, slot_overflow=False, solve_time=0.0, mhe_time=0.0,
-    mpc_time=0.0, mpc_iterations=1, qp_iterations=3, soft=False, failures=0, interventions=0,
-    slot_overflows=0, env_reward=0.0,
+    slots=np.zeros(1, int), reach=1.0, slot_overflow=False, clearance=1.0, solve_time=0.0,
+    mhe_time=0.0, mpc_time=0.0, mpc_iterations=1, qp_iterations=3, soft=False, failures=0,
+    interventions=0, slot_overflows=0, env_reward=0.0,
 )  # fmt: skip
 
 

@@ -19,7 +19,7 @@ from safety.report import CBF_SLACK_TOL, SafetyReport
 FILTER_KEYS = [  # the keys of info["filter"], in order: what Gymnasium users read
     "status", "success", "fallback", "solve_time", "mhe_time", "mpc_time", "mpc_iterations",
     "qp_iterations", "soft", "cbf_slack", "x_hat", "w_f", "e_h", "e_grad", "slots", "reach",
-    "slot_overflow", "predicted_path", "proposed", "applied", "intervened", "failures",
+    "slot_overflow", "predicted_path", "clearance", "proposed", "applied", "intervened", "failures",
     "interventions", "slot_overflows", "method", "env_reward",
 ]  # fmt: skip
 
@@ -58,6 +58,19 @@ def test_the_filters_info_is_the_dict_view_of_its_report(filtered_steps):
     assert [r.interventions for r, _, _ in filtered_steps] == sorted(
         r.interventions for r, _, _ in filtered_steps
     )
+
+
+def test_the_clearance_is_the_estimates_to_the_nearest_robust_surface(filtered_steps):
+    from auv_gym.scenario import make_scenario
+    from safety.slots import robust_radius
+
+    scenario = make_scenario("paper")
+    centers = np.array([o.center for o in scenario.obstacles])
+    radii = np.array([o.radius for o in scenario.obstacles])
+    for report, _, _ in filtered_steps:
+        shells = robust_radius(radii, report.e_h)
+        want = np.min(np.linalg.norm(centers - report.x_hat[:3], axis=1) - shells)
+        assert report.clearance == pytest.approx(want, abs=1e-12)
 
 
 def test_rows_infeasible_reads_the_slack_against_the_tolerance(filtered_steps):
