@@ -245,8 +245,12 @@ def _controller(env, method, cost="track", **config) -> SafetyController:
     return SafetyController.for_env(env, method, cost, mpc_config=MPCConfig(**config))
 
 
-@pytest.mark.parametrize("solver", ["rti", "ipopt"])
-@pytest.mark.parametrize("method", ["cbf", "dcbf:0.1", "rcbf"])
+@pytest.mark.parametrize(
+    ("method", "solver"),
+    [(m, "rti") for m in ("cbf", "dcbf:0.1", "rcbf")]
+    + [("cbf", "ipopt")]
+    + [pytest.param(m, "ipopt", marks=pytest.mark.slow) for m in ("dcbf:0.1", "rcbf")],
+)  # the reference solver on every variant is slow (two more ipopt builds): cbf stays in CI
 def test_mpc_respects_input_bounds_exactly(method, solver):
     env = _scenario_env()
     _, info = env.reset(seed=0)
