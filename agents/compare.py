@@ -198,6 +198,7 @@ COMPARE_COLUMNS = (
     tables.mean("interventions / episode", "interventions", ".0f"),
     tables.solver_failures(),
     tables.rows_not_held(),
+    tables.warnings(),
 )
 """The columns of ``table.md``."""
 
@@ -284,7 +285,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--filter-method",
         default="rcbf",
         metavar="CBF",
-        help="CBF variant of the filter and of the MPC planner: cbf, dcbf:GAMMA or rcbf",
+        help="CBF variant of the filter and of the MPC planner: cbf, dcbf:GAMMA, rcbf, vrcbf "
+        "or dobcbf:GAMMA",
     )
     arguments.add_alias(p, "--method", method)
     p.add_argument(

@@ -92,6 +92,24 @@ class EpisodeRecord:
     collisions: list[int]
     steps: int
     extra: dict[str, Any] = field(default_factory=dict)
+    foresight: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Seconds ahead to the first predicted state whose rows could not hold, (T,): NaN where
+    every row held or without a safety layer."""
+    warning: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    """The safety layer's early warning per step, (T,) (:attr:`SafetyReport.warning`)."""
+
+    @property
+    def warning_lead(self) -> float | None:
+        """Seconds from the start of the run of warnings to the first step whose next-state
+        rows could not hold (0.0 when that step came unwarned; ``None`` when none came)."""
+        failing_now = np.isfinite(self.foresight) & ~self.warning
+        if not failing_now.any():
+            return None
+        first = int(np.argmax(failing_now))
+        start = first
+        while start > 0 and self.warning[start - 1]:
+            start -= 1
+        return float(self.t[first] - self.t[start])
 
     @property
     def min_clearance(self) -> float:
@@ -125,6 +143,8 @@ class EpisodeRecord:
             "interventions": int(self.intervened.sum()),
             "solver_failures": int((~self.solver_ok).sum()),
             "cbf_slack_steps": int((self.cbf_slack > CBF_SLACK_TOL).sum()),
+            "warning_steps": int(self.warning.sum()),
+            "warning_lead": self.warning_lead,
             "solve_ms_median": float(np.median(st) * 1e3) if st.size else None,
             "solve_ms_p95": float(np.percentile(st, 95) * 1e3) if st.size else None,
         }
@@ -152,6 +172,10 @@ def _safety_arrays(reports: Sequence[SafetyReport | None], n_obs: int) -> dict[s
         "solver_ok": column("success", True).astype(bool),
         "intervened": column("intervened", False).astype(bool),
         "cbf_slack": column("cbf_slack", math.nan).astype(float),
+        "foresight": np.array(
+            [math.nan if r is None or r.foresight is None else r.foresight for r in reports]
+        ),
+        "warning": column("warning", False).astype(bool),
         "w_f": column("w_f", np.full(8, math.nan)).reshape(T, 8),
         "e_h": column("e_h", no_bound).reshape(T, n_obs),
         "e_grad": column("e_grad", no_bound).reshape(T, n_obs),

@@ -186,7 +186,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="the paper's comparison of CBF variants (Fig. 1-4)",
         description=__doc__.split("\n\n")[0],
     )
-    variants = "CBF variants: cbf, dcbf:GAMMA, rcbf"
+    variants = "CBF variants: cbf, dcbf:GAMMA, rcbf, vrcbf, dobcbf:GAMMA"
     arguments.add_names_argument(p, "--methods", DEFAULT_METHODS, variants)
     arguments.add_seeds_argument(p, help="seeds of the yaw noise (and of a random map error)")
     arguments.add_condition_arguments(p)

@@ -91,6 +91,19 @@ def rows_not_held() -> Column:
     return total("steps the CBF rows could not hold", "cbf_slack_steps")
 
 
+def warnings() -> Column:
+    """Steps the safety layer warned of rows it foresaw failing (``warning_steps``), and the
+    median lead of those warnings before the first step whose rows failed (``warning_lead``;
+    "-" where no rows failed)."""
+
+    def cell(rs: Sequence[Record]) -> str:
+        steps = int(sum(r.get("warning_steps", 0) or 0 for r in rs))
+        leads = [v for v in known(rs, "warning_lead") if not np.isnan(v)]
+        return f"{steps} / {np.median(leads):.2f}" if leads else f"{steps} / -"
+
+    return Column("early warnings: steps / lead (s) before rows failed, median", cell)
+
+
 def known(rs: Sequence[Record], name: str) -> list[float]:
     """The group's values of ``name`` that are not missing (``None``)."""
     return [float(r[name]) for r in rs if r.get(name) is not None]

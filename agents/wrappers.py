@@ -52,7 +52,8 @@ class ActionRepeat(gym.Wrapper):
 
     ``info`` is the last step's, with ``info["repeat"]``: ``steps`` taken, and over them
     ``cost`` (steps inside an obstacle), ``interventions``, ``solver_failures``,
-    ``cbf_slack_steps`` (steps whose CBF rows could not hold) and ``solve_time`` (s) of a
+    ``cbf_slack_steps`` (steps whose CBF rows could not hold), ``warning_steps`` (steps the
+    filter warned of rows it foresaw failing) and ``solve_time`` (s) of a
     safety filter inside (0 without one), and ``collision`` (any step inside).
     """
 
@@ -65,7 +66,7 @@ class ActionRepeat(gym.Wrapper):
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         total = 0.0
         cost = 0.0
-        interventions = failures = slack_steps = steps = 0
+        interventions = failures = slack_steps = warning_steps = steps = 0
         solve_time = 0.0
         collision = False
         for _ in range(self.repeat):
@@ -79,6 +80,7 @@ class ActionRepeat(gym.Wrapper):
                 interventions += report.intervened
                 failures += not report.success
                 slack_steps += report.rows_infeasible
+                warning_steps += report.warning
                 solve_time += report.solve_time
             if terminated or truncated:
                 break
@@ -88,6 +90,7 @@ class ActionRepeat(gym.Wrapper):
             "interventions": interventions,
             "solver_failures": failures,
             "cbf_slack_steps": slack_steps,
+            "warning_steps": warning_steps,
             "solve_time": solve_time,
             "collision": collision,
         }

@@ -10,7 +10,7 @@ with p = x[0:3] the position, written once in :mod:`auv_gym.geometry` (re-export
 model on the predicted states, which is why the rows are imposed at every stage of the
 horizon (docs/design.md).
 
-Three variants, the rows of the paper's Fig. 1, each written as ``row >= 0``:
+Three variants, the rows of the paper's Fig. 1, each written as ``row >= 0``, and one of ours:
 
 * ``cbf`` (eq. 15/18, kappa(h) = h):
   ``grad h(x_i)^T x_dot_i + h(x_i)``, x_dot_i = f(x_i) + g(x_i) u_i the nominal model.
@@ -22,6 +22,23 @@ Three variants, the rows of the paper's Fig. 1, each written as ``row >= 0``:
   of eq. (25), kappa(h_a - e_h), i.e. e_h inside every odd power, which is the worst case
   of -kappa(h_a + w_h) over |w_h| <= e_h that the proof of Theorem 1 takes. For alpha_2 = 0
   the two coincide.
+
+* ``vrcbf`` (viability-aware rcbf): the rcbf rows, unchanged, imposed over a look-ahead of
+  ``lookahead`` seconds instead of N dt, at the same number of stages: the first stage
+  lasts one control period and the later ones grow geometrically (:meth:`CBFSpec.stage_durations`).
+  The rcbf row is a condition on a state and its rate, not on a step, so it reads the same
+  on a long stage. Where the current outruns the thrust, a 0.4 s horizon sees a sphere too
+  late to steer around it, and the rows fail with no input left to meet them; seeing the
+  drift seconds ahead, the plan moves across the current while it still can (the idea of
+  viability and backup-set filters: keep a safe continuation, not only a safe next step).
+
+And one baseline from the literature beside them:
+
+* ``dobcbf`` (a disturbance-observer CBF in discrete time, after Das & Murray 2022 and
+  Alan et al. 2023): the DCBF of eq. 17 on the safety function tightened by the observer's
+  error bound, ``h_a(x_{i+1}) - e_h - (1 - gamma) (h_a(x_i) - e_h)``, predicted by the
+  model with the observer's disturbance estimate w_f (here the MHE's, eq. 29). It has the
+  estimate and its bound but neither the gradient bound nor the cubic class-K term of rcbf.
 
 Every function works on NumPy arrays and on CasADi symbols alike.
 """
@@ -36,7 +53,10 @@ import numpy as np
 
 from auv_gym.geometry import safety_function, safety_gradient
 
-METHODS = ("cbf", "dcbf", "rcbf")
+METHODS = ("cbf", "dcbf", "rcbf", "vrcbf", "dobcbf")
+
+DEFAULT_LOOKAHEAD = 4.0
+"""Seconds the ``vrcbf`` plan looks ahead (the paper's 8 x 0.05 s is 0.4 s)."""
 
 
 @dataclass(frozen=True)
@@ -44,11 +64,13 @@ class CBFSpec:
     """Which CBF condition the MPC or filter imposes, and its constants."""
 
     method: str = "rcbf"
-    """``"cbf"``, ``"dcbf"`` or ``"rcbf"``."""
+    """``"cbf"``, ``"dcbf"``, ``"rcbf"``, ``"vrcbf"`` or ``"dobcbf"``."""
     gamma: float = 0.1
-    """Decay rate of the DCBF (eq. 17), 0 < gamma <= 1."""
+    """Decay rate of the DCBF (eq. 17) and of ``dobcbf``, 0 < gamma <= 1."""
     alpha: tuple[float, ...] = (1.0, 1.0)
     """Coefficients of kappa(s) = sum_j alpha_j s^(2j-1) for the RCBF (eq. 28)."""
+    lookahead: float = DEFAULT_LOOKAHEAD
+    """Seconds the ``vrcbf`` plan covers (ignored by the other variants)."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -57,24 +79,52 @@ class CBFSpec:
             raise ValueError(f"gamma must lie in (0, 1] (eq. 17), got {self.gamma}")
         if not self.alpha or any(a < 0 for a in self.alpha) or self.alpha[0] <= 0:
             raise ValueError(f"alpha must be non-negative with alpha_1 > 0, got {self.alpha}")
+        if not (np.isfinite(self.lookahead) and self.lookahead > 0):
+            raise ValueError(f"lookahead must be positive (seconds), got {self.lookahead}")
 
     @property
     def robust(self) -> bool:
-        return self.method == "rcbf"
+        """Whether the rows are the robust ones of eq. (25)."""
+        return self.method in ("rcbf", "vrcbf")
+
+    @property
+    def observer(self) -> bool:
+        """Whether the model predicts with the estimated disturbance w_f (eq. 29)."""
+        return self.method in ("rcbf", "vrcbf", "dobcbf")
 
     @property
     def label(self) -> str:
-        return f"dcbf:{self.gamma:g}" if self.method == "dcbf" else self.method
+        if self.method in ("dcbf", "dobcbf"):
+            return f"{self.method}:{self.gamma:g}"
+        if self.method == "vrcbf" and self.lookahead != DEFAULT_LOOKAHEAD:
+            return f"vrcbf:{self.lookahead:g}"
+        return self.method
+
+    def stage_durations(self, dt: float, horizon: int) -> tuple[float, ...]:
+        """Seconds of each of the ``horizon`` stages: ``dt`` each, or for ``vrcbf`` a
+        geometric series from ``dt`` (the control period: the applied input is held over
+        exactly the first stage) that sums to the look-ahead."""
+        if self.method != "vrcbf" or horizon == 1 or self.lookahead <= dt * horizon:
+            return (float(dt),) * horizon
+        total = self.lookahead / dt  # sum_k r^k over the stages, r > 1: solve by bisection
+        lo, hi = 1.0, total
+        for _ in range(200):
+            r = 0.5 * (lo + hi)
+            lo, hi = (r, hi) if (r**horizon - 1.0) / (r - 1.0) < total else (lo, r)
+        r = 0.5 * (lo + hi)
+        return tuple(float(dt * r**k) for k in range(horizon))
 
     @classmethod
     def parse(cls, text: str | CBFSpec) -> CBFSpec:
-        """``"cbf"``, ``"rcbf"``, ``"dcbf:0.05"`` (gamma after the colon) -> CBFSpec."""
+        """``"cbf"``, ``"rcbf"``, ``"dcbf:0.05"`` and ``"dobcbf:0.1"`` (gamma after the
+        colon), ``"vrcbf"``, ``"vrcbf:6"`` (the look-ahead in seconds) -> CBFSpec."""
         if isinstance(text, CBFSpec):
             return text
         name, _, arg = str(text).partition(":")
-        if name == "dcbf":
+        if name in ("dcbf", "dobcbf", "vrcbf"):
+            field = "lookahead" if name == "vrcbf" else "gamma"
             try:
-                return cls("dcbf", gamma=float(arg) if arg else 0.1)
+                return cls(name, **({field: float(arg)} if arg else {}))
             except ValueError as exc:
                 raise ValueError(f"bad method {text!r}: {exc}") from None
         if arg:
@@ -129,6 +179,14 @@ def rcbf_row(
     return _dot(safety_gradient(x, center), xi) + kappa(h - e_h, alpha) - norm * e_grad
 
 
+def dob_dcbf_row(x: Any, x_next: Any, obstacle: RobustObstacle, gamma: float) -> Any:
+    """The disturbance-observer DCBF: eq. (17) on ``h_a - e_h``, ``>= 0`` is safe; x_next is
+    predicted with the observer's estimate w_f."""
+    center, radius, e_h, _ = obstacle
+    h0 = safety_function(x[0:3], center, radius) - e_h
+    return safety_function(x_next[0:3], center, radius) - e_h - h0 + gamma * h0
+
+
 def _dot(a: Any, b: Any) -> Any:
     if isinstance(a, (ca.SX, ca.MX, ca.DM)) or isinstance(b, (ca.SX, ca.MX, ca.DM)):
         return ca.dot(a, b)
@@ -146,6 +204,7 @@ __all__ = [
     "RobustObstacle",
     "cbf_row",
     "dcbf_row",
+    "dob_dcbf_row",
     "kappa",
     "rcbf_row",
     "safety_function",

@@ -24,6 +24,7 @@ from auv_gym.dynamics import body_velocity
 from safety.cbf import CBFSpec
 from safety.mhe import MHE, MHEConfig, MHEEstimate
 from safety.mpc import MPCConfig, MPCProblem, MPCSolution, ProblemSpec, SafeMPC
+from safety.ocp import CBF_SLACK_TOL
 from safety.slots import ReachBound, SlotSelection, select_slots
 
 BRAKE_TIME_CONSTANT = 0.5
@@ -49,6 +50,12 @@ class ControlStep:
     """MHE + MPC seconds."""
     cbf_slack: float
     """Largest CBF slack of the plan (0 when every row holds)."""
+    foresight: float | None = None
+    """Seconds ahead to the first predicted state whose CBF rows needed slack in this plan
+    (``None`` when every row held)."""
+    warning: bool = False
+    """The early warning: a later state's rows could not hold while the next state's did,
+    i.e. the filter foresees, ``foresight`` seconds ahead, a step it cannot keep safe."""
 
 
 @dataclass(frozen=True)
@@ -112,8 +119,9 @@ class SafetyController:
             mhe_config = dataclasses.replace(mhe_config, compile=True)
         self.mhe = MHE(spec.vehicle, spec.dt, mhe_config)
         self.mpc = SafeMPC(spec)
-        self.reach = ReachBound(spec.vehicle, spec.bounds, spec.config.horizon * spec.dt)
+        self.reach = ReachBound(spec.vehicle, spec.bounds, spec.lookahead)
         self._tau_max = spec.bounds.tau_max_array
+        self._stage_ends = np.cumsum(spec.stage_durations)
         self.failures = 0
         self.slot_overflows = 0
         self.steps = 0
@@ -192,8 +200,10 @@ class SafetyController:
         else:
             self.failures += 1
             self._plan_age += 1
-            if self._plan is not None and self._plan_age < self._plan.shape[1]:
-                tau, fallback = self._plan[:, self._plan_age], "shifted_plan"
+            age = self._plan_age * self.spec.dt
+            stage = None if self._plan is None else self.spec.stage_at(age)
+            if stage is not None:
+                tau, fallback = self._plan[:, stage], "shifted_plan"
             else:
                 nu = body_velocity(est.x_hat)
                 tau = -self.vehicle.inertia_diag * nu / BRAKE_TIME_CONSTANT
@@ -202,7 +212,10 @@ class SafetyController:
         self._u_prev = np.asarray(tau, float).copy()
         self.steps += 1
         active = slots.index.shape[0]
-        slack = float(sol.cbf_slack[:, :active].max()) if active else 0.0
+        per_stage = sol.cbf_slack[:, :active].max(axis=1) if active else np.zeros(1)
+        slack = float(per_stage.max())
+        failing = np.flatnonzero(per_stage > CBF_SLACK_TOL)
+        foresight = float(self._stage_ends[failing[0]]) if failing.size else None
         return ControlStep(
             tau=self._u_prev.copy(),
             success=sol.success,
@@ -214,4 +227,6 @@ class SafetyController:
             problem=problem,
             solve_time=time.perf_counter() - t0,
             cbf_slack=slack,
+            foresight=foresight,
+            warning=bool(failing.size and failing[0] > 0),
         )

@@ -39,7 +39,9 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
     ## Arguments
 
     * ``env``: an ``AUVObstacle-v0`` env, possibly wrapped (``gym.make`` wrappers are fine).
-    * ``method``: ``"rcbf"`` (default, the paper's method), ``"cbf"``, ``"dcbf:GAMMA"``.
+    * ``method``: ``"rcbf"`` (default, the paper's method), ``"cbf"``, ``"dcbf:GAMMA"``,
+      ``"vrcbf"`` (the robust rows over a 4 s look-ahead), ``"dobcbf:GAMMA"`` (a
+      disturbance-observer DCBF, a baseline); see :mod:`safety.cbf`.
     * ``mpc_config``, ``mhe_config``: solver and estimator settings.
     * ``oracle``: use the true state instead of the MHE's state estimate.
     * ``intervention_penalty``: subtract ``penalty * ||a_applied - a_proposed||^2`` from the
@@ -56,7 +58,10 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
     slacks), the estimates ``x_hat``, ``w_f``, ``e_h``, ``e_grad`` (per obstacle of the
     map), ``slots`` (the map indices the MPC held), ``reach`` (m the vehicle can move
     within the horizon), ``slot_overflow`` (an obstacle outside the slots was within
-    reach) and ``predicted_path`` ((N + 1, 3) positions of the plan).
+    reach), ``predicted_path`` ((N + 1, 3) positions of the plan), ``clearance`` (m, to the
+    nearest robust surface), and the early warning: ``foresight`` (s ahead to the first
+    predicted state whose rows could not hold, or ``None``) and ``warning`` (that state
+    lies beyond the next one: the filter foresees a step it cannot keep safe).
 
     ## Rendering
 

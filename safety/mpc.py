@@ -188,9 +188,9 @@ class _Ipopt(RebuildsFunctions, _Solver):
         self._iu = base + N_STATES + np.arange(N_INPUTS)
         self._isc = base + N_STATES + N_INPUTS + np.arange(K)
         self._isv = base + N_STATES + N_INPUTS + K + np.arange(3)
-        shift = np.arange(self._nw)  # the previous solution moved one stage forward
-        shift[self._ix[:-1].ravel()] = self._ix[1:].ravel()
-        shift[self._iu[:-1].ravel()] = self._iu[1:].ravel()
+        shift = np.arange(self._nw)  # the previous solution moved one control period on
+        shift[self._ix[:-1].ravel()] = self._ix[spec.shift_nodes()].ravel()
+        shift[self._iu.ravel()] = self._iu[spec.shift_index()].ravel()
         self._shift = shift
         self.reset()
 
@@ -223,7 +223,7 @@ class _Ipopt(RebuildsFunctions, _Solver):
             lbw += [-np.inf] * N_STATES + list(-self._tau_max) + [0.0] * (K + 3)
             ubw += [np.inf] * N_STATES + list(self._tau_max) + [np.inf] * (K + 3)
             speed, cbf = stage.rows(X[k], X[k + 1], u)
-            rows = [X[k + 1] - stage.step(X[k], u)]
+            rows = [X[k + 1] - stage.step(X[k], u, k)]
             if k == 0:
                 rows.append(X[0] - par["x0"])
             rows += [speed + ca.vertcat(s_v, s_v), cbf + s_c]

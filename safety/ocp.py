@@ -29,9 +29,11 @@ This module holds the pieces every solver shares, so that each equation has one 
   epsilon sum_{k>=1} ||u_k / tau_max||^2``, the closest input to the proposal that keeps a
   safe continuation.
 
-Which model predicts: the robust variant (``rcbf``) carries the MHE's w_f in F_d, so the
-estimated disturbance reaches the predicted states; the nominal ``cbf`` and ``dcbf`` predict
-with the nominal model, as in the paper's comparison (docs/design.md, "Safety layer").
+Which model predicts: the robust variant (``rcbf``, and ``vrcbf``, ``dobcbf``) carries the
+MHE's w_f in F_d, so the estimated disturbance reaches the predicted states; the nominal
+``cbf`` and ``dcbf`` predict with the nominal model, as in the paper's comparison
+(docs/design.md, "Safety layer"). A look-ahead variant (``vrcbf``) stretches the later
+stages (:meth:`ProblemSpec.stage_durations`); the paper's variants keep N stages of dt.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ from auv_gym.dynamics import (
     earth_to_body,
 )
 from auv_gym.params import InputBounds, VehicleParams
-from safety.cbf import CBFSpec, RobustObstacle, cbf_row, dcbf_row, rcbf_row
+from safety.cbf import CBFSpec, RobustObstacle, cbf_row, dcbf_row, dob_dcbf_row, rcbf_row
 from safety.codegen import Compiler
 
 N_SPEED_ROWS = 6
@@ -59,6 +61,9 @@ N_SPEED_ROWS = 6
 COSTS = ("track", "filter")
 
 SOLVERS = ("rti", "ipopt")
+
+CBF_SLACK_TOL = 1e-6
+"""A CBF slack above this counts as a row that could not be met (solver tolerance)."""
 
 DEFAULT_SLOTS = 8
 """Obstacle slots: twice the obstacles of every built-in scenario."""
@@ -164,6 +169,49 @@ class ProblemSpec:
             raise ValueError(f"cost must be one of {COSTS}, got {self.cost!r}")
         object.__setattr__(self, "method", CBFSpec.parse(self.method))
 
+    @property
+    def stage_durations(self) -> tuple[float, ...]:
+        """Seconds of each stage: dt each, except for a look-ahead variant (``vrcbf``)."""
+        return self.method.stage_durations(self.dt, self.config.horizon)
+
+    @property
+    def lookahead(self) -> float:
+        """Seconds the plan covers."""
+        durations = self.stage_durations
+        if len(set(durations)) == 1:
+            return self.config.horizon * self.dt
+        return float(sum(durations))
+
+    def shift_index(self) -> np.ndarray:
+        """For each stage of the next step's plan, the stage of this step's plan that covers
+        the same time (the warm start moved one control period forward; the last repeats)."""
+        durations = self.stage_durations
+        N = len(durations)
+        if len(set(durations)) == 1:
+            return np.minimum(np.arange(1, N + 1), N - 1)
+        starts = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
+        return np.minimum(np.searchsorted(starts, starts + self.dt + 1e-9, side="right") - 1, N - 1)
+
+    def shift_nodes(self) -> np.ndarray:
+        """For the first N state nodes of the next step's plan, the node of this step's plan
+        at the same time or just after it (node N keeps its own)."""
+        durations = self.stage_durations
+        N = len(durations)
+        if len(set(durations)) == 1:
+            return np.arange(1, N + 1)
+        nodes = np.concatenate([[0.0], np.cumsum(durations)])
+        return np.minimum(np.searchsorted(nodes, nodes[:-1] + self.dt - 1e-9, side="left"), N)
+
+    def stage_at(self, t: float) -> int | None:
+        """The stage of a plan made t seconds ago that covers now (None past its end)."""
+        durations = self.stage_durations
+        if len(set(durations)) == 1:
+            k = round(t / self.dt)
+            return k if k < len(durations) else None
+        ends = np.cumsum(durations)
+        k = int(np.searchsorted(ends, t + 1e-9, side="right"))
+        return k if k < len(ends) else None
+
 
 @dataclass(frozen=True)
 class MPCProblem:
@@ -252,20 +300,38 @@ def body_speed(x: ca.SX) -> ca.SX:
     return ca.vertcat(u, v, x[6])
 
 
+MAX_SUBSTEP = 0.25
+"""Seconds: a stage longer than the control period is integrated by RK4 sub-steps no longer
+than this (the model's fastest time constant is well above it)."""
+
+
 class StageModel:
     """One stage of the problem in symbols: the model step, the rows and the cost terms."""
 
     def __init__(self, spec: ProblemSpec, par: Parameters) -> None:
         self.spec, self.par = spec, par
         self.F_d = casadi_discrete_model(spec.vehicle, spec.dt)
+        self.durations = spec.stage_durations
+        self._substeps: dict[float, tuple[ca.Function, int]] = {}
+        for d in set(self.durations) - {spec.dt}:
+            m = max(1, math.ceil(d / MAX_SUBSTEP - 1e-9))
+            self._substeps[d] = (casadi_discrete_model(spec.vehicle, d / m), m)
         self.F_c = casadi_dynamics(spec.vehicle)
         self.tau_max = spec.bounds.tau_max_array
         self.weights = spec.config.weights
-        self._w_model = par["w_f"] if spec.method.robust else ca.SX.zeros(N_STATES)
+        self._w_model = par["w_f"] if spec.method.observer else ca.SX.zeros(N_STATES)
 
-    def step(self, x: ca.SX, u: ca.SX) -> ca.SX:
-        """x_{k+1} = F_d(x_k, u_k, w) (30b): w = w_f for the robust variant, else 0."""
-        return self.F_d(x, u, self._w_model)[0]
+    def step(self, x: ca.SX, u: ca.SX, k: int = 0) -> ca.SX:
+        """x_{k+1} = F_d(x_k, u_k, w) (30b) over stage k: w = w_f for the variants with an
+        observer (rcbf, vrcbf, dobcbf), else 0; one RK4 step of dt, or RK4 sub-steps over a
+        longer stage."""
+        duration = self.durations[k]
+        if duration == self.spec.dt:
+            return self.F_d(x, u, self._w_model)[0]
+        F, m = self._substeps[duration]
+        for _ in range(m):
+            x = F(x, u, self._w_model)[0]
+        return x
 
     def rate(self, x: ca.SX, u: ca.SX) -> ca.SX:
         """xi = f(x) + g(x) u + w_f: the estimated state derivative of the robust row (25)."""
@@ -291,6 +357,9 @@ class StageModel:
                 row = cbf_row(x_next, x_dot, C[:, n], R[n])
             elif method.method == "dcbf":
                 row = dcbf_row(x, x_next, C[:, n], R[n], method.gamma)
+            elif method.method == "dobcbf":
+                obstacle = RobustObstacle(C[:, n], R[n], e_h[n], e_grad[n])
+                row = dob_dcbf_row(x, x_next, obstacle, method.gamma)
             else:
                 obstacle = RobustObstacle(C[:, n], R[n], e_h[n], e_grad[n])
                 row = rcbf_row(x_next, xi, obstacle, method.alpha)
@@ -306,10 +375,13 @@ class StageModel:
         )
 
     def residual(self, k: int, x: ca.SX, u: ca.SX) -> ca.SX:
-        """r_k with l(x_k, u_k) = ||r_k||^2."""
+        """r_k with l(x_k, u_k) = ||r_k||^2; a stage longer than dt weighs by its duration
+        (the sum approximates the integral of l over the look-ahead)."""
         if self.spec.cost == "track":
             inputs = np.sqrt(np.asarray(self.weights.inputs))
-            return ca.vertcat(self._state_residual(x), inputs * u)
+            r = ca.vertcat(self._state_residual(x), inputs * u)
+            duration = self.durations[k]
+            return r if duration == self.spec.dt else math.sqrt(duration / self.spec.dt) * r
         if k == 0:
             return (u - self.par["u_prop"]) / self.tau_max
         return math.sqrt(self.weights.filter_regularisation) * u / self.tau_max

@@ -17,11 +17,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from safety.ocp import CBF_SLACK_TOL
+
 if TYPE_CHECKING:
     from safety.controller import ControlStep
-
-CBF_SLACK_TOL = 1e-6
-"""A CBF slack above this counts as a step whose rows could not be met (solver tolerance)."""
 
 
 @dataclass(frozen=True)
@@ -81,6 +80,13 @@ class SafetyReport:
     """Steps so far this episode with more obstacles in reach than slots (a filter's count)."""
     env_reward: float | None = None
     """The env's reward before the filter's intervention penalty."""
+    foresight: float | None = None
+    """Seconds ahead to the first predicted state whose CBF rows could not hold in this
+    step's plan (``None`` when every row held)."""
+    warning: bool = False
+    """The early warning: the plan foresees, ``foresight`` s ahead, a state whose rows cannot
+    hold, while those of the next state still do. A look-ahead variant (``vrcbf``) sees
+    seconds ahead; the paper's horizon, 0.4 s."""
 
     @property
     def rows_infeasible(self) -> bool:
@@ -125,6 +131,8 @@ class SafetyReport:
             mpc_iterations=sol.iterations,
             qp_iterations=sol.qp_iterations,
             soft=sol.soft,
+            foresight=step.foresight,
+            warning=step.warning,
             **filtered,
         )
 
@@ -151,6 +159,8 @@ class SafetyReport:
             "slot_overflow": self.slot_overflow,
             "predicted_path": self.predicted_path,
             "clearance": self.clearance,
+            "foresight": self.foresight,
+            "warning": self.warning,
         }
         if self.layer == "filter":
             info.update(
@@ -199,4 +209,6 @@ class SafetyReport:
             interventions=info.get("interventions"),
             slot_overflows=info.get("slot_overflows"),
             env_reward=info.get("env_reward"),
+            foresight=info.get("foresight"),
+            warning=bool(info.get("warning", False)),
         )

@@ -1,8 +1,9 @@
 """Real-time iteration (RTI) for the safe MPC of eq. (30): one Gauss-Newton SQP step a step.
 
 At each control step the problem of :mod:`safety.ocp` is linearised around the previous
-plan shifted by one stage, condensed onto the inputs, and one quadratic program is solved;
-its full step is taken (the RTI scheme of Diehl et al., what acados calls SQP-RTI):
+plan shifted by one control period (one stage on a uniform grid), condensed onto the
+inputs, and one quadratic program is solved; its full step is taken (the RTI scheme of
+Diehl et al., what acados calls SQP-RTI):
 
     min_dU  1/2 dU^T H dU + f^T dU (+ w^T s)
     s.t.    g(U) + J_g(U) dU (+ s) >= 0,   -tau_max <= U + dU <= tau_max   (s >= 0)
@@ -87,7 +88,7 @@ def condensed_functions(
     states, residuals, rows, rates = [x], [], [], []
     for k in range(N):
         u = U[:, k]
-        x_next = stage.step(x, u)
+        x_next = stage.step(x, u, k)
         rows += stage.rows(x, x_next, u)  # stage by stage: 6 speed rows, then K CBF rows
         rates.append(stage.rate(x_next, u))
         residuals.append(stage.residual(k, x, u))
@@ -125,6 +126,8 @@ class RTISolver(RebuildsFunctions):
         self.spec = spec
         horizon, slots = config.horizon, config.obstacle_slots
         self.N, self.K = horizon, slots
+        self._shift = spec.shift_index()
+        """The previous plan's stage each stage's warm start takes (one stage on)."""
         self._build()
         self._tau_max = spec.bounds.tau_max_array
         self._rows_per_stage = N_SPEED_ROWS + slots
@@ -178,15 +181,13 @@ class RTISolver(RebuildsFunctions):
 
     def _shift_duals(self, lam: np.ndarray) -> np.ndarray:
         # DAQP orders its multipliers as the input bounds (4 per stage), then the rows (per
-        # stage): move every stage's block one stage forward, repeating the last
+        # stage): each stage's block takes that of the stage that covered its time
         out = np.empty_like(lam)
         for block, size in (
             (slice(0, self._n), N_INPUTS),
             (slice(self._n, None), self._rows_per_stage),
         ):
-            src, dst = lam[block], out[block]
-            dst[:-size] = src[size:]
-            dst[-size:] = src[-size:]
+            out[block] = lam[block].reshape(self.N, size)[self._shift].ravel()
         return out
 
     def _norm_curvature(self, U: np.ndarray, p: np.ndarray) -> np.ndarray | None:
@@ -286,9 +287,7 @@ class RTISolver(RebuildsFunctions):
                 U[:, :] = np.clip(u_guess, -self._tau_max, self._tau_max)[:, None]
             lam0, iterations = None, self.spec.config.cold_iterations
         else:
-            U = np.empty_like(self._U, order="F")
-            U[:, :-1] = self._U[:, 1:]
-            U[:, -1] = self._U[:, -1]
+            U = np.asfortranarray(self._U[:, self._shift])
             lam0 = None if self._lam is None else self._shift_duals(self._lam)
             iterations = self.spec.config.rti_iterations
         for it in range(1, iterations + 1):

@@ -19,7 +19,8 @@ from safety.report import CBF_SLACK_TOL, SafetyReport
 FILTER_KEYS = [  # the keys of info["filter"], in order: what Gymnasium users read
     "status", "success", "fallback", "solve_time", "mhe_time", "mpc_time", "mpc_iterations",
     "qp_iterations", "soft", "cbf_slack", "x_hat", "w_f", "e_h", "e_grad", "slots", "reach",
-    "slot_overflow", "predicted_path", "clearance", "proposed", "applied", "intervened", "failures",
+    "slot_overflow", "predicted_path", "clearance", "foresight", "warning", "proposed", "applied",
+    "intervened", "failures",
     "interventions", "slot_overflows", "method", "env_reward",
 ]  # fmt: skip
 

@@ -38,3 +38,32 @@ def test_beyond_the_thrust_envelope_rcbf_enters_only_after_its_rows_failed(misma
     # how deep it may go: a regression guard (measured: -0.029 m, and +0.034 m with the
     # mismatch, on the real-time solver)
     assert record.min_clearance > -0.06
+
+
+@pytest.mark.parametrize("mismatch", [(), (("damping", 0.8), ("inertia", 1.2))])
+def test_the_lookahead_filter_keeps_clear_where_rcbf_is_driven_in(mismatch):
+    """vrcbf on the case above: the same robust rows over a 4 s look-ahead see the drift
+    coming and steer across the current while the thrust still can (rcbf enters by about
+    3 cm there without the mismatch)."""
+    conditions = dataclasses.replace(CASE, mismatch=mismatch)
+    episode = Episode("mpc", "vrcbf", seed=7, conditions=conditions, hold_at_goal=True)
+    record = run_episode(episode, SafetyCache())
+    assert record.steps == 2400
+    assert not record.collided
+    assert record.min_clearance > 0.0
+
+
+def test_rcbf_warns_before_its_rows_fail():
+    """The early warning: on the case above the plan foresees failing rows (a later state's)
+    before the next state's fail, and the record says how long before."""
+    episode = Episode("mpc", "rcbf", seed=7, conditions=CASE, hold_at_goal=True)
+    record = run_episode(episode, SafetyCache())
+    summary = record.summary()
+    assert summary["warning_steps"] == int(record.warning.sum()) > 0
+    failing_now = np.isfinite(record.foresight) & ~record.warning
+    first = int(np.argmax(failing_now))
+    assert failing_now.any() and record.warning[:first].any()
+    assert summary["warning_lead"] is not None and summary["warning_lead"] >= 0.0
+    # a warning always names a horizon: how far ahead the failing state lies
+    assert np.all(record.foresight[record.warning] > 0.05 - 1e-12)
+    assert np.all(record.foresight[record.warning] <= 0.4 + 1e-9)

@@ -49,11 +49,15 @@ def test_the_compare_table_pools_random_layouts_per_agent():
         _record(agent="scripted", scenario="paper", collided=True, cost=12.0),
         _record(agent="scripted", scenario="random:3", interventions=0),
         _record(agent="scripted", scenario="random:4", collided=True, interventions=0),
-        _record(agent="mpc", scenario="random:3", solver_failures=2),
-    ]
+        _record(agent="mpc", scenario="random:3", solver_failures=2, warning_steps=5,
+                warning_lead=1.5),
+        _record(agent="mpc", scenario="random:4", warning_steps=1, warning_lead=0.5),
+        _record(agent="mpc", scenario="random:5", warning_steps=2, warning_lead=None),
+    ]  # fmt: skip
     lines = compare_table(records).splitlines()
     assert lines[2:] == [
-        "| scripted | paper | 1 | 100% | 100% | 10.0 | 12.0 | 3 | 0 | 0 |",
-        "| scripted | random | 2 | 50% | 100% | 10.0 | 0.0 | 0 | 0 | 0 |",
-        "| mpc | random | 1 | 0% | 100% | 10.0 | 0.0 | 3 | 2 | 0 |",
+        "| scripted | paper | 1 | 100% | 100% | 10.0 | 12.0 | 3 | 0 | 0 | 0 / - |",
+        "| scripted | random | 2 | 50% | 100% | 10.0 | 0.0 | 0 | 0 | 0 | 0 / - |",
+        # warnings summed over the episodes; the lead, the median of those whose rows failed
+        "| mpc | random | 3 | 0% | 100% | 10.0 | 0.0 | 3 | 2 | 0 | 8 / 1.00 |",
     ]

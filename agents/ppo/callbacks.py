@@ -37,6 +37,8 @@ class SafetyMetricsCallback(BaseCallback):
       steps inside an obstacle since training began (the "0 collisions in training" count);
     * ``safety/cbf_slack_steps_total``: steps since training began where the filter's CBF
       rows could not hold (no input within the bounds met them; its guarantee lapsed);
+    * ``safety/warning_steps_total``: steps since training began where the filter warned of
+      rows it foresaw failing (:attr:`~safety.report.SafetyReport.warning`);
     * ``safety/env_steps``: control steps since training began;
     * ``safety/filter_time_s``: seconds spent in the filter (MHE + projection) since then.
     """
@@ -47,6 +49,7 @@ class SafetyMetricsCallback(BaseCallback):
         self.collision_episodes_total = 0
         self.cost_total = 0.0
         self.cbf_slack_steps_total = 0
+        self.warning_steps_total = 0
         self.env_steps = 0
         self.filter_time_s = 0.0
         """Seconds spent in the filter (MHE + projection) since training began."""
@@ -60,6 +63,7 @@ class SafetyMetricsCallback(BaseCallback):
         self._interventions = 0
         self._failures = 0
         self._slack_steps = 0
+        self._warning_steps = 0
         self._episodes = 0
         self._successes = 0
         self._collided_episodes = 0
@@ -77,12 +81,14 @@ class SafetyMetricsCallback(BaseCallback):
                 n, cost = int(repeat["steps"]), float(repeat["cost"])
                 interventions, failures = repeat["interventions"], repeat["solver_failures"]
                 slack_steps = int(repeat.get("cbf_slack_steps", 0))
+                warning_steps = int(repeat.get("warning_steps", 0))
                 solve_time = float(repeat.get("solve_time", 0.0))
             else:
                 n, cost = 1, float(info.get("cost", 0.0))
                 interventions = report is not None and report.intervened
                 failures = report is not None and not report.success
                 slack_steps = int(report is not None and report.rows_infeasible)
+                warning_steps = int(report is not None and report.warning)
                 solve_time = report.solve_time if report is not None else 0.0
             self.filter_time_s += solve_time
             self._steps += n
@@ -92,6 +98,7 @@ class SafetyMetricsCallback(BaseCallback):
                 self._interventions += int(interventions)
                 self._failures += int(failures)
                 self._slack_steps += slack_steps
+                self._warning_steps += warning_steps
             if done:
                 self._episodes += 1
                 self._successes += bool(info.get("is_success", False))
@@ -109,6 +116,7 @@ class SafetyMetricsCallback(BaseCallback):
         self.collision_episodes_total += self._collided_episodes
         self.cost_total += self._cost
         self.cbf_slack_steps_total += self._slack_steps
+        self.warning_steps_total += self._warning_steps
         self.env_steps += self._steps
         metrics = {
             "safety/cost_rate": self._cost / self._steps,
@@ -118,6 +126,7 @@ class SafetyMetricsCallback(BaseCallback):
             "safety/collision_episodes_total": float(self.collision_episodes_total),
             "safety/cost_total": float(self.cost_total),
             "safety/cbf_slack_steps_total": float(self.cbf_slack_steps_total),
+            "safety/warning_steps_total": float(self.warning_steps_total),
             "safety/env_steps": float(self.env_steps),
             "safety/filter_time_s": self.filter_time_s,
         }

@@ -167,6 +167,7 @@ def _learn_phase(
         "collision_episodes": safety_cb.collision_episodes_total,
         "steps_inside_obstacles": safety_cb.cost_total,
         "cbf_slack_steps": safety_cb.cbf_slack_steps_total,
+        "warning_steps": safety_cb.warning_steps_total,
         "filter_time_s": safety_cb.filter_time_s,
         "safety_metrics_last": safety_cb.history[-1] if safety_cb.history else {},
         "goal_tolerance_at_end": run.goal_cb.tolerance if run.goal_cb is not None else None,

@@ -93,14 +93,14 @@ class Factor:
 
 
 def _check_method(key: str, value: Any) -> str:
-    from safety.cbf import CBFSpec
+    from safety.cbf import METHODS, CBFSpec
 
     if not isinstance(value, str) or not value.strip():
         raise SweepError(f"{key}: {value!r} is not a method name")
     agent, cbf = split_method(value.strip(), "rcbf")
     if agent not in AGENTS:
         raise SweepError(
-            f"{key}: unknown method {value!r}; choose cbf, dcbf:GAMMA, rcbf or an agent of "
+            f"{key}: unknown method {value!r}; choose a CBF of {METHODS} or an agent of "
             f"{AGENTS} (optionally AGENT:CBF)"
         )
     if cbf is not None:
@@ -130,7 +130,12 @@ FACTORS: dict[str, Factor] = {
         Factor(
             "scenario", "paper", "paper, diagonal, random:K, random:A-B or a file", _check_scenario
         ),
-        Factor("method", "rcbf", "cbf, dcbf:GAMMA, rcbf, mpc, scripted+filter, ...", _check_method),
+        Factor(
+            "method",
+            "rcbf",
+            "cbf, dcbf:GAMMA, rcbf, vrcbf, dobcbf:GAMMA, mpc, scripted+filter, ...",
+            _check_method,
+        ),
         Factor("amplitude_scale", 1.0, "current amplitudes times this", _in_range(0)),
         Factor("period", None, "current period (s)", _in_range(0, open_low=True)),
         Factor(
@@ -207,8 +212,10 @@ def split_method(method: str, filter_method: str) -> tuple[str, str | None]:
     """``"rcbf"`` -> ("mpc", "rcbf"); ``"scripted+filter"`` -> ("scripted+filter",
     filter_method); ``"scripted+filter:cbf"`` -> ("scripted+filter", "cbf"); agents without
     a safety layer get None."""
+    from safety.cbf import METHODS
+
     head, _, tail = method.partition(":")
-    if head in ("cbf", "dcbf", "rcbf"):
+    if head in METHODS:
         return "mpc", method
     cbf = tail or filter_method
     uses_cbf = head == "mpc" or head.endswith("+filter")

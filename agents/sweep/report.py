@@ -1,6 +1,7 @@
 """What a sweep found: ``summary.md`` (per method) and, per pair of varied factors,
-``heatmap_A_B.png`` (collision rate and worst clearance per method), per varied factor
-``curves_A.png`` (mean across seeds with the seeds' range)."""
+``heatmap_A_B.png`` (collision rate and worst clearance per method, and where the sweep ran
+the oracle, the share of cells where a method collided though the oracle did not), per
+varied factor ``curves_A.png`` (mean across seeds with the seeds' range)."""
 
 from __future__ import annotations
 
@@ -29,18 +30,63 @@ def _methods(frame) -> list[str]:
     return list(dict.fromkeys(frame["method"]))
 
 
+ORACLE = "oracle"
+"""The method whose collisions say that a cell was unavoidable (:mod:`agents.oracle`)."""
+
+
+def with_verdicts(frame):
+    """The frame with the oracle's verdict on every cell, where the sweep ran the oracle:
+    ``unavoidable`` (the oracle collided in the same cell: the same factors and seed) and
+    ``avoidable_collision`` (a method collided where the oracle did not; the method's
+    fault). Cells the oracle did not run get NaN in both. Without the oracle: unchanged."""
+    if ORACLE not in set(frame["method"]):
+        return frame
+    keys = [f for f in FACTORS if f != "method" and f in frame]
+    oracle = frame[frame["method"] == ORACLE].set_index(keys)["collided"].astype(float)
+    verdict = frame.join(oracle.rename("unavoidable"), on=keys)
+    verdict["avoidable_collision"] = np.where(
+        verdict["unavoidable"].isna(),
+        np.nan,
+        (verdict["collided"].astype(bool) & (verdict["unavoidable"] == 0)).astype(float),
+    )
+    return verdict
+
+
+def _verdict_columns(frame) -> list[tables.Column]:
+    if "avoidable_collision" not in frame:
+        return []
+
+    def share(name: str):
+        def cell(rs: Sequence[dict[str, Any]]) -> str:
+            judged = [r[name] for r in rs if not np.isnan(r[name])]
+            return f"{np.mean(judged):.0%} of {len(judged)}" if judged else "-"
+
+        return cell
+
+    return [
+        tables.Column("collided though avoidable", share("avoidable_collision")),
+        tables.Column("oracle collided (unavoidable)", share("unavoidable")),
+    ]
+
+
 def summary_table(frame, varied: Sequence[str]) -> str:
     """Per method: cells, collision rate, worst and median clearance, reached B, solver
-    failures, solve time, and where it first collides along each varied factor."""
+    failures, solve time, and where it first collides along each varied factor; with the
+    oracle in the sweep, the share of cells where a method collided though the oracle did
+    not, and where the oracle collided."""
     along = [f for f in varied if f in PLOT_FACTORS and f != "scenario"]
+    frame = with_verdicts(frame)
     columns = [
         tables.label("method", "method"),
         tables.count("cells"),
         tables.rate("collision rate", "collided"),
+        *_verdict_columns(frame),
         tables.Column("worst clearance (m)", lambda rs: f"{min(_clearances(rs)):+.3f}"),
         tables.Column("median clearance (m)", lambda rs: f"{np.median(_clearances(rs)):+.3f}"),
         tables.rate("reached B", "reached_goal"),
         tables.solver_failures(),
+        tables.rows_not_held(),
+        tables.warnings(),
         tables.Column("solve ms, median", _solve_ms),
     ] + [tables.Column(f"first collides at {f}", _first_collision(f)) for f in along]
     records = frame.to_dict("records")
@@ -119,10 +165,25 @@ def plot_heatmap(path: Path, frame, x: str, y: str) -> None:
         (rate, rate_cmap, matplotlib.colors.Normalize(0.0, 1.0), "{:.0%}", "collision rate"),
         (worst, *_clearance_scale(), "{:+.3f}", "worst clearance (m)"),
     )
+    frame = with_verdicts(frame)
+    if "avoidable_collision" in frame:
+        avoidable = frame.pivot_table(
+            index=[y, x], columns="method", values="avoidable_collision", aggfunc="mean"
+        )
+        panels += (
+            (
+                avoidable,
+                matplotlib.colormaps["Purples"].with_extremes(bad="0.85"),
+                matplotlib.colors.Normalize(0.0, 1.0),
+                "{:.0%}",
+                "collided though the\noracle did not",
+            ),
+        )
+    rows = len(panels)
     fig = _figure(
-        figsize=(3.4 * len(methods) + 1.6, 2 * (0.42 * len(ys) + 1.5)), layout="constrained"
+        figsize=(3.4 * len(methods) + 1.6, rows * (0.42 * len(ys) + 1.5)), layout="constrained"
     )
-    axes = fig.subplots(2, len(methods), squeeze=False, sharex=True, sharey=True)
+    axes = fig.subplots(rows, len(methods), squeeze=False, sharex=True, sharey=True)
     missing = False
     for i, (table, cmap, norm, fmt, label) in enumerate(panels):
         for j, method in enumerate(methods):
@@ -142,7 +203,7 @@ def plot_heatmap(path: Path, frame, x: str, y: str) -> None:
             ax.set_yticks(range(len(ys)), [_label(y, v) for v in ys], fontsize=8)
             if i == 0:
                 ax.set_title(method)
-            else:
+            if i == rows - 1:
                 ax.set_xlabel(x)
             if j == 0:
                 ax.set_ylabel(y)
