@@ -17,6 +17,7 @@ from gymnasium.utils import RecordConstructorArgs
 
 from auv_gym.env import unwrap_auv
 from safety.cbf import CBFSpec
+from safety.compiled.controller import make_controller
 from safety.controller import SafetyController, Task
 from safety.mhe import MHEConfig
 from safety.mpc import MPCConfig
@@ -42,7 +43,9 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
     * ``method``: ``"rcbf"`` (default, the paper's method), ``"cbf"``, ``"dcbf:GAMMA"``,
       ``"vrcbf"`` (the robust rows over a 4 s look-ahead), ``"dobcbf:GAMMA"`` (a
       disturbance-observer DCBF, a baseline); see :mod:`safety.cbf`.
-    * ``mpc_config``, ``mhe_config``: solver and estimator settings.
+    * ``mpc_config``, ``mhe_config``: solver and estimator settings; ``mpc_config.step``
+      picks the compiled step (one C call a step, the default where it covers the
+      problem) or the Python reference.
     * ``oracle``: use the true state instead of the MHE's state estimate.
     * ``intervention_penalty``: subtract ``penalty * ||a_applied - a_proposed||^2`` from the
       reward (default 0: the env's reward unchanged), so that a learner is taught to propose
@@ -136,7 +139,7 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
     ) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
         if self.controller is None:
-            self.controller = SafetyController.for_env(
+            self.controller = make_controller(  # the compiled step, or Python's
                 self.env.unwrapped,
                 self.method,
                 "filter",

@@ -62,6 +62,12 @@ COSTS = ("track", "filter")
 
 SOLVERS = ("rti", "ipopt")
 
+STEPS = ("auto", "compiled", "python")
+"""Who runs the filter's step: ``"python"`` (the reference,
+:class:`~safety.controller.SafetyController`), ``"compiled"`` (one C call a step,
+:mod:`safety.compiled`; a warning where it cannot run) or ``"auto"`` (compiled where it
+covers the problem, else Python without a word)."""
+
 CBF_SLACK_TOL = 1e-6
 """A CBF slack above this counts as a row that could not be met (solver tolerance)."""
 
@@ -116,10 +122,16 @@ class MPCConfig:
     """Flags for the compiler (part of the cache key). Measured on the RTI step's QP
     function (x86-64, gcc 12, after common-subexpression elimination): 42 us at -O1 (a 16 s
     compile), 36 us with -march=native, 22 us at -O2 -march=native but a 5-minute compile."""
+    step: str = "auto"
+    """Who runs the filter's step (:data:`STEPS`). The compiled step gives the Python step's
+    numbers (to 1e-12 in closed loop) at a tenth of its time; it covers the RTI solver with
+    the cbf, dcbf and rcbf rows and the filter's cost (``benchmarks/bench_safety.py``)."""
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
             raise ValueError(f"unknown solver {self.solver!r}; choose one of {SOLVERS}")
+        if self.step not in STEPS:
+            raise ValueError(f"unknown step {self.step!r}; choose one of {STEPS}")
         if self.horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {self.horizon}")
         if self.obstacle_slots < 1:

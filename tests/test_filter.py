@@ -98,7 +98,7 @@ def test_solver_failure_inside_the_filter_falls_back_and_counts(solver, monkeypa
         monkeypatch.setattr(
             safety.rti.daqp, "solve", lambda *a, **k: (*real(*a, **k)[:2], -4, real(*a, **k)[3])
         )
-        config = MPCConfig()
+        config = MPCConfig(step="python")  # the Python step calls the patched solver
     else:  # ipopt stops after one iteration
         config = MPCConfig(solver="ipopt", max_iterations=1)
     env = SafetyFilter(gym.make("AUVObstacle-v0", scenario=WALL), mpc_config=config)

@@ -1,0 +1,222 @@
+/* The RTI step of safety/rti.py (RTISolver.solve, _qp_step, _norm_curvature, _shift_duals)
+ * on the CasADi-generated QP data, rollout and rate functions. */
+#include <math.h>
+#include <string.h>
+
+#include "auv_filter_internal.h"
+
+#define NV AF_NV
+#define NR AF_NR
+#define RPS AF_RPS
+
+/* _shift_duals: every stage's block of the multipliers one stage forward, the last kept */
+static void shift_duals(const double *lam, double *out) {
+    for (int i = 0; i < NV - 4; i++) out[i] = lam[i + 4];
+    for (int i = NV - 4; i < NV; i++) out[i] = lam[i];
+    const double *src = lam + NV;
+    double *dst = out + NV;
+    for (int i = 0; i < NR - RPS; i++) dst[i] = src[i + RPS];
+    for (int i = NR - RPS; i < NR; i++) dst[i] = src[i];
+}
+
+#if AF_ROBUST
+/* _norm_curvature: sum_k w_k J_k^T (d^2 ||xi_k||) J_k over the stages whose robust rows had
+ * a multiplier in the last QP, added to the row-major Hessian H; 0 when there was none. */
+static int add_norm_curvature(auv_filter *s, const double *U, const double *p, double *H) {
+    double w[AF_N];
+    int active[AF_N], n_active = 0;
+    for (int k = 0; k < AF_N; k++) {
+        double v = 0.0;
+        for (int j = 0; j < AF_K; j++)
+            v += fabs(s->lam[NV + k * RPS + 6 + j]) * p[AF_P_E_GRAD + j];
+        w[k] = v;
+        if (v > 0.0) active[n_active++] = k;
+    }
+    if (!n_active) return 0;
+    s->arg[0] = U, s->arg[1] = p;
+    s->res[0] = s->xi, s->res[1] = s->J_xi;
+    rti_rates(s->arg, s->res, s->iw, s->w, 0);
+    const long ld = 8 * AF_N; /* J_xi is (8 N) x NV, column-major */
+    double Jx[AF_N][NV], c[AF_N], c2[AF_N];
+    for (int a = 0; a < n_active; a++) {
+        int k = active[a];
+        const double *x = s->xi + 8 * k;
+        double q = 0.0;
+        for (int i = 0; i < 8; i++) q += x[i] * x[i];
+        double norm = sqrt(q + AF_RATE_NORM_EPS * AF_RATE_NORM_EPS);
+        for (int j = 0; j < NV; j++) {
+            double v = 0.0;
+            for (int i = 0; i < 8; i++) v += x[i] * s->J_xi[(8 * k + i) + ld * j];
+            Jx[a][j] = v;
+        }
+        c[a] = w[k] / norm;
+        c2[a] = c[a] / (norm * norm);
+    }
+    for (int j = 0; j < NV; j++)
+        for (int l = 0; l < NV; l++) {
+            double first = 0.0, second = 0.0;
+            for (int a = 0; a < n_active; a++) {
+                int k = active[a];
+                double v = 0.0;
+                for (int i = 0; i < 8; i++)
+                    v += s->J_xi[(8 * k + i) + ld * j] * s->J_xi[(8 * k + i) + ld * l];
+                first += c[a] * v;
+                second += c2[a] * Jx[a][j] * Jx[a][l];
+            }
+            H[j * NV + l] += first - second;
+        }
+    return 1;
+}
+#endif
+
+/* _qp_step: the QP at U, hard rows first, the slack form when they are infeasible. Writes
+ * s->dU and the violations; returns DAQP's exit flag. */
+static int qp_step(auv_filter *s, const double *U, const double *p, const double *lam0) {
+    auv_filter_output *o = &s->out;
+    s->arg[0] = U, s->arg[1] = p;
+    s->res[0] = s->H, s->res[1] = s->f, s->res[2] = s->g, s->res[3] = s->JgT;
+    rti_qp(s->arg, s->res, s->iw, s->w, 0);
+    /* DAQP reads the column-major buffers as row-major: H^T = H and J_g */
+#if AF_ROBUST
+    if (s->has_lam) add_norm_curvature(s, U, p, s->H);
+#endif
+    for (int i = 0; i < NV; i++) {
+        s->lower[i] = -AF_TAU_MAX[i % 4] - U[i];
+        s->upper[i] = AF_TAU_MAX[i % 4] - U[i];
+    }
+    for (int r = 0; r < NR; r++) {
+        s->lower[NV + r] = -s->g[r];
+        s->upper[NV + r] = QP_INF;
+    }
+    int it = 0, soft = 0;
+    int flag = auv_qp_solve(NV, NV + NR, NV, s->H, s->f, s->JgT, s->upper, s->lower, s->sense,
+                            lam0, s->dU, s->qp_lam, &it);
+    int iterations = it;
+    if (flag == -1) {
+        soft = 1;
+        memset(s->H_s, 0, sizeof s->H_s);
+        for (int r = 0; r < NV; r++) memcpy(s->H_s + r * AF_NVS, s->H + r * NV, NV * sizeof(double));
+        double top = AF_CBF_SLACK_WEIGHT > AF_SPEED_SLACK_WEIGHT ? AF_CBF_SLACK_WEIGHT
+                                                                 : AF_SPEED_SLACK_WEIGHT;
+        for (int i = NV; i < AF_NVS; i++) s->H_s[i * AF_NVS + i] = 1e-6 * top * 1.0;
+        memcpy(s->f_s, s->f, NV * sizeof(double));
+        for (int k = 0; k < AF_N; k++) {
+            s->f_s[NV + k] = AF_CBF_SLACK_WEIGHT;
+            s->f_s[NV + AF_N + k] = AF_SPEED_SLACK_WEIGHT;
+        }
+        for (int r = 0; r < NR; r++) {
+            double *row = s->A_s + r * AF_NVS;
+            memcpy(row, s->JgT + r * NV, NV * sizeof(double));
+            memset(row + NV, 0, AF_NS * sizeof(double));
+            int k = r / RPS;
+            row[NV + ((r % RPS) < 6 ? AF_N + k : k)] = 1.0;
+        }
+        for (int i = 0; i < NV; i++) {
+            s->lower_s[i] = s->lower[i];
+            s->upper_s[i] = s->upper[i];
+        }
+        for (int i = NV; i < AF_NVS; i++) {
+            s->lower_s[i] = 0.0;
+            s->upper_s[i] = QP_INF;
+        }
+        for (int r = 0; r < NR; r++) {
+            s->lower_s[AF_NVS + r] = s->lower[NV + r];
+            s->upper_s[AF_NVS + r] = QP_INF;
+        }
+        flag = auv_qp_solve(AF_NVS, AF_NVS + NR, AF_NVS, s->H_s, s->f_s, s->A_s, s->upper_s,
+                            s->lower_s, s->sense, NULL, s->z_s, s->qp_lam, &it);
+        iterations += it;
+        memcpy(s->dU, s->z_s, NV * sizeof(double));
+        memmove(s->qp_lam + NV, s->qp_lam + AF_NVS, NR * sizeof(double));
+    }
+    if (flag == 1) {
+        for (int i = 0; i < NV + NR; i++) {
+            double v = s->qp_lam[i];
+            s->lam[i] = fabs(v) < TINY ? 0.0 : v;
+        }
+        s->has_lam = 1;
+    } else {
+        s->has_lam = 0;
+    }
+    for (int r = 0; r < NR; r++) {
+        double v = 0.0;
+        for (int j = 0; j < NV; j++) v += s->JgT[r * NV + j] * s->dU[j];
+        v = -(s->g[r] + v);
+        v = v > 0.0 ? v : 0.0;
+        int k = r / RPS, j = r % RPS;
+        if (j < 6)
+            o->speed_violation[k * 6 + j] = v;
+        else
+            o->cbf_violation[k * AF_K + j - 6] = v;
+    }
+    o->qp_exitflag = flag;
+    o->qp_iterations = iterations;
+    o->soft = soft;
+    return flag;
+}
+
+static void rollout(auv_filter *s, const double *U, const double *p) {
+    s->arg[0] = U, s->arg[1] = p;
+    s->res[0] = s->out.X;
+    rti_rollout(s->arg, s->res, s->iw, s->w, 0);
+}
+
+void rti_solve(auv_filter *s, const double u_prop[4]) {
+    auv_filter_output *o = &s->out;
+    const double *p = o->p;
+    double U[NV];
+    const double *lam0 = NULL;
+    int iterations;
+    if (!s->has_U) {
+        for (int i = 0; i < NV; i++) U[i] = 0.0;
+        if (AF_FILTER)
+            for (int i = 0; i < NV; i++) {
+                double t = AF_TAU_MAX[i % 4];
+                U[i] = u_prop[i % 4] < -t ? -t : (u_prop[i % 4] > t ? t : u_prop[i % 4]);
+            }
+        iterations = AF_COLD_ITERATIONS;
+    } else {
+        memcpy(U, s->U + 4, (NV - 4) * sizeof(double));
+        memcpy(U + NV - 4, s->U + NV - 4, 4 * sizeof(double));
+        if (s->has_lam) {
+            shift_duals(s->lam, s->lam0);
+            lam0 = s->lam0;
+        }
+        iterations = AF_RTI_ITERATIONS;
+    }
+    int it, flag = 0;
+    for (it = 1; it <= iterations; it++) {
+        flag = qp_step(s, U, p, lam0);
+        if (flag != 1) {
+            s->has_U = s->has_lam = 0;
+            memcpy(o->U, U, sizeof U);
+            rollout(s, U, p);
+            o->mpc_iterations = it;
+            o->success = 0;
+            return;
+        }
+        double biggest = 0.0;
+        for (int i = 0; i < NV; i++) {
+            double d = s->dU[i];
+            if (fabs(d) < TINY) d = 0.0;
+            double t = AF_TAU_MAX[i % 4], v = U[i] + d;
+            U[i] = v < -t ? -t : (v > t ? t : v);
+            double r = fabs(d) / t;
+            if (r > biggest) biggest = r;
+        }
+        /* the next iteration starts from this QP's multipliers */
+        memcpy(s->lam0, s->lam, sizeof s->lam);
+        lam0 = s->lam0;
+        if (biggest < AF_TOLERANCE) break;
+    }
+    if (it > iterations) it = iterations;
+    memcpy(s->U, U, sizeof U);
+    s->has_U = 1;
+    memcpy(o->U, U, sizeof U);
+    rollout(s, U, p);
+    o->mpc_iterations = it;
+    int finite = 1;
+    for (int i = 0; i < NV; i++)
+        if (!isfinite(U[i])) finite = 0;
+    o->success = flag == 1 && finite;
+}
