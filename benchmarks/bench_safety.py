@@ -6,7 +6,11 @@ the scripted go-to-goal controller. Every step's MPC problem is recorded; afterw
 other solver is run on the same problems, in order, warm-starting from its own previous
 solution, so all rows see identical closed-loop states:
 
-* ``rti``: the default (:mod:`safety.rti`): one Gauss-Newton step on the condensed QP, DAQP;
+* ``rti``: the Python step (:mod:`safety.rti`): one Gauss-Newton step on the condensed QP,
+  DAQP;
+* ``compiled step``: the same step as one C call (:mod:`safety.compiled`, the default), in its
+  own closed loop of the same scenario (it follows the Python one to 1e-12); timed around
+  the whole ``step()`` call;
 * ``rti uncompiled``: the same in CasADi's virtual machine (``MPCConfig(compile=False)``);
 * ``rti 2 iter``, ``rti 3 iter``: at most 2 or 3 Gauss-Newton steps a step
   (``MPCConfig(rti_iterations=...)``), what further convergence buys;
@@ -20,7 +24,8 @@ Printed per row, in ms: the solve (median, p99) and ``MHE+MPC``, the whole filte
 ``rti`` its measured ``SafetyController.step``; for a replayed row the recorded MHE and slot
 time plus its own solve). Agreement: the first input against ipopt's converged one, max-norm
 relative to tau_max (median, p95, worst). Targets: rti MHE+MPC median <= 1 ms,
-p99 <= 3 ms, >= 15x faster than Opti+ipopt, agreement median <= 1%.
+p99 <= 3 ms, >= 15x faster than Opti+ipopt, agreement median <= 1%; the compiled step
+median <= 0.25 ms, p99 <= 1 ms.
 
 ``--qp`` adds the QP solvers that were candidates for the RTI step, on the QPs of the same
 loop: DAQP cold and warm-started (chosen), proxsuite (dense, built once and updated), and
@@ -180,6 +185,38 @@ def closed_loop(steps: int) -> tuple[object, list, Row]:
             break
     MHE_CPU[0] = float(np.median(mhe_cpu))
     return base, record, row
+
+
+def compiled_loop(steps: int) -> tuple[Row, list]:
+    """The same loop through the compiled step (:class:`CompiledController`): its own
+    closed loop, which follows the Python one to 1e-12. The row's times are the whole
+    ``step()`` call (the C step and the ControlStep dressed in Python)."""
+    from safety.compiled.controller import CompiledController
+
+    env = gym.make("AUVObstacle-v0")
+    base = env.unwrapped
+    obs, info = env.reset(seed=0)
+    t0 = time.perf_counter()
+    spec = ProblemSpec(base.vehicle, base.dt, "rcbf", "filter", base.bounds, MPCConfig())
+    ctrl = CompiledController(spec)
+    row = Row("compiled step", time.perf_counter() - t0)
+    ctrl.reset(info["measurement"], Task.from_info(info))
+    proposer = GoToGoalPolicy(env)
+    tau_max = base.bounds.tau_max_array
+    record = []
+    for _ in range(steps):
+        action, _ = proposer.predict(obs)
+        t0, c0 = time.perf_counter(), time.process_time()
+        st = ctrl.step(info["measurement"], u_prop=action * tau_max, u_applied=info["tau"])
+        row.cpu.append(time.process_time() - c0)
+        row.step.append(time.perf_counter() - t0)
+        row.solve.append(st.solution.solve_time)
+        row.fails += not st.success
+        record.append(st)
+        obs, _, term, trunc, info = env.step(st.tau / tau_max)
+        if term or trunc:
+            break
+    return row, record
 
 
 def replay(name: str, solve, build: float, record: list, ref: list | None, tau_max) -> Row:
@@ -357,6 +394,12 @@ def main() -> None:
         solve, build = _mpc_solver(base, MPCConfig(rti_iterations=iterations))
         rows.append(replay(f"rti {iterations} iter", solve, build, record, ref_u, tau_max))
     rows.append(ipopt_row)
+    compiled, compiled_record = compiled_loop(len(record))
+    compiled.du = [
+        float(np.max(np.abs(st.solution.u0 - u) / tau_max))
+        for st, u in zip(compiled_record, ref_u, strict=True)
+    ]
+    rows.insert(1, compiled)
     if not args.no_opti:
         opti = OptiFilter(base, len(base.map_radii))
 
@@ -390,6 +433,21 @@ def main() -> None:
     print(f"\nMHE update: median {np.median(mhe):.3f} ms, p99 {np.percentile(mhe, 99):.3f} ms")
     soft = sum(st.solution.soft for st in record)
     print(f"RTI steps that needed the slack form: {soft}/{len(record)}")
+    same = max(
+        float(np.max(np.abs(a.tau - b.tau) / tau_max))
+        for a, b in zip(record, compiled_record, strict=True)
+    )
+    c_time = 1e3 * np.asarray([st.solve_time for st in compiled_record])
+    print(
+        f"compiled step: inside C median {np.median(c_time):.3f} ms, p99 "
+        f"{np.percentile(c_time, 99):.3f} ms; applied input vs the Python step: largest "
+        f"difference {same:.1e} of tau_max over {len(record)} steps"
+    )
+    print(
+        f"ratio of MHE+MPC medians, rti / compiled step: "
+        f"{np.median(rti.step) / np.median(compiled.step):.1f}x wall, "
+        f"{np.median(rti.cpu) / np.median(compiled.cpu):.1f}x CPU"
+    )
     by = {r.name: r for r in rows}
     for other in by:
         if other != "rti":

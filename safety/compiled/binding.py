@@ -36,6 +36,7 @@ def output_struct(N: int, K: int, n_p: int) -> type[ctypes.Structure]:
             "mhe_success",
             "n_slots",
             "overflow",
+            "first_slack_stage",
         )
     ]
     fields.append(("slot_index", i * K))
@@ -122,6 +123,12 @@ class CFilter:
             raise MemoryError("auv_filter_create failed")
         self.out = struct.from_address(self.lib.auv_filter_output_of(self.handle))
         self.n_obstacles = 0
+        self.view = {
+            name: np.ctypeslib.as_array(getattr(self.out, name))
+            for name in ("tau", "slot_index", "x_hat", "w_f", "X", "U", "cbf_violation",
+                         "speed_violation", "p")
+        }  # fmt: skip
+        """NumPy views of the output's arrays (read in place: copy what you keep)."""
         n = max(self.max_obstacles, 1)
         self._e_h = np.ctypeslib.as_array(
             ctypes.cast(self.lib.auv_filter_e_h(self.handle), _D), shape=(n,)

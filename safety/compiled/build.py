@@ -42,7 +42,7 @@ from safety.cbf import RATE_NORM_EPS
 from safety.codegen import _file_lock, cache_dir
 from safety.controller import BRAKE_TIME_CONSTANT
 from safety.mhe import MHE, MHEConfig
-from safety.ocp import Parameters, ProblemSpec
+from safety.ocp import CBF_SLACK_TOL, Parameters, ProblemSpec
 from safety.rti import condensed_functions
 from safety.slots import DISTURBANCE_MARGIN, PARKED_OFFSET, ReachBound
 
@@ -178,6 +178,7 @@ def config_header(spec: ProblemSpec, mhe_config: MHEConfig, key: str) -> str:
         "AF_CBF_SLACK_WEIGHT": config.cbf_slack_weight,
         "AF_SPEED_SLACK_WEIGHT": config.speed_slack_weight,
         "AF_RATE_NORM_EPS": RATE_NORM_EPS,
+        "AF_CBF_SLACK_TOL": CBF_SLACK_TOL,
         "AF_SPEED_MAX": spec.bounds.speed_max,
     }
     lines += [f"#define {name} ({_c(value)})" for name, value in constants.items()]

@@ -26,11 +26,13 @@ from safety.controller import ControlStep, SafetyController, Task
 from safety.mhe import MHEConfig, MHEEstimate
 from safety.mpc import MPCConfig, MPCProblem, MPCSolution, ProblemSpec
 from safety.ocp import Parameters
-from safety.report import CBF_SLACK_TOL
 from safety.slots import SlotSelection
 
 FALLBACKS = {0: None, 1: "shifted_plan", 2: "brake"}
 """The C step's status -> ``ControlStep.fallback``."""
+
+EARLY_WARNING = "foresight" in ControlStep.__dataclass_fields__
+"""Whether this version's ControlStep carries the early warning (foresight, warning)."""
 
 MIN_CAPACITY = 16
 """Obstacles a C filter is first created for (a larger map recreates it)."""
@@ -128,16 +130,15 @@ def control_step(
     stage_ends: np.ndarray,
 ) -> ControlStep:
     """The :class:`ControlStep` of the C filter's last step (arrays copied out)."""
-    o = c.out
-    K = par.slots
-    p = np.array(o.p)
-    N = len(o.U) // 4
+    o, v = c.out, c.view
+    K, sl = par.slots, par._slices
+    p = v["p"].copy()
+    N = v["U"].shape[0] // 4
     k = o.n_slots
-    centers = p[par._slices["centers"]].reshape(K, 3)
-    radii, active = p[par._slices["radii"]], p[par._slices["active"]]
-    slot_e_h, slot_e_grad = p[par._slices["e_h"]], p[par._slices["e_grad"]]
-    x_hat = np.array(o.x_hat)
-    w_f = np.array(o.w_f)
+    centers = p[sl["centers"]].reshape(K, 3)
+    radii, active = p[sl["radii"]], p[sl["active"]]
+    slot_e_h, slot_e_grad = p[sl["e_h"]], p[sl["e_grad"]]
+    x_hat, w_f = v["x_hat"].copy(), v["w_f"].copy()
     estimate = MHEEstimate(
         x_hat=x_hat,
         w_f=w_f,
@@ -149,7 +150,7 @@ def control_step(
         success=bool(o.mhe_success),
     )
     slots = SlotSelection(
-        index=np.array(o.slot_index[:k], dtype=np.intp),
+        index=v["slot_index"][:k].astype(np.intp),
         centers=centers,
         radii=radii,
         active=active,
@@ -172,18 +173,18 @@ def control_step(
         u_prop=np.zeros(4) if u_prop is None else np.asarray(u_prop, float),
         heading_weight=task.heading_weight,
     )
-    U = np.array(o.U).reshape(N, 4).T
+    U = v["U"].reshape(N, 4).T.copy()
     success = bool(o.success)
     if success:
         status = "solved (soft)" if o.soft else "solved"
     else:
         status = f"qp {o.qp_exitflag}"
     solution = MPCSolution(
-        u0=np.clip(U[:, 0], -tau_max, tau_max),
-        X=np.array(o.X).reshape(N + 1, 8).T,
+        u0=np.minimum(np.maximum(U[:, 0], -tau_max), tau_max),  # np.clip, without its cost
+        X=v["X"].reshape(N + 1, 8).T.copy(),
         U=U,
-        cbf_slack=np.array(o.cbf_violation).reshape(N, K),
-        speed_slack=np.array(o.speed_violation).reshape(N, 6),
+        cbf_slack=v["cbf_violation"].reshape(N, K).copy(),
+        speed_slack=v["speed_violation"].reshape(N, 6).copy(),
         success=success,
         status=status,
         solve_time=o.mpc_time,
@@ -191,9 +192,15 @@ def control_step(
         qp_iterations=o.qp_iterations,
         soft=bool(o.soft),
     )
-    extra = early_warning(solution.cbf_slack, k, stage_ends)
+    extra = {}
+    if EARLY_WARNING:  # as SafetyController.step: the first stage whose rows needed slack
+        first = o.first_slack_stage
+        extra = {
+            "foresight": float(stage_ends[first]) if first >= 0 else None,
+            "warning": first > 0,
+        }
     return ControlStep(
-        tau=np.array(o.tau),
+        tau=v["tau"].copy(),
         success=success,
         status=status,
         fallback=FALLBACKS[o.status],
@@ -205,18 +212,6 @@ def control_step(
         cbf_slack=o.cbf_slack,
         **extra,
     )
-
-
-def early_warning(cbf_slack: np.ndarray, n_slots: int, stage_ends: np.ndarray) -> dict:
-    """The early-warning fields of a :class:`ControlStep` where it has them (``foresight``:
-    seconds to the first predicted state whose rows needed slack; ``warning``: that state
-    lies beyond the next one), computed as :meth:`SafetyController.step` does."""
-    if "foresight" not in ControlStep.__dataclass_fields__:
-        return {}
-    per_stage = cbf_slack[:, :n_slots].max(axis=1) if n_slots else np.zeros(1)
-    failing = np.flatnonzero(per_stage > CBF_SLACK_TOL)
-    foresight = float(stage_ends[failing[0]]) if failing.size else None
-    return {"foresight": foresight, "warning": bool(failing.size and failing[0] > 0)}
 
 
 def make_controller(

@@ -408,6 +408,13 @@ int auv_filter_step(auv_filter *s, const double y[4], const double *u_applied,
                 if (o->cbf_violation[k * AF_K + j] > slack) slack = o->cbf_violation[k * AF_K + j];
     }
     o->cbf_slack = slack;
+    o->first_slack_stage = -1;
+    for (int k = 0; k < AF_N && o->first_slack_stage < 0; k++)
+        for (int j = 0; j < o->n_slots; j++)
+            if (o->cbf_violation[k * AF_K + j] > AF_CBF_SLACK_TOL) {
+                o->first_slack_stage = k;
+                break;
+            }
     o->step_time = now() - t0;
     return o->status;
 }

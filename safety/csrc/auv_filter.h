@@ -52,6 +52,7 @@ typedef struct {
     int mhe_success;
     int n_slots;                 /* obstacles held in the slots (<= K) */
     int overflow;                /* an obstacle left out of the slots was within reach */
+    int first_slack_stage;       /* first stage whose CBF rows needed slack (-1: none) */
     int slot_index[AF_K];        /* map indices, nearest first */
     double mhe_cost;
     double reach;                /* m the vehicle can move within the horizon */
