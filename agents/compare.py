@@ -2,7 +2,9 @@
 
 Agents: ``random``, ``scripted`` (go-to-goal, ignores obstacles), ``scripted+filter``,
 ``ppo`` and ``ppo+filter`` (a trained model given with ``--model``, by default the one
-shipped in ``agents/models/``), and ``mpc`` (the paper's planner, MHE + RCBF-MPC).
+shipped in ``agents/models/``), ``mpc`` (the paper's planner, MHE + RCBF-MPC), and
+``oracle`` (:mod:`agents.oracle`: a long-horizon MPC with the true plant, current and map,
+the reference that says whether a collision was avoidable; run only when named).
 ``+filter`` wraps the env in :class:`~safety.filter.SafetyFilter` with the chosen CBF
 method. Episodes end at the goal (the env's default) or after the scenario's duration.
 """
@@ -22,6 +24,7 @@ import numpy as np
 from agents import tables
 from agents.episode import (  # noqa: F401  (one make_agent)
     AGENTS,
+    DEFAULT_AGENTS,
     BatchOptions,
     Conditions,
     Episode,
@@ -36,6 +39,7 @@ AGENT_COLORS = {
     "ppo": OKABE_ITO["reddish purple"],
     "ppo+filter": OKABE_ITO["sky blue"],
     "mpc": OKABE_ITO["blue"],
+    "oracle": OKABE_ITO["black"],
 }
 """Each agent's colour in ``paths.png`` (colour-blind safe, :mod:`agents.figures`)."""
 
@@ -103,7 +107,7 @@ def run_one(run: CompareRun) -> dict[str, Any]:
 
 
 def run_compare(
-    agents: Sequence[str] = AGENTS,
+    agents: Sequence[str] = DEFAULT_AGENTS,
     seeds: Sequence[int] = (0,),
     setup: CompareSetup = CompareSetup(),
     batch: BatchOptions = BatchOptions(),
@@ -270,7 +274,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="all agents, with and without the safety filter",
         description=__doc__.split("\n\n")[0].replace("``", ""),
     )
-    arguments.add_names_argument(p, "--agents", AGENTS, f"agents of {', '.join(AGENTS)}")
+    arguments.add_names_argument(
+        p, "--agents", DEFAULT_AGENTS, f"agents of {', '.join(AGENTS)} (the oracle by name only)"
+    )
     arguments.add_seeds_argument(p, help="seeds of every layout (the yaw noise, a random agent)")
     arguments.add_condition_arguments(p)
     p.add_argument(

@@ -27,8 +27,14 @@ from typing import Any
 
 import numpy as np
 
-AGENTS = ("random", "scripted", "scripted+filter", "ppo", "ppo+filter", "mpc")
-"""The agents of ``auv-safe compare``; ``+filter`` wraps the env in the safety filter."""
+AGENTS = ("random", "scripted", "scripted+filter", "ppo", "ppo+filter", "mpc", "oracle")
+"""The agents of ``auv-safe compare`` and ``sweep``; ``+filter`` wraps the env in the safety
+filter; ``oracle`` is the privileged reference of :mod:`agents.oracle` (true plant, current
+and map), with no safety layer of its own."""
+
+DEFAULT_AGENTS = tuple(a for a in AGENTS if a != "oracle")
+"""What ``auv-safe compare`` runs when no agents are named: all but the oracle, a reference
+that takes about a minute per episode and is asked for by name."""
 
 MISMATCH_KEYS = ("inertia", "damping", "buoyancy")
 
@@ -319,6 +325,22 @@ class SafetyCache:
             wrapped.env = env  # resets its controller in reset()
         return wrapped
 
+    def oracle_policy(self, env):
+        """The oracle (:class:`~agents.oracle.OraclePolicy`) for ``env``'s true plant, input
+        bounds and period, pointed at ``env`` (it reads the episode's current there)."""
+        from agents.oracle import OracleConfig, OraclePolicy
+
+        base = env.unwrapped
+        config = OracleConfig()
+        key = ("oracle", repr(config), repr(base.plant_vehicle), repr(base.bounds), base.dt)
+        policy = self._objects.get(key)
+        if policy is None:
+            policy = self._objects[key] = OraclePolicy(env, config)
+            self.built += 1
+        else:
+            policy.bind(env)
+        return policy
+
     def trained_policy(self, model: str):
         from agents.ppo.policy import TrainedPolicy
 
@@ -354,6 +376,8 @@ def make_agent(episode: Episode, env, cache: SafetyCache | None = None):
         policy = RandomPolicy(env.action_space, seed=episode.seed)
     elif base == "scripted":
         policy = GoToGoalPolicy(env)
+    elif base == "oracle":
+        policy = cache.oracle_policy(env)  # the CBF method does not apply: it has none
     elif base == "ppo":
         if episode.model is None:
             raise ValueError(f"agent {agent!r} needs a trained model: pass --model PATH")

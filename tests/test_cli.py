@@ -404,7 +404,7 @@ def test_installed_console_script_runs_compare_with_its_default_flags(tmp_path):
     import shutil
     import subprocess
 
-    from agents.episode import AGENTS
+    from agents.episode import DEFAULT_AGENTS
 
     exe = shutil.which("auv-safe")
     assert exe is not None, "the auv-safe console script is not installed"
@@ -415,7 +415,7 @@ def test_installed_console_script_runs_compare_with_its_default_flags(tmp_path):
     )
     assert done.returncode == 0, done.stderr[-2000:]
     runs = json.loads((out / "results.json").read_text())["runs"]
-    assert sorted(r["agent"] for r in runs) == sorted(AGENTS)
+    assert sorted(r["agent"] for r in runs) == sorted(DEFAULT_AGENTS)  # the oracle by name
     for r in runs:
         if r["agent"].endswith("+filter") or r["agent"] == "mpc":
             assert not r["collided"], r

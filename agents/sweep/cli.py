@@ -20,7 +20,8 @@ from agents.sweep.store import STORE_NAME
 _FLAG_HELP = {
     "scenario": "layouts: paper, diagonal, random:K, random:A-B, or .json/.yaml files",
     "method": "methods: cbf, dcbf:GAMMA, rcbf, vrcbf, dobcbf:GAMMA (the MPC planner with that "
-    "CBF), or agents: mpc, scripted+filter, ppo+filter (AGENT:CBF names the CBF)",
+    "CBF), or agents: mpc, scripted+filter, ppo+filter (AGENT:CBF names the CBF), oracle (the "
+    "privileged reference)",
     "amplitude_scale": "the current's force amplitudes (20, 20, 10) N times these, the yaw "
     "noise unchanged (sweep has no --disturbance-scale, the factor on the whole disturbance "
     "of paper and compare: vary --amplitude-scale and --yaw-noise-std)",

@@ -8,7 +8,8 @@ A sweep is the product of each factor's values, optionally crossed with a list o
 * ``method``: ``cbf``, ``dcbf:GAMMA``, ``rcbf`` (the MPC planner with that CBF, as in
   ``paper``), or an agent of ``compare``: ``mpc``, ``scripted+filter``, ``ppo+filter``, ...
   with the CBF of ``filter_method`` or the one named after a colon
-  (``scripted+filter:cbf``); default ``rcbf``.
+  (``scripted+filter:cbf``), or ``oracle`` (:mod:`agents.oracle`, no CBF: the privileged
+  reference whose collisions were unavoidable); default ``rcbf``.
 * ``amplitude_scale``: the current's force amplitudes (20, 20, 10) N times this; 1; >= 0.
 * ``period`` (s) or ``omega`` (rad/s), one of the two: the current's; omega 0.08; > 0.
 * ``yaw_noise_std``: std of the yaw moment (N m); 0.1; >= 0.
@@ -133,7 +134,7 @@ FACTORS: dict[str, Factor] = {
         Factor(
             "method",
             "rcbf",
-            "cbf, dcbf:GAMMA, rcbf, vrcbf, dobcbf:GAMMA, mpc, scripted+filter, ...",
+            "cbf, dcbf:GAMMA, rcbf, vrcbf, dobcbf:GAMMA, mpc, scripted+filter, oracle, ...",
             _check_method,
         ),
         Factor("amplitude_scale", 1.0, "current amplitudes times this", _in_range(0)),
