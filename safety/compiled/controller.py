@@ -94,8 +94,13 @@ class CompiledController(SafetyController):
         x_oracle: np.ndarray | None = None,
     ) -> ControlStep:
         """One control step; see :meth:`SafetyController.step`."""
+        self._filter.step(y, u_applied, u_prop, x_oracle)
+        return self.finish_step(u_prop)
+
+    def finish_step(self, u_prop: np.ndarray | None) -> ControlStep:
+        """The :class:`ControlStep` of the C filter's latest step (which :meth:`step` or a
+        batched call, :func:`step_many`, ran), with the counters updated."""
         c = self._filter
-        c.step(y, u_applied, u_prop, x_oracle)
         step = control_step(c, self.task, self._par, self._tau_max, u_prop, self._stage_ends)
         self.failures += not step.success
         self.slot_overflows += step.slots.overflow
@@ -119,6 +124,37 @@ class CompiledController(SafetyController):
         self._filter = self._new_filter(capacity)
         self._filter.load(saved)
         self._filter.n_obstacles = n
+
+
+def step_many(
+    controllers: list[CompiledController],
+    y: np.ndarray,
+    u_applied: np.ndarray,
+    u_prop: np.ndarray,
+) -> list[ControlStep]:
+    """One step of several compiled controllers of one library in ONE C call (a loop over
+    their states in C); rows of ``y``, ``u_applied`` and ``u_prop`` (each n x 4) belong to
+    the controllers in order. The same as calling each controller's :meth:`step`."""
+    if not controllers:
+        return []
+    lib = controllers[0]._filter.lib
+    handles = np.array([c._filter.handle for c in controllers], dtype=np.uintp)
+    y = np.ascontiguousarray(y, float)
+    u_applied = np.ascontiguousarray(u_applied, float)
+    u_prop = np.ascontiguousarray(u_prop, float)
+    status = np.empty(len(controllers), dtype=np.intc)
+    for c in controllers:
+        if c._filter.lib is not lib:
+            raise ValueError("step_many takes controllers of one problem (one library)")
+    lib.auv_filter_step_many(
+        handles.ctypes.data,
+        len(controllers),
+        y.ctypes.data,
+        u_applied.ctypes.data,
+        u_prop.ctypes.data,
+        status.ctypes.data,
+    )
+    return [c.finish_step(u_prop[i].copy()) for i, c in enumerate(controllers)]
 
 
 def control_step(

@@ -40,20 +40,14 @@ static void work_sizes(casadi_int *n_arg, casadi_int *n_res, casadi_int *n_iw, c
 static long align8(long n) { return (n + 7) & ~7L; }
 
 static long block_size_for(int max_obs) {
-    casadi_int a, r, iw, w;
-    work_sizes(&a, &r, &iw, &w);
     long m = max_obs > 0 ? max_obs : 1;
     long size = align8((long)sizeof(struct auv_filter));
     size += align8(sizeof(double) * (3 * m + m + AF_MEM * m + 3 * m));
     size += align8(sizeof(int) * m);
-    size += align8(sizeof(double *) * (a + 1)) + align8(sizeof(double *) * (r + 1));
-    size += align8(sizeof(casadi_int) * (iw + 1)) + align8(sizeof(double) * (w + 1));
     return size;
 }
 
 static void fix_pointers(auv_filter *s) {
-    casadi_int a, r, iw, w;
-    work_sizes(&a, &r, &iw, &w);
     long m = s->max_obs > 0 ? s->max_obs : 1;
     char *p = (char *)s + align8((long)sizeof(struct auv_filter));
     double *d = (double *)p;
@@ -65,14 +59,25 @@ static void fix_pointers(auv_filter *s) {
     s->clearance = d, d += m;
     p += align8(sizeof(double) * (3 * m + m + AF_MEM * m + 3 * m));
     s->order = (int *)p;
-    p += align8(sizeof(int) * m);
-    s->arg = (const double **)p;
+}
+
+static auv_scratch *scratch_create(void) {
+    casadi_int a, r, iw, w;
+    work_sizes(&a, &r, &iw, &w);
+    long size = align8((long)sizeof(auv_scratch));
+    size += align8(sizeof(double *) * (a + 1)) + align8(sizeof(double *) * (r + 1));
+    size += align8(sizeof(casadi_int) * (iw + 1)) + align8(sizeof(double) * (w + 1));
+    auv_scratch *ws = (auv_scratch *)calloc(1, (size_t)size);
+    if (!ws) return NULL;
+    char *p = (char *)ws + align8((long)sizeof(auv_scratch));
+    ws->arg = (const double **)p;
     p += align8(sizeof(double *) * (a + 1));
-    s->res = (double **)p;
+    ws->res = (double **)p;
     p += align8(sizeof(double *) * (r + 1));
-    s->iw = (casadi_int *)p;
+    ws->iw = (casadi_int *)p;
     p += align8(sizeof(casadi_int) * (iw + 1));
-    s->w = (double *)p;
+    ws->w = (double *)p;
+    return ws;
 }
 
 auv_filter *auv_filter_create(int max_obstacles) {
@@ -83,10 +88,19 @@ auv_filter *auv_filter_create(int max_obstacles) {
     s->block_size = size;
     s->max_obs = max_obstacles;
     fix_pointers(s);
+    s->ws = s->own_ws = scratch_create();
+    if (!s->ws) {
+        free(s);
+        return NULL;
+    }
     return s;
 }
 
-void auv_filter_destroy(auv_filter *f) { free(f); }
+void auv_filter_destroy(auv_filter *f) {
+    if (!f) return;
+    free(f->own_ws);
+    free(f);
+}
 
 long auv_filter_state_size(const auv_filter *f) { return f->block_size; }
 
@@ -95,7 +109,9 @@ void auv_filter_save(const auv_filter *f, void *buf) { memcpy(buf, f, (size_t)f-
 int auv_filter_load(auv_filter *f, const void *buf) {
     const auv_filter *src = (const auv_filter *)buf;
     if (src->block_size != f->block_size || src->max_obs != f->max_obs) return AF_ERROR;
+    auv_scratch *own = f->own_ws;
     memcpy(f, buf, (size_t)f->block_size);
+    f->ws = f->own_ws = own;
     fix_pointers(f);
     return 0;
 }
@@ -216,13 +232,13 @@ static void mhe_update(auv_filter *s, const double y_in[4]) {
     int iterations = 0;
     for (int it = 1; it <= AF_MHE_MAX_ITERATIONS; it++) {
         iterations = it;
-        s->arg[0] = z, s->arg[1] = s->Y, s->arg[2] = s->Um;
-        s->arg[3] = s->x_tilde, s->arg[4] = s->w_tilde;
-        s->res[0] = s->mhe_cost1, s->res[1] = s->mhe_grad, s->res[2] = s->mhe_hess;
-        mhe_normal_equations(s->arg, s->res, s->iw, s->w, 0);
-        cost = s->mhe_cost1[0];
-        for (int i = 0; i < 16; i++) rhs[i] = -s->mhe_grad[i];
-        if (cholesky_solve(16, s->mhe_hess, rhs, step, L)) {
+        s->ws->arg[0] = z, s->ws->arg[1] = s->Y, s->ws->arg[2] = s->Um;
+        s->ws->arg[3] = s->x_tilde, s->ws->arg[4] = s->w_tilde;
+        s->ws->res[0] = s->ws->mhe_cost1, s->ws->res[1] = s->ws->mhe_grad, s->ws->res[2] = s->ws->mhe_hess;
+        mhe_normal_equations(s->ws->arg, s->ws->res, s->ws->iw, s->ws->w, 0);
+        cost = s->ws->mhe_cost1[0];
+        for (int i = 0; i < 16; i++) rhs[i] = -s->ws->mhe_grad[i];
+        if (cholesky_solve(16, s->ws->mhe_hess, rhs, step, L)) {
             /* not expected (every direction of z carries a weight); the Python path takes a
              * least-squares step here, this one stops the iteration */
             break;
@@ -240,9 +256,9 @@ static void mhe_update(auv_filter *s, const double y_in[4]) {
         memcpy(z + 8, s->w_tilde, 8 * sizeof(double));
     }
     memcpy(s->z, z, sizeof z);
-    s->arg[0] = s->z, s->arg[1] = s->Um;
-    s->res[0] = s->X, s->res[1] = s->S;
-    mhe_trajectory(s->arg, s->res, s->iw, s->w, 0);
+    s->ws->arg[0] = s->z, s->ws->arg[1] = s->Um;
+    s->ws->res[0] = s->X, s->ws->res[1] = s->ws->S;
+    mhe_trajectory(s->ws->arg, s->ws->res, s->ws->iw, s->ws->w, 0);
     /* MHE._window_bounds: h(a) - h(b) = (a - b).(a + b) - 2 (a - b).c for every pair */
     const int n = s->n_obs;
     double *row = s->e_hist + (long)(s->updates % AF_MEM) * (s->max_obs > 0 ? s->max_obs : 1);
@@ -251,7 +267,7 @@ static void mhe_update(auv_filter *s, const double y_in[4]) {
     for (int i = 0; i < 3 * NM + NM + 1; i++) {
         const double *a, *b;
         if (i < 3 * NM) {
-            a = s->S + 8 * i, b = s->X + 8 * (i / 3);
+            a = s->ws->S + 8 * i, b = s->X + 8 * (i / 3);
         } else {
             a = s->Y + 4 * (i - 3 * NM), b = s->X + 8 * (i - 3 * NM);
         }
@@ -421,7 +437,12 @@ int auv_filter_step(auv_filter *s, const double y[4], const double *u_applied,
 
 void auv_filter_step_many(auv_filter **filters, int n_envs, const double *ys,
                           const double *u_applied, const double *u_prop, int *status) {
-    for (int e = 0; e < n_envs; e++)
+    for (int e = 0; e < n_envs; e++) {
+        /* one scratch for all: the step's buffers stay in the caches from env to env */
+        auv_scratch *own = filters[e]->ws;
+        filters[e]->ws = filters[0]->ws;
         status[e] = auv_filter_step(filters[e], ys + 4 * e, u_applied ? u_applied + 4 * e : NULL,
                                     u_prop ? u_prop + 4 * e : NULL, NULL);
+        filters[e]->ws = own;
+    }
 }

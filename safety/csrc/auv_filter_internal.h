@@ -9,24 +9,10 @@
 #define TINY 1e-200
 #define QP_INF 1e30
 
-struct auv_filter {
-    long block_size;
-    int max_obs, n_obs, ready;
-    /* the task */
-    double goal[3], goal_heading, heading_weight;
-    /* MHE: window (column by column), warm start, bound memory */
-    double Y[4 * (NM + 1)], Um[4 * NM], z[16], x_tilde[8], w_tilde[8], X[8 * (NM + 1)];
+/* What one step computes and forgets: the QP's buffers and the CasADi work arrays. A filter
+ * owns one; the batched step lends the first filter's to all (one copy in the caches). */
+typedef struct {
     double S[8 * 3 * NM];
-    double g_hist[AF_MEM];
-    long updates;
-    /* RTI: linearisation point and multipliers */
-    double U[AF_NV], lam[AF_NV + AF_NR];
-    int has_U, has_lam;
-    /* controller */
-    double plan[AF_NV], u_prev[4];
-    int has_plan, plan_age;
-    long failures, slot_overflows, steps;
-    /* QP buffers */
     double H[AF_NV * AF_NV], f[AF_NV], g[AF_NR], JgT[AF_NV * AF_NR];
     double lower[AF_NV + AF_NR], upper[AF_NV + AF_NR], dU[AF_NV];
     double lam0[AF_NV + AF_NR], qp_lam[AF_NVS + AF_NR];
@@ -38,15 +24,35 @@ struct auv_filter {
     double xi[8 * AF_N], J_xi[8 * AF_N * AF_NV];
 #endif
     double mhe_cost1[1], mhe_grad[16], mhe_hess[256];
-    auv_filter_output out;
-    /* in the block after the struct, max_obs each */
-    double *centers, *radii, *e_hist, *e_h, *e_grad, *clearance;
-    int *order;
-    /* CasADi work arrays */
+    /* CasADi work arrays (after the struct, in the same allocation) */
     const double **arg;
     double **res;
     casadi_int *iw;
     double *w;
+} auv_scratch;
+
+/* What a filter keeps from step to step (copied whole by save and load). */
+struct auv_filter {
+    long block_size;
+    int max_obs, n_obs, ready;
+    /* the task */
+    double goal[3], goal_heading, heading_weight;
+    /* MHE: window (column by column), warm start, bound memory */
+    double Y[4 * (NM + 1)], Um[4 * NM], z[16], x_tilde[8], w_tilde[8], X[8 * (NM + 1)];
+    double g_hist[AF_MEM];
+    long updates;
+    /* RTI: linearisation point and multipliers */
+    double U[AF_NV], lam[AF_NV + AF_NR];
+    int has_U, has_lam;
+    /* controller */
+    double plan[AF_NV], u_prev[4];
+    int has_plan, plan_age;
+    long failures, slot_overflows, steps;
+    auv_filter_output out;
+    /* in the block after the struct, max_obs each */
+    double *centers, *radii, *e_hist, *e_h, *e_grad, *clearance;
+    int *order;
+    auv_scratch *ws, *own_ws;
 };
 
 /* safety/rti.py, RTISolver.solve: fills out.U, X, the violations, success and the counts */

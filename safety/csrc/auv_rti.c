@@ -33,20 +33,20 @@ static int add_norm_curvature(auv_filter *s, const double *U, const double *p, d
         if (v > 0.0) active[n_active++] = k;
     }
     if (!n_active) return 0;
-    s->arg[0] = U, s->arg[1] = p;
-    s->res[0] = s->xi, s->res[1] = s->J_xi;
-    rti_rates(s->arg, s->res, s->iw, s->w, 0);
+    s->ws->arg[0] = U, s->ws->arg[1] = p;
+    s->ws->res[0] = s->ws->xi, s->ws->res[1] = s->ws->J_xi;
+    rti_rates(s->ws->arg, s->ws->res, s->ws->iw, s->ws->w, 0);
     const long ld = 8 * AF_N; /* J_xi is (8 N) x NV, column-major */
     double Jx[AF_N][NV], c[AF_N], c2[AF_N];
     for (int a = 0; a < n_active; a++) {
         int k = active[a];
-        const double *x = s->xi + 8 * k;
+        const double *x = s->ws->xi + 8 * k;
         double q = 0.0;
         for (int i = 0; i < 8; i++) q += x[i] * x[i];
         double norm = sqrt(q + AF_RATE_NORM_EPS * AF_RATE_NORM_EPS);
         for (int j = 0; j < NV; j++) {
             double v = 0.0;
-            for (int i = 0; i < 8; i++) v += x[i] * s->J_xi[(8 * k + i) + ld * j];
+            for (int i = 0; i < 8; i++) v += x[i] * s->ws->J_xi[(8 * k + i) + ld * j];
             Jx[a][j] = v;
         }
         c[a] = w[k] / norm;
@@ -59,7 +59,7 @@ static int add_norm_curvature(auv_filter *s, const double *U, const double *p, d
                 int k = active[a];
                 double v = 0.0;
                 for (int i = 0; i < 8; i++)
-                    v += s->J_xi[(8 * k + i) + ld * j] * s->J_xi[(8 * k + i) + ld * l];
+                    v += s->ws->J_xi[(8 * k + i) + ld * j] * s->ws->J_xi[(8 * k + i) + ld * l];
                 first += c[a] * v;
                 second += c2[a] * Jx[a][j] * Jx[a][l];
             }
@@ -70,68 +70,68 @@ static int add_norm_curvature(auv_filter *s, const double *U, const double *p, d
 #endif
 
 /* _qp_step: the QP at U, hard rows first, the slack form when they are infeasible. Writes
- * s->dU and the violations; returns DAQP's exit flag. */
+ * s->ws->dU and the violations; returns DAQP's exit flag. */
 static int qp_step(auv_filter *s, const double *U, const double *p, const double *lam0) {
     auv_filter_output *o = &s->out;
-    s->arg[0] = U, s->arg[1] = p;
-    s->res[0] = s->H, s->res[1] = s->f, s->res[2] = s->g, s->res[3] = s->JgT;
-    rti_qp(s->arg, s->res, s->iw, s->w, 0);
+    s->ws->arg[0] = U, s->ws->arg[1] = p;
+    s->ws->res[0] = s->ws->H, s->ws->res[1] = s->ws->f, s->ws->res[2] = s->ws->g, s->ws->res[3] = s->ws->JgT;
+    rti_qp(s->ws->arg, s->ws->res, s->ws->iw, s->ws->w, 0);
     /* DAQP reads the column-major buffers as row-major: H^T = H and J_g */
 #if AF_ROBUST
-    if (s->has_lam) add_norm_curvature(s, U, p, s->H);
+    if (s->has_lam) add_norm_curvature(s, U, p, s->ws->H);
 #endif
     for (int i = 0; i < NV; i++) {
-        s->lower[i] = -AF_TAU_MAX[i % 4] - U[i];
-        s->upper[i] = AF_TAU_MAX[i % 4] - U[i];
+        s->ws->lower[i] = -AF_TAU_MAX[i % 4] - U[i];
+        s->ws->upper[i] = AF_TAU_MAX[i % 4] - U[i];
     }
     for (int r = 0; r < NR; r++) {
-        s->lower[NV + r] = -s->g[r];
-        s->upper[NV + r] = QP_INF;
+        s->ws->lower[NV + r] = -s->ws->g[r];
+        s->ws->upper[NV + r] = QP_INF;
     }
     int it = 0, soft = 0;
-    int flag = auv_qp_solve(NV, NV + NR, NV, s->H, s->f, s->JgT, s->upper, s->lower, s->sense,
-                            lam0, s->dU, s->qp_lam, &it);
+    int flag = auv_qp_solve(NV, NV + NR, NV, s->ws->H, s->ws->f, s->ws->JgT, s->ws->upper, s->ws->lower, s->ws->sense,
+                            lam0, s->ws->dU, s->ws->qp_lam, &it);
     int iterations = it;
     if (flag == -1) {
         soft = 1;
-        memset(s->H_s, 0, sizeof s->H_s);
-        for (int r = 0; r < NV; r++) memcpy(s->H_s + r * AF_NVS, s->H + r * NV, NV * sizeof(double));
+        memset(s->ws->H_s, 0, sizeof s->ws->H_s);
+        for (int r = 0; r < NV; r++) memcpy(s->ws->H_s + r * AF_NVS, s->ws->H + r * NV, NV * sizeof(double));
         double top = AF_CBF_SLACK_WEIGHT > AF_SPEED_SLACK_WEIGHT ? AF_CBF_SLACK_WEIGHT
                                                                  : AF_SPEED_SLACK_WEIGHT;
-        for (int i = NV; i < AF_NVS; i++) s->H_s[i * AF_NVS + i] = 1e-6 * top * 1.0;
-        memcpy(s->f_s, s->f, NV * sizeof(double));
+        for (int i = NV; i < AF_NVS; i++) s->ws->H_s[i * AF_NVS + i] = 1e-6 * top * 1.0;
+        memcpy(s->ws->f_s, s->ws->f, NV * sizeof(double));
         for (int k = 0; k < AF_N; k++) {
-            s->f_s[NV + k] = AF_CBF_SLACK_WEIGHT;
-            s->f_s[NV + AF_N + k] = AF_SPEED_SLACK_WEIGHT;
+            s->ws->f_s[NV + k] = AF_CBF_SLACK_WEIGHT;
+            s->ws->f_s[NV + AF_N + k] = AF_SPEED_SLACK_WEIGHT;
         }
         for (int r = 0; r < NR; r++) {
-            double *row = s->A_s + r * AF_NVS;
-            memcpy(row, s->JgT + r * NV, NV * sizeof(double));
+            double *row = s->ws->A_s + r * AF_NVS;
+            memcpy(row, s->ws->JgT + r * NV, NV * sizeof(double));
             memset(row + NV, 0, AF_NS * sizeof(double));
             int k = r / RPS;
             row[NV + ((r % RPS) < 6 ? AF_N + k : k)] = 1.0;
         }
         for (int i = 0; i < NV; i++) {
-            s->lower_s[i] = s->lower[i];
-            s->upper_s[i] = s->upper[i];
+            s->ws->lower_s[i] = s->ws->lower[i];
+            s->ws->upper_s[i] = s->ws->upper[i];
         }
         for (int i = NV; i < AF_NVS; i++) {
-            s->lower_s[i] = 0.0;
-            s->upper_s[i] = QP_INF;
+            s->ws->lower_s[i] = 0.0;
+            s->ws->upper_s[i] = QP_INF;
         }
         for (int r = 0; r < NR; r++) {
-            s->lower_s[AF_NVS + r] = s->lower[NV + r];
-            s->upper_s[AF_NVS + r] = QP_INF;
+            s->ws->lower_s[AF_NVS + r] = s->ws->lower[NV + r];
+            s->ws->upper_s[AF_NVS + r] = QP_INF;
         }
-        flag = auv_qp_solve(AF_NVS, AF_NVS + NR, AF_NVS, s->H_s, s->f_s, s->A_s, s->upper_s,
-                            s->lower_s, s->sense, NULL, s->z_s, s->qp_lam, &it);
+        flag = auv_qp_solve(AF_NVS, AF_NVS + NR, AF_NVS, s->ws->H_s, s->ws->f_s, s->ws->A_s, s->ws->upper_s,
+                            s->ws->lower_s, s->ws->sense, NULL, s->ws->z_s, s->ws->qp_lam, &it);
         iterations += it;
-        memcpy(s->dU, s->z_s, NV * sizeof(double));
-        memmove(s->qp_lam + NV, s->qp_lam + AF_NVS, NR * sizeof(double));
+        memcpy(s->ws->dU, s->ws->z_s, NV * sizeof(double));
+        memmove(s->ws->qp_lam + NV, s->ws->qp_lam + AF_NVS, NR * sizeof(double));
     }
     if (flag == 1) {
         for (int i = 0; i < NV + NR; i++) {
-            double v = s->qp_lam[i];
+            double v = s->ws->qp_lam[i];
             s->lam[i] = fabs(v) < TINY ? 0.0 : v;
         }
         s->has_lam = 1;
@@ -140,8 +140,8 @@ static int qp_step(auv_filter *s, const double *U, const double *p, const double
     }
     for (int r = 0; r < NR; r++) {
         double v = 0.0;
-        for (int j = 0; j < NV; j++) v += s->JgT[r * NV + j] * s->dU[j];
-        v = -(s->g[r] + v);
+        for (int j = 0; j < NV; j++) v += s->ws->JgT[r * NV + j] * s->ws->dU[j];
+        v = -(s->ws->g[r] + v);
         v = v > 0.0 ? v : 0.0;
         int k = r / RPS, j = r % RPS;
         if (j < 6)
@@ -156,9 +156,9 @@ static int qp_step(auv_filter *s, const double *U, const double *p, const double
 }
 
 static void rollout(auv_filter *s, const double *U, const double *p) {
-    s->arg[0] = U, s->arg[1] = p;
-    s->res[0] = s->out.X;
-    rti_rollout(s->arg, s->res, s->iw, s->w, 0);
+    s->ws->arg[0] = U, s->ws->arg[1] = p;
+    s->ws->res[0] = s->out.X;
+    rti_rollout(s->ws->arg, s->ws->res, s->ws->iw, s->ws->w, 0);
 }
 
 void rti_solve(auv_filter *s, const double u_prop[4]) {
@@ -179,8 +179,8 @@ void rti_solve(auv_filter *s, const double u_prop[4]) {
         memcpy(U, s->U + 4, (NV - 4) * sizeof(double));
         memcpy(U + NV - 4, s->U + NV - 4, 4 * sizeof(double));
         if (s->has_lam) {
-            shift_duals(s->lam, s->lam0);
-            lam0 = s->lam0;
+            shift_duals(s->lam, s->ws->lam0);
+            lam0 = s->ws->lam0;
         }
         iterations = AF_RTI_ITERATIONS;
     }
@@ -197,7 +197,7 @@ void rti_solve(auv_filter *s, const double u_prop[4]) {
         }
         double biggest = 0.0;
         for (int i = 0; i < NV; i++) {
-            double d = s->dU[i];
+            double d = s->ws->dU[i];
             if (fabs(d) < TINY) d = 0.0;
             double t = AF_TAU_MAX[i % 4], v = U[i] + d;
             U[i] = v < -t ? -t : (v > t ? t : v);
@@ -205,8 +205,8 @@ void rti_solve(auv_filter *s, const double u_prop[4]) {
             if (r > biggest) biggest = r;
         }
         /* the next iteration starts from this QP's multipliers */
-        memcpy(s->lam0, s->lam, sizeof s->lam);
-        lam0 = s->lam0;
+        memcpy(s->ws->lam0, s->lam, sizeof s->lam);
+        lam0 = s->ws->lam0;
         if (biggest < AF_TOLERANCE) break;
     }
     if (it > iterations) it = iterations;

@@ -1,0 +1,228 @@
+"""The safety filter for vector envs: N envs' proposals projected in one call.
+
+:class:`VectorSafetyFilter` wraps a synchronous vector env of ``AUVObstacle-v0`` (e.g.
+``gym.make_vec("AUVObstacle-v0", num_envs=16, vectorization_mode="sync")``) and, each step,
+filters every env's proposal in ONE call into the compiled step: a C loop over the envs'
+states (estimator window, warm start, slots; :func:`safety.compiled.controller.step_many`).
+Each env sees what a :class:`~safety.filter.SafetyFilter` of its own would do: the same
+applied actions, rewards and ``info["filter"]`` (in the vector info format, with its
+``_filter`` mask), including Gymnasium 1.x's autoreset (an env whose episode ended is
+reset at the next step, which applies no action and filters nothing for it);
+``tests/test_vector_filter.py`` holds the two to 1e-12.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
+
+from auv_gym.env import unwrap_auv
+from safety.cbf import CBFSpec
+from safety.compiled.controller import CompiledController, make_controller, step_many
+from safety.controller import Task
+from safety.filter import INTERVENTION_TOLERANCE
+from safety.mhe import MHEConfig
+from safety.mpc import MPCConfig
+from safety.report import SafetyReport
+
+
+def _task(base: Any) -> Task:
+    """The task of an env's current episode, read from the env (the vector env's stacked
+    reset infos cannot hold maps of different sizes)."""
+    return Task.from_info(
+        {"scenario": base.scenario, "map": {"centers": base.map_centers, "radii": base.map_radii}}
+    )
+
+
+class VectorSafetyFilter(VectorWrapper):
+    """Project the proposals of a synchronous ``AUVObstacle-v0`` vector env onto the safe set.
+
+    ## Arguments
+
+    * ``env``: a :class:`gymnasium.vector.SyncVectorEnv` of ``AUVObstacle-v0`` envs (its
+      sub-envs must share the vehicle, period and bounds), in the default ``NEXT_STEP``
+      autoreset mode.
+    * ``method``, ``mpc_config``, ``mhe_config``, ``intervention_penalty``: as for
+      :class:`~safety.filter.SafetyFilter` (no oracle). Where the compiled step does not
+      cover the problem, each env runs the Python step (same results, slower).
+
+    ## Example
+
+    ```python
+    import gymnasium as gym
+    import auv_gym
+    from safety import VectorSafetyFilter
+
+    envs = VectorSafetyFilter(gym.make_vec("AUVObstacle-v0", num_envs=16), method="rcbf")
+    obs, infos = envs.reset(seed=0)
+    obs, rewards, terminated, truncated, infos = envs.step(envs.action_space.sample())
+    infos["filter"]["intervened"]  # (16,), with the mask infos["filter"]["_intervened"]
+    ```
+    """
+
+    def __init__(
+        self,
+        env: VectorEnv,
+        method: str | CBFSpec = "rcbf",
+        mpc_config: MPCConfig | None = None,
+        mhe_config: MHEConfig | None = None,
+        intervention_penalty: float = 0.0,
+    ) -> None:
+        super().__init__(env)
+        envs = getattr(env.unwrapped, "envs", None)
+        if envs is None:
+            raise TypeError(
+                "VectorSafetyFilter needs a synchronous vector env (SyncVectorEnv, "
+                f"vectorization_mode='sync'), got {type(env.unwrapped).__name__}"
+            )
+        mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+        if mode != AutoresetMode.NEXT_STEP:
+            raise ValueError(f"VectorSafetyFilter supports the NEXT_STEP autoreset, got {mode}")
+        if not (np.isfinite(intervention_penalty) and intervention_penalty >= 0):
+            raise ValueError(f"intervention_penalty must be >= 0, got {intervention_penalty}")
+        self.bases = [unwrap_auv(e, "VectorSafetyFilter (it reads each env's model and map)")
+                      for e in envs]  # fmt: skip
+        first = self.bases[0]
+        for b in self.bases[1:]:
+            if (b.vehicle, b.dt, b.bounds) != (first.vehicle, first.dt, first.bounds):
+                raise ValueError("VectorSafetyFilter needs envs of one vehicle, period and bounds")
+        self.method = CBFSpec.parse(method)
+        self.mpc_config = mpc_config or MPCConfig()
+        self.mhe_config = mhe_config or MHEConfig()
+        self.intervention_penalty = float(intervention_penalty)
+        self.controllers = [
+            make_controller(
+                b, self.method, "filter", mpc_config=self.mpc_config, mhe_config=self.mhe_config
+            )
+            for b in self.bases
+        ]
+        self.compiled = all(isinstance(c, CompiledController) for c in self.controllers)
+        """Whether the envs are filtered by one batched C call (else one Python step each)."""
+        n = self.num_envs
+        self._tau_max = first.bounds.tau_max_array
+        self._y = np.zeros((n, 4))
+        self._applied = np.zeros((n, 4))
+        self._autoreset = np.zeros(n, dtype=bool)
+        self._ready = False
+        self.failures = np.zeros(n, dtype=int)
+        self.interventions = np.zeros(n, dtype=int)
+        self.slot_overflows = np.zeros(n, dtype=int)
+
+    def _reset_env(self, i: int, measurement: np.ndarray) -> None:
+        self.controllers[i].reset(measurement, _task(self.bases[i]))
+        self._y[i] = measurement
+        self._applied[i] = 0.0
+        self.failures[i] = self.interventions[i] = self.slot_overflows[i] = 0
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        obs, infos = self.env.reset(seed=seed, options=options)
+        mask = (options or {}).get("reset_mask", np.ones(self.num_envs, dtype=bool))
+        for i in np.flatnonzero(mask):
+            self._reset_env(i, np.asarray(infos["measurement"][i], float))
+        self._autoreset[mask] = False
+        self._ready = True
+        return obs, infos
+
+    def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
+        if not self._ready:
+            raise RuntimeError("VectorSafetyFilter.step() called before reset()")
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 4):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("actions must be finite")
+        a_prop = np.clip(a, -1.0, 1.0)
+        live = np.flatnonzero(~self._autoreset)
+        u_prop = a_prop * self._tau_max
+        if self.compiled:
+            controllers = [self.controllers[i] for i in live]
+            steps = step_many(controllers, self._y[live], self._applied[live], u_prop[live])
+        else:
+            steps = [
+                self.controllers[i].step(self._y[i], u_prop=u_prop[i], u_applied=self._applied[i])
+                for i in live
+            ]
+        env_actions = a_prop.astype(np.float32)
+        a_safe = {}
+        for i, st in zip(live, steps, strict=True):
+            a_safe[i] = np.clip(st.tau / self._tau_max, -1.0, 1.0)
+            env_actions[i] = a_safe[i].astype(np.float32)
+        obs, rewards, terminated, truncated, infos = self.env.step(env_actions)
+        rewards = np.array(rewards, dtype=np.float64)
+        add_info = self.env.unwrapped._add_info
+        reports: list[tuple[int, dict]] = []
+        for i, st in zip(live, steps, strict=True):
+            intervened = bool(np.max(np.abs(a_safe[i] - a_prop[i])) > INTERVENTION_TOLERANCE)
+            self.interventions[i] += intervened
+            self.failures[i] += not st.success
+            self.slot_overflows[i] += st.slots.overflow
+            env_reward = float(rewards[i])
+            if self.intervention_penalty:
+                rewards[i] = env_reward - self.intervention_penalty * float(
+                    np.sum((a_safe[i] - a_prop[i]) ** 2)
+                )
+            self._y[i] = infos["measurement"][i]
+            self._applied[i] = infos["tau"][i]
+            report = SafetyReport.from_step(
+                st,
+                self.method.label,
+                self._tau_max,
+                proposed=a_prop[i],
+                applied=a_safe[i],
+                intervened=intervened,
+                failures=int(self.failures[i]),
+                interventions=int(self.interventions[i]),
+                slot_overflows=int(self.slot_overflows[i]),
+                env_reward=env_reward,
+            )
+            reports.append((i, report.as_info()))
+        if "filter" in infos:  # an inner wrapper's own "filter" key: merge env by env
+            for i, info in reports:
+                add_info(infos, {"filter": info}, i)
+        elif reports:
+            infos["filter"], infos["_filter"] = stack_infos(reports, self.num_envs)
+        for i in np.flatnonzero(self._autoreset):  # reset by the vector env at this step
+            self._reset_env(i, np.asarray(infos["measurement"][i], float))
+        self._autoreset = np.logical_or(terminated, truncated)
+        return obs, rewards, terminated, truncated, infos
+
+
+def stack_infos(infos: list[tuple[int, dict]], num_envs: int) -> tuple[dict, np.ndarray]:
+    """The vector-info form of per-env dicts of plain values (``(env index, info)`` in
+    increasing index order), as ``VectorEnv._add_info`` builds it env by env: per key an
+    array typed by the first env's value (a scalar's type, an array's shape and dtype, else
+    objects) and its ``_key`` mask; returns it with the mask of the envs present. One pass
+    per key instead of one generic merge per env and key."""
+    mask = np.zeros(num_envs, dtype=np.bool_)
+    index = [i for i, _ in infos]
+    mask[index] = True
+    out: dict[str, Any] = {}
+    for key, first in infos[0][1].items():
+        if type(first) in (int, float, bool) or issubclass(type(first), np.number):
+            array = np.zeros(num_envs, dtype=type(first))
+        elif isinstance(first, np.ndarray):
+            array = np.zeros((num_envs, *first.shape), dtype=first.dtype)
+        else:
+            array = np.full(num_envs, fill_value=None, dtype=object)
+        for i, info in infos:
+            array[i] = info[key]
+        out[key], out[f"_{key}"] = array, mask.copy()
+    return out, mask
+
+
+def make_filtered_vec(
+    env_id: str = "AUVObstacle-v0",
+    num_envs: int = 16,
+    method: str | CBFSpec = "rcbf",
+    **kwargs: Any,
+) -> VectorSafetyFilter:
+    """``VectorSafetyFilter(gym.make_vec(env_id, num_envs, vectorization_mode="sync",
+    **kwargs), method)``."""
+    return VectorSafetyFilter(
+        gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="sync", **kwargs), method
+    )
