@@ -40,6 +40,7 @@ COMMANDS = (
         "robustness sweep: where each safety layer breaks, over a grid of conditions",
         "agents.sweep.cli",
     ),
+    Command("export-c", "the safety filter as a C library with a replay check", "agents.export_c"),
 )
 
 PIP_NAMES = {

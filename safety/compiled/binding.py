@@ -39,6 +39,7 @@ def output_struct(N: int, K: int, n_p: int) -> type[ctypes.Structure]:
             "first_slack_stage",
         )
     ]
+    fields += [("alloc_fallbacks", ctypes.c_long), ("arena_high_water", ctypes.c_long)]
     fields.append(("slot_index", i * K))
     fields += [
         (name, d)

@@ -11,7 +11,8 @@ The library holds, for one :class:`~safety.ocp.ProblemSpec` and :class:`~safety.
 * ``auv_filter_config.h``: the sizes, the parameter vector's layout and every constant the
   step needs (bounds, inertias, weights, tolerances, the reach bound's terms), written as
   exact decimal round trips of the Python values;
-* ``safety/csrc``: the driver (``auv_filter.c``, ``auv_rti.c``, ``auv_qp.c``) and DAQP 0.11,
+* ``safety/csrc``: the driver (``auv_filter.c``, ``auv_rti.c``, ``auv_qp.c``, and
+  ``auv_arena.c``, which serves DAQP's allocations from the filter's own buffer) and DAQP 0.11,
   the C sources of the ``daqp`` Python package the reference calls (vendored, MIT licence),
   compiled with that package's flags. CasADi's wheel ships an older DAQP whose solutions
   differ from the Python package's by up to 1e-5 on a few QPs of a closed loop, which the
@@ -49,14 +50,16 @@ from safety.slots import DISTURBANCE_MARGIN, PARKED_OFFSET, ReachBound
 CSRC = Path(__file__).resolve().parents[1] / "csrc"
 """The hand-written C sources and the vendored DAQP."""
 
-DRIVER_SOURCES = ("auv_filter.c", "auv_rti.c", "auv_qp.c")
-DRIVER_HEADERS = ("auv_filter.h", "auv_filter_internal.h")
+DRIVER_SOURCES = ("auv_filter.c", "auv_rti.c", "auv_qp.c", "auv_arena.c")
+DRIVER_HEADERS = ("auv_filter.h", "auv_filter_internal.h", "auv_arena.h")
 
 GENERATED_FLAGS = ("-O1",)
 """The Python path's flags for the generated functions (:class:`safety.codegen.Compiler`)."""
 DRIVER_FLAGS = ("-O2", "-fno-fast-math")
 DAQP_FLAGS = ("-O3", "-DPROFILING", "-fassociative-math", "-fno-signed-zeros", "-fno-trapping-math")
 """The flags the ``daqp`` Python package builds its C core with (its setup.py)."""
+DAQP_ARENA = ("-DAUV_ARENA_REDIRECT", "-include", "auv_arena.h")
+"""DAQP's malloc, calloc and free taken from the filter's buffer (``csrc/auv_arena.h``)."""
 
 EXPRESSION_MODULES = (
     "safety/ocp.py",
@@ -110,7 +113,9 @@ def problem_key(spec: ProblemSpec, mhe_config: MHEConfig) -> str:
         h.update(path.relative_to(CSRC).as_posix().encode())
         h.update(path.read_bytes())
     h.update(
-        repr((ca.__version__, config.compiler, GENERATED_FLAGS, DRIVER_FLAGS, DAQP_FLAGS)).encode()
+        repr(
+            (ca.__version__, config.compiler, GENERATED_FLAGS, DRIVER_FLAGS, DAQP_FLAGS, DAQP_ARENA)
+        ).encode()
     )
     return h.hexdigest()[:24]
 
@@ -138,6 +143,16 @@ def _c(value: float) -> str:
     return repr(float(value))
 
 
+def arena_bytes(N: int, K: int) -> int:
+    """Bytes of the buffer DAQP's workspace is served from: four times what its largest
+    problem (the slack form, n = 6 N variables, m = n + (6 + K) N bounds and rows) takes by
+    DAQP's allocations, about n m + 2 n^2 doubles (71 kB of 327 kB for N = K = 8, measured
+    over the soft steps of a closed loop)."""
+    n = 6 * N
+    m = n + (6 + K) * N
+    return 4 * 8 * (n + 1) * (n + m + 1)
+
+
 def config_header(spec: ProblemSpec, mhe_config: MHEConfig, key: str) -> str:
     """auv_filter_config.h for the problem: sizes, layout, constants."""
     config, K = spec.config, spec.config.obstacle_slots
@@ -159,6 +174,7 @@ def config_header(spec: ProblemSpec, mhe_config: MHEConfig, key: str) -> str:
         f"#define AF_ROBUST {int(spec.method.robust)}",
         f"#define AF_FILTER {int(spec.cost == 'filter')}",
         f"#define AF_NP {par.size}",
+        f"#define AF_ARENA_BYTES {arena_bytes(config.horizon, K)}L",
     ]
     for name, sl in par._slices.items():
         lines.append(f"#define AF_P_{name.upper()} {sl.start}")
@@ -221,7 +237,8 @@ def compile_library(directory: Path, target: Path, compiler: str, timeout: float
     objects = []
     jobs = [(directory / "auv_generated.c", GENERATED_FLAGS)]
     jobs += [(CSRC / name, DRIVER_FLAGS) for name in DRIVER_SOURCES]
-    jobs += [(path, DAQP_FLAGS) for path in sorted((CSRC / "daqp" / "src").glob("*.c"))]
+    daqp = DAQP_FLAGS + DAQP_ARENA
+    jobs += [(path, daqp) for path in sorted((CSRC / "daqp" / "src").glob("*.c"))]
     procs = []
     for source, flags in jobs:
         obj = directory / f"{source.parent.name}_{source.stem}.o"

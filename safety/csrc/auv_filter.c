@@ -67,6 +67,7 @@ static auv_scratch *scratch_create(void) {
     long size = align8((long)sizeof(auv_scratch));
     size += align8(sizeof(double *) * (a + 1)) + align8(sizeof(double *) * (r + 1));
     size += align8(sizeof(casadi_int) * (iw + 1)) + align8(sizeof(double) * (w + 1));
+    size += 64 + AF_ARENA_BYTES;
     auv_scratch *ws = (auv_scratch *)calloc(1, (size_t)size);
     if (!ws) return NULL;
     char *p = (char *)ws + align8((long)sizeof(auv_scratch));
@@ -77,6 +78,10 @@ static auv_scratch *scratch_create(void) {
     ws->iw = (casadi_int *)p;
     p += align8(sizeof(casadi_int) * (iw + 1));
     ws->w = (double *)p;
+    p += align8(sizeof(double) * (w + 1));
+    p += 64 - ((size_t)p % 64);
+    ws->arena.base = (unsigned char *)p;
+    ws->arena.size = AF_ARENA_BYTES;
     return ws;
 }
 
@@ -431,6 +436,8 @@ int auv_filter_step(auv_filter *s, const double y[4], const double *u_applied,
                 o->first_slack_stage = k;
                 break;
             }
+    o->alloc_fallbacks = s->ws->arena.fallbacks;
+    o->arena_high_water = (long)s->ws->arena.high_water;
     o->step_time = now() - t0;
     return o->status;
 }

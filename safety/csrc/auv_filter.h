@@ -7,7 +7,8 @@
  * safety/controller.py (SafetyController.step) with safety/mhe.py, safety/slots.py and
  * safety/rti.py; this file repeats their arithmetic step by step, in the same order.
  *
- * Life cycle (all memory is taken by auv_filter_create; reset and step allocate nothing):
+ * Life cycle (all memory is taken by auv_filter_create; reset and step allocate nothing,
+ * DAQP's workspace included):
  *
  *     auv_filter *f = auv_filter_create(max_obstacles);
  *     auv_filter_reset(f, y0, goal, goal_heading, heading_weight, n, centers, radii);
@@ -53,6 +54,8 @@ typedef struct {
     int n_slots;                 /* obstacles held in the slots (<= K) */
     int overflow;                /* an obstacle left out of the slots was within reach */
     int first_slack_stage;       /* first stage whose CBF rows needed slack (-1: none) */
+    long alloc_fallbacks;        /* QP allocations the filter's buffer could not hold */
+    long arena_high_water;       /* bytes of that buffer the QPs used at most */
     int slot_index[AF_K];        /* map indices, nearest first */
     double mhe_cost;
     double reach;                /* m the vehicle can move within the horizon */

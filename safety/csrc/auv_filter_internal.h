@@ -3,11 +3,15 @@
 #define AUV_FILTER_INTERNAL_H
 
 #include "auv_filter.h"
+#include "auv_arena.h"
 #include "auv_generated.h"
 
 #define NM AF_NMHE
 #define TINY 1e-200
 #define QP_INF 1e30
+#ifndef AF_ARENA_BYTES
+#define AF_ARENA_BYTES (1L << 20)
+#endif
 
 /* What one step computes and forgets: the QP's buffers and the CasADi work arrays. A filter
  * owns one; the batched step lends the first filter's to all (one copy in the caches). */
@@ -24,6 +28,7 @@ typedef struct {
     double xi[8 * AF_N], J_xi[8 * AF_N * AF_NV];
 #endif
     double mhe_cost1[1], mhe_grad[16], mhe_hess[256];
+    auv_arena arena;                     /* DAQP's memory (AF_ARENA_BYTES, after the struct) */
     /* CasADi work arrays (after the struct, in the same allocation) */
     const double **arg;
     double **res;
@@ -61,8 +66,8 @@ void rti_solve(auv_filter *s, const double u_prop[4]);
 /* daqp.solve(H, f, A, bupper, blower, sense, dual_start=lam0) of the Python package: DAQP's
  * quadprog with the active set started from the signs of lam0 (NULL: cold). Returns the
  * exit flag. */
-int auv_qp_solve(int n, int m, int ms, double *H, double *f, double *A, double *bupper,
-                 double *blower, int *sense, const double *lam0, double *x, double *lam,
-                 int *iterations);
+int auv_qp_solve(auv_arena *arena, int n, int m, int ms, double *H, double *f, double *A,
+                 double *bupper, double *blower, int *sense, const double *lam0, double *x,
+                 double *lam, int *iterations);
 
 #endif

@@ -4,9 +4,9 @@
 #include "api.h"
 #include "auv_filter_internal.h"
 
-int auv_qp_solve(int n, int m, int ms, double *H, double *f, double *A, double *bupper,
-                 double *blower, int *sense, const double *lam0, double *x, double *lam,
-                 int *iterations) {
+int auv_qp_solve(auv_arena *arena, int n, int m, int ms, double *H, double *f, double *A,
+                 double *bupper, double *blower, int *sense, const double *lam0, double *x,
+                 double *lam, int *iterations) {
     DAQPProblem qp;
     memset(&qp, 0, sizeof qp);
     qp.n = n, qp.m = m, qp.ms = ms;
@@ -18,7 +18,9 @@ int auv_qp_solve(int n, int m, int ms, double *H, double *f, double *A, double *
     DAQPResult res;
     memset(&res, 0, sizeof res);
     res.x = x, res.lam = lam;
+    auv_arena_use(arena); /* DAQP allocates its workspace from the filter's buffer */
     daqp_quadprog(&res, &qp, NULL);
+    auv_arena_use(NULL);
     *iterations = res.iter;
     return res.exitflag;
 }

@@ -89,7 +89,7 @@ static int qp_step(auv_filter *s, const double *U, const double *p, const double
         s->ws->upper[NV + r] = QP_INF;
     }
     int it = 0, soft = 0;
-    int flag = auv_qp_solve(NV, NV + NR, NV, s->ws->H, s->ws->f, s->ws->JgT, s->ws->upper, s->ws->lower, s->ws->sense,
+    int flag = auv_qp_solve(&s->ws->arena, NV, NV + NR, NV, s->ws->H, s->ws->f, s->ws->JgT, s->ws->upper, s->ws->lower, s->ws->sense,
                             lam0, s->ws->dU, s->ws->qp_lam, &it);
     int iterations = it;
     if (flag == -1) {
@@ -123,7 +123,7 @@ static int qp_step(auv_filter *s, const double *U, const double *p, const double
             s->ws->lower_s[AF_NVS + r] = s->ws->lower[NV + r];
             s->ws->upper_s[AF_NVS + r] = QP_INF;
         }
-        flag = auv_qp_solve(AF_NVS, AF_NVS + NR, AF_NVS, s->ws->H_s, s->ws->f_s, s->ws->A_s, s->ws->upper_s,
+        flag = auv_qp_solve(&s->ws->arena, AF_NVS, AF_NVS + NR, AF_NVS, s->ws->H_s, s->ws->f_s, s->ws->A_s, s->ws->upper_s,
                             s->ws->lower_s, s->ws->sense, NULL, s->ws->z_s, s->ws->qp_lam, &it);
         iterations += it;
         memcpy(s->ws->dU, s->ws->z_s, NV * sizeof(double));
