@@ -8,7 +8,8 @@ filtered: the rcbf ``SafetyFilter`` with its defaults, projecting the go-to-goal
 controller's proposals. The counts are run in interleaved blocks, so that the machine's
 load drifts over all of them alike. Printed: median and p99 of the filter's step
 (``info["filter"]["solve_time"]``: MHE + slots + MPC) and the ratio of medians to 4
-obstacles (target: 100 obstacles <= 1.3x); the medians of its parts (MHE, MPC, the rest:
+obstacles (target: 100 obstacles <= 1.3x), for the Python step and the compiled one
+(``MPCConfig(step=...)``, both in the same run); the medians of its parts (MHE, MPC, the rest:
 slot selection and glue) and the mean QP iterations, which grow with how many spheres are
 near the path, not with the map's size; the slot overflows and solver failures.
 
@@ -25,7 +26,7 @@ import numpy as np
 import auv_gym  # noqa: F401
 from agents.scripted import GoToGoalPolicy
 from auv_gym.scenario import Scenario, random_scenario
-from safety import SafetyFilter
+from safety import MPCConfig, SafetyFilter
 
 
 def layout(n: int, seed: int) -> Scenario:
@@ -53,22 +54,18 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=600, help="filtered steps per count")
     ap.add_argument("--counts", type=int, nargs="+", default=[4, 16, 32, 64, 100])
     ap.add_argument("--block", type=int, default=100, help="steps per interleaved block")
+    ap.add_argument(
+        "--paths", nargs="+", default=["python", "compiled"], help="the filter steps to run"
+    )
     args = ap.parse_args()
     runs = {}
-    for n in args.counts:
-        env = SafetyFilter(gym.make("AUVObstacle-v0", scenario=layout(n, seed=n)), method="rcbf")
-        obs, _ = env.reset(seed=0)
-        runs[n] = {
-            "env": env,
-            "obs": obs,
-            "policy": GoToGoalPolicy(env),
-            "t": [],
-            "mhe": [],
-            "mpc": [],
-            "qp_iterations": [],
-            "fail": 0,
-            "overflow": 0,
-        }
+    for path in args.paths:
+        for n in args.counts:
+            scenario = layout(n, seed=n)
+            env = SafetyFilter(
+                gym.make("AUVObstacle-v0", scenario=scenario), "rcbf", MPCConfig(step=path)
+            )
+            runs[path, n] = new_run(env)
     for _ in range(0, args.steps, args.block):
         for r in runs.values():
             env, policy = r["env"], r["policy"]
@@ -84,21 +81,36 @@ def main() -> None:
                 r["overflow"] += f["slot_overflow"]
                 if term or trunc:
                     r["obs"], _ = env.reset(seed=len(r["t"]))
-    base = np.median(runs[args.counts[0]]["t"])
-    print(f"rcbf filter, {args.steps} steps per obstacle count, ms per step")
+    print(f"rcbf filter, {args.steps} steps per obstacle count and step, ms per step")
     print(
-        f"{'obstacles':>9s} | {'median':>7s} {'p99':>7s} | ratio | MHE    MPC    rest | "
-        "QP iter | overflows | failures"
+        f"{'step':8s} {'obstacles':>9s} | {'median':>7s} {'p99':>7s} | ratio | MHE    MPC    "
+        "rest | QP iter | overflows | failures"
     )
-    for n, r in runs.items():
+    for (path, n), r in runs.items():
+        base = np.median(runs[path, args.counts[0]]["t"])
         t = 1e3 * np.asarray(r["t"])
         mhe, mpc = (1e3 * float(np.median(r[k])) for k in ("mhe", "mpc"))
         rest = float(np.median(t - 1e3 * np.asarray(r["mhe"]) - 1e3 * np.asarray(r["mpc"])))
         print(
-            f"{n:9d} | {np.median(t):7.3f} {np.percentile(t, 99):7.3f} | "
+            f"{path:8s} {n:9d} | {np.median(t):7.3f} {np.percentile(t, 99):7.3f} | "
             f"{np.median(t) / (1e3 * base):5.2f} | {mhe:.3f}  {mpc:.3f}  {rest:.3f} | "
             f"{np.mean(r['qp_iterations']):7.1f} | {r['overflow']:9d} | {r['fail']:8d}"
         )
+
+
+def new_run(env: SafetyFilter) -> dict:
+    obs, _ = env.reset(seed=0)
+    return {
+        "env": env,
+        "obs": obs,
+        "policy": GoToGoalPolicy(env),
+        "t": [],
+        "mhe": [],
+        "mpc": [],
+        "qp_iterations": [],
+        "fail": 0,
+        "overflow": 0,
+    }
 
 
 if __name__ == "__main__":

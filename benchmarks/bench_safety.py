@@ -438,6 +438,11 @@ def main() -> None:
         for a, b in zip(record, compiled_record, strict=True)
     )
     c_time = 1e3 * np.asarray([st.solve_time for st in compiled_record])
+    c_cpu = 1e3 * np.asarray(compiled.cpu)
+    print(
+        f"compiled step, process CPU time per step() call: median {np.median(c_cpu):.3f} ms, "
+        f"p99 {np.percentile(c_cpu, 99):.3f} ms (the wall p99 includes the machine's load)"
+    )
     print(
         f"compiled step: inside C median {np.median(c_time):.3f} ms, p99 "
         f"{np.percentile(c_time, 99):.3f} ms; applied input vs the Python step: largest "
