@@ -13,7 +13,7 @@ obstacles (target: 100 obstacles <= 1.3x), for the Python step and the compiled 
 slot selection and glue) and the mean QP iterations, which grow with how many spheres are
 near the path, not with the map's size; the slot overflows and solver failures.
 
-    python benchmarks/bench_filter_scaling.py [--steps 600] [--counts 4 16 32 64 100]
+    python benchmarks/bench_filter_scaling.py [--steps 600] [--counts 4 16 32 64 100] [--far 2]
 """
 
 from __future__ import annotations
@@ -29,10 +29,18 @@ from auv_gym.scenario import Scenario, random_scenario
 from safety import MPCConfig, SafetyFilter
 
 
-def layout(n: int, seed: int) -> Scenario:
+def segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Distance from c to the segment a-b."""
+    t = np.clip(np.dot(c - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+    return float(np.linalg.norm(c - (a + t * (b - a))))
+
+
+def layout(n: int, seed: int, far: float = 0.0) -> Scenario:
     """The seeded random layout of 4 spheres near the path A-B, plus n - 4 spheres
     (radii 0.2-0.5 m) scattered uniformly within 6 m of the path's bounding box, none
-    overlapping another or within 0.5 m of A or B."""
+    overlapping another or within 0.5 m of A or B; with ``far`` > 0 only where their
+    surface stays ``far`` metres from the straight path (the map grows, the problem near
+    the path does not)."""
     rng = np.random.default_rng(seed)
     scenario = random_scenario(rng, min(n, 4))
     data = scenario.to_dict()
@@ -41,6 +49,8 @@ def layout(n: int, seed: int) -> Scenario:
     spheres = [(np.asarray(o["center"]), o["radius"]) for o in data["obstacles"]]
     while len(spheres) < n:
         c, r = rng.uniform(lo, hi), rng.uniform(0.2, 0.5)
+        if far and segment_distance(c, start, goal) - r < far:
+            continue
         if all(np.linalg.norm(c - p) - r >= 0.5 for p in (start, goal)) and all(
             np.linalg.norm(c - c2) >= r + r2 + 0.2 for c2, r2 in spheres
         ):
@@ -57,11 +67,17 @@ def main() -> None:
     ap.add_argument(
         "--paths", nargs="+", default=["python", "compiled"], help="the filter steps to run"
     )
+    ap.add_argument(
+        "--far",
+        type=float,
+        default=0.0,
+        help="one layout for every count, its added spheres this far (m) from the path",
+    )
     args = ap.parse_args()
     runs = {}
     for path in args.paths:
         for n in args.counts:
-            scenario = layout(n, seed=n)
+            scenario = layout(n, seed=0, far=args.far) if args.far else layout(n, seed=n)
             env = SafetyFilter(
                 gym.make("AUVObstacle-v0", scenario=scenario), "rcbf", MPCConfig(step=path)
             )
