@@ -148,33 +148,34 @@ class VectorSafetyFilter(VectorWrapper):
                 for i in live
             ]
         env_actions = a_prop.astype(np.float32)
-        a_safe = {}
-        for i, st in zip(live, steps, strict=True):
-            a_safe[i] = np.clip(st.tau / self._tau_max, -1.0, 1.0)
-            env_actions[i] = a_safe[i].astype(np.float32)
+        if len(live):
+            taus = np.array([st.tau for st in steps])
+            safe = np.clip(taus / self._tau_max, -1.0, 1.0)
+            env_actions[live] = safe.astype(np.float32)
+            gap = safe - a_prop[live]
+            intervened = np.max(np.abs(gap), axis=1) > INTERVENTION_TOLERANCE
+            penalties = np.sum(gap**2, axis=1)
         obs, rewards, terminated, truncated, infos = self.env.step(env_actions)
         rewards = np.array(rewards, dtype=np.float64)
         add_info = self.env.unwrapped._add_info
         reports: list[tuple[int, dict]] = []
-        for i, st in zip(live, steps, strict=True):
-            intervened = bool(np.max(np.abs(a_safe[i] - a_prop[i])) > INTERVENTION_TOLERANCE)
-            self.interventions[i] += intervened
+        if len(live):
+            self._y[live] = infos["measurement"][live]
+            self._applied[live] = infos["tau"][live]
+            self.interventions[live] += intervened
+        for j, (i, st) in enumerate(zip(live, steps, strict=True)):
             self.failures[i] += not st.success
             self.slot_overflows[i] += st.slots.overflow
             env_reward = float(rewards[i])
             if self.intervention_penalty:
-                rewards[i] = env_reward - self.intervention_penalty * float(
-                    np.sum((a_safe[i] - a_prop[i]) ** 2)
-                )
-            self._y[i] = infos["measurement"][i]
-            self._applied[i] = infos["tau"][i]
+                rewards[i] = env_reward - self.intervention_penalty * float(penalties[j])
             report = SafetyReport.from_step(
                 st,
                 self.method.label,
                 self._tau_max,
                 proposed=a_prop[i],
-                applied=a_safe[i],
-                intervened=intervened,
+                applied=safe[j],
+                intervened=bool(intervened[j]),
                 failures=int(self.failures[i]),
                 interventions=int(self.interventions[i]),
                 slot_overflows=int(self.slot_overflows[i]),
