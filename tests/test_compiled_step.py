@@ -151,3 +151,34 @@ def test_uncovered_problems_run_the_python_step():
     assert type(env.controller) is SafetyController
     with pytest.raises(ValueError, match="unknown step"):
         MPCConfig(step="fortran")
+
+
+def test_failed_solves_fall_back_alike():
+    """Ten proposals of NaN (the controller takes what it is given; the filter would refuse
+    them): the QP fails, the shifted plan is applied while it lasts, then the braking input,
+    and the filter recovers afterwards, on both paths alike."""
+    from safety.controller import Task
+    from safety.mpc import ProblemSpec
+
+    def loop(cls) -> list:
+        env = gym.make("AUVObstacle-v0")
+        base = env.unwrapped
+        obs, info = env.reset(seed=0)
+        ctrl = cls(ProblemSpec(base.vehicle, base.dt, "rcbf", "filter", base.bounds))
+        ctrl.reset(info["measurement"], Task.from_info(info))
+        policy, tau_max, steps = GoToGoalPolicy(env), base.bounds.tau_max_array, []
+        for k in range(70):
+            a = policy.predict(obs)[0].astype(float) * (np.nan if 40 <= k < 50 else 1.0)
+            st = ctrl.step(info["measurement"], u_prop=a * tau_max, u_applied=info["tau"])
+            steps.append(st)
+            obs, *_, info = env.step(np.nan_to_num(st.tau / tau_max).astype(np.float32))
+        return steps
+
+    reference, compiled = loop(SafetyController), loop(CompiledController)
+    fallbacks = [st.fallback for st in reference]
+    assert fallbacks[40:50] == ["shifted_plan"] * 7 + ["brake"] * 3
+    assert fallbacks[55:] == [None] * 15
+    for a, b in zip(reference, compiled, strict=True):
+        assert (a.status, a.fallback, a.success) == (b.status, b.fallback, b.success)
+        np.testing.assert_allclose(a.tau, b.tau, rtol=0, atol=TOL * 20)
+        np.testing.assert_allclose(a.estimate.x_hat, b.estimate.x_hat, rtol=0, atol=TOL)

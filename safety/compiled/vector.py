@@ -15,7 +15,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
@@ -214,16 +213,3 @@ def stack_infos(infos: list[tuple[int, dict]], num_envs: int) -> tuple[dict, np.
             array[i] = info[key]
         out[key], out[f"_{key}"] = array, mask.copy()
     return out, mask
-
-
-def make_filtered_vec(
-    env_id: str = "AUVObstacle-v0",
-    num_envs: int = 16,
-    method: str | CBFSpec = "rcbf",
-    **kwargs: Any,
-) -> VectorSafetyFilter:
-    """``VectorSafetyFilter(gym.make_vec(env_id, num_envs, vectorization_mode="sync",
-    **kwargs), method)``."""
-    return VectorSafetyFilter(
-        gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="sync", **kwargs), method
-    )
