@@ -90,8 +90,11 @@ def check_supported(spec: ProblemSpec, mhe_config: MHEConfig) -> None:
             f"the compiled step covers the uniform-grid methods cbf, dcbf and rcbf, not "
             f"{spec.method.label!r}"
         )
-    if getattr(spec.config, "stage_durations", None) is not None:
-        raise Unsupported("the compiled step needs uniform stage durations")
+    if getattr(spec.method, "forecast", False):
+        raise Unsupported("the compiled step has no forecast of w_f")
+    durations = getattr(spec, "stage_durations", None)
+    if durations is not None and any(d != spec.dt for d in durations):
+        raise Unsupported("the compiled step needs stages of one control period each")
     if shutil.which(spec.config.compiler) is None:
         raise Unsupported(f"the C compiler {spec.config.compiler!r} is not installed")
     if mhe_config.horizon < 1:
