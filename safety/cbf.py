@@ -93,6 +93,12 @@ class CBFSpec:
         return self.method in ("rcbf", "vrcbf", "dobcbf")
 
     @property
+    def forecast(self) -> bool:
+        """Whether the model forecasts the current over the look-ahead (``w_f + t w_rate``,
+        the estimate's trend) instead of holding w_f: the look-ahead variant's."""
+        return self.method == "vrcbf"
+
+    @property
     def label(self) -> str:
         if self.method in ("dcbf", "dobcbf"):
             return f"{self.method}:{self.gamma:g}"

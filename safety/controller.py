@@ -27,6 +27,9 @@ from safety.mpc import MPCConfig, MPCProblem, MPCSolution, ProblemSpec, SafeMPC
 from safety.ocp import CBF_SLACK_TOL
 from safety.slots import ReachBound, SlotSelection, select_slots
 
+TREND_STEPS = 20
+"""Estimates (1 s) over which a forecasting variant fits the trend of w_f (least squares)."""
+
 BRAKE_TIME_CONSTANT = 0.5
 """Seconds: the braking fallback applies tau = -M nu / T, clipped to the bounds."""
 
@@ -128,6 +131,8 @@ class SafetyController:
         self._plan: np.ndarray | None = None
         self._plan_age = 0
         self._u_prev = np.zeros(4)
+        self._w_history: list[np.ndarray] = []
+        """The last :data:`TREND_STEPS` estimates of w_f, for a forecasting variant."""
         self.task = Task(np.zeros(3), 0.0, np.zeros((0, 3)), np.zeros(0))
 
     @classmethod
@@ -151,9 +156,24 @@ class SafetyController:
         self.mpc.reset()
         self._plan, self._plan_age = None, 0
         self._u_prev = np.zeros(4)
+        self._w_history = []
         self.failures = 0
         self.slot_overflows = 0
         self.steps = 0
+
+    def _w_trend(self, w_f: np.ndarray) -> np.ndarray:
+        """The rate of change of w_f (per second): the least-squares slope of its last
+        :data:`TREND_STEPS` estimates, the acceleration part only (the rate part is held
+        near zero by the MHE's prior); zero until two estimates exist."""
+        self._w_history.append(np.asarray(w_f, float).copy())
+        del self._w_history[:-TREND_STEPS]
+        rate = np.zeros_like(w_f)
+        n = len(self._w_history)
+        if n >= 2:
+            t = (np.arange(n) - (n - 1) / 2) * self.spec.dt
+            W = np.asarray(self._w_history)[:, 4:]
+            rate[4:] = t @ (W - W.mean(axis=0)) / (t @ t)
+        return rate
 
     def step(
         self,
@@ -191,6 +211,7 @@ class SafetyController:
             e_grad=slots.e_grad,
             u_prop=np.zeros(4) if u_prop is None else np.asarray(u_prop, float),
             heading_weight=task.heading_weight,
+            w_rate=self._w_trend(est.w_f) if self.method.forecast else None,
         )
         sol = self.mpc.solve(problem)
         fallback = None

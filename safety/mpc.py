@@ -196,7 +196,7 @@ class _Ipopt(RebuildsFunctions, _Solver):
 
     def _build(self) -> dict:
         config = self.spec.config
-        self.par = Parameters(self.K)
+        self.par = Parameters(self.K, forecast=self.spec.method.forecast)
         nlp = self._nlp(StageModel(self.spec, self.par))
         opts = dict(self.OPTIONS)
         opts["ipopt.max_iter"] = config.max_iterations
@@ -222,7 +222,7 @@ class _Ipopt(RebuildsFunctions, _Solver):
             w += [X[k], u, s_c, s_v]
             lbw += [-np.inf] * N_STATES + list(-self._tau_max) + [0.0] * (K + 3)
             ubw += [np.inf] * N_STATES + list(self._tau_max) + [np.inf] * (K + 3)
-            speed, cbf = stage.rows(X[k], X[k + 1], u)
+            speed, cbf = stage.rows(X[k], X[k + 1], u, k)
             rows = [X[k + 1] - stage.step(X[k], u, k)]
             if k == 0:
                 rows.append(X[0] - par["x0"])

@@ -249,6 +249,9 @@ class MPCProblem:
     u_prop: np.ndarray
     """The proposal a filter projects (4; zeros for the planner)."""
     heading_weight: float = 1.0
+    w_rate: np.ndarray | None = None
+    """Estimated rate of change of w_f (8), for a variant that forecasts the current
+    (``vrcbf``); ``None``: held constant."""
 
 
 class Parameters:
@@ -256,11 +259,13 @@ class Parameters:
 
     Entries, in order: ``x0`` (8), ``goal`` (p_B and psi_B, 4), ``centers`` (3 K, slot by
     slot), ``radii`` (K), ``active`` (K, 1 or 0), ``w_f`` (8), ``e_h`` (K), ``e_grad`` (K),
-    ``u_prop`` (4), ``heading_weight`` (1).
+    ``u_prop`` (4), ``heading_weight`` (1); with ``forecast``, then ``w_rate`` (8), the
+    estimated rate of change of w_f (a look-ahead variant's linear forecast of the current).
     """
 
-    def __init__(self, slots: int) -> None:
+    def __init__(self, slots: int, forecast: bool = False) -> None:
         self.slots = K = slots
+        self.forecast = forecast
         sizes = {
             "x0": N_STATES,
             "goal": 4,
@@ -273,6 +278,8 @@ class Parameters:
             "u_prop": N_INPUTS,
             "heading_weight": 1,
         }
+        if forecast:
+            sizes["w_rate"] = N_STATES
         self.vector = ca.SX.sym("p", sum(sizes.values()))
         self._slices: dict[str, slice] = {}
         start = 0
@@ -303,6 +310,8 @@ class Parameters:
         for name in ("radii", "active", "w_f", "e_h", "e_grad", "u_prop"):
             out[sl[name]] = getattr(problem, name)
         out[sl["heading_weight"]] = problem.heading_weight
+        if self.forecast:
+            out[sl["w_rate"]] = 0.0 if problem.w_rate is None else problem.w_rate
         return out
 
 
@@ -332,25 +341,40 @@ class StageModel:
         self.tau_max = spec.bounds.tau_max_array
         self.weights = spec.config.weights
         self._w_model = par["w_f"] if spec.method.observer else ca.SX.zeros(N_STATES)
+        self.ends = np.cumsum(self.durations)
+        """Seconds from now to the end of each stage."""
+
+    def _w(self, t: float) -> ca.SX:
+        """The disturbance term of the model t seconds ahead: w_f, or with a forecast,
+        ``w_f + t w_rate``."""
+        if not self.par.forecast or t == 0.0:
+            return self._w_model
+        return self._w_model + t * self.par["w_rate"]
 
     def step(self, x: ca.SX, u: ca.SX, k: int = 0) -> ca.SX:
         """x_{k+1} = F_d(x_k, u_k, w) (30b) over stage k: w = w_f for the variants with an
         observer (rcbf, vrcbf, dobcbf), else 0; one RK4 step of dt, or RK4 sub-steps over a
         longer stage."""
         duration = self.durations[k]
+        start = float(self.ends[k] - duration)
         if duration == self.spec.dt:
-            return self.F_d(x, u, self._w_model)[0]
+            return self.F_d(x, u, self._w(start))[0]
         F, m = self._substeps[duration]
-        for _ in range(m):
-            x = F(x, u, self._w_model)[0]
+        for j in range(m):  # the forecast held over each sub-step, from its start
+            x = F(x, u, self._w(start + j * duration / m))[0]
         return x
 
-    def rate(self, x: ca.SX, u: ca.SX) -> ca.SX:
-        """xi = f(x) + g(x) u + w_f: the estimated state derivative of the robust row (25)."""
-        return self.F_c(x, u, ca.SX.zeros(N_INPUTS)) + self.par["w_f"]
+    def rate(self, x: ca.SX, u: ca.SX, t: float = 0.0) -> ca.SX:
+        """xi = f(x) + g(x) u + w_f: the estimated state derivative of the robust row (25),
+        t seconds ahead (where the current is forecast)."""
+        w = self.par["w_f"]
+        if self.par.forecast and t != 0.0:
+            w = w + t * self.par["w_rate"]
+        return self.F_c(x, u, ca.SX.zeros(N_INPUTS)) + w
 
-    def rows(self, x: ca.SX, x_next: ca.SX, u: ca.SX) -> tuple[ca.SX, ca.SX]:
-        """The rows ``>= 0`` on x_{k+1}: the 6 speed rows and the K CBF rows (30e-g)."""
+    def rows(self, x: ca.SX, x_next: ca.SX, u: ca.SX, k: int = 0) -> tuple[ca.SX, ca.SX]:
+        """The rows ``>= 0`` on x_{k+1} (stage k): the 6 speed rows and the K CBF rows
+        (30e-g)."""
         par, method = self.par, self.spec.method
         speed_max = self.spec.bounds.speed_max
         nu = body_speed(x_next)
@@ -362,7 +386,7 @@ class StageModel:
         if method.method == "cbf":
             x_dot = self.F_c(x_next, u, ca.SX.zeros(N_INPUTS))
         elif method.robust:
-            xi = self.rate(x_next, u)
+            xi = self.rate(x_next, u, float(self.ends[k]))
         rows = []
         for n in range(par.slots):
             if method.method == "cbf":

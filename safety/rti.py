@@ -89,8 +89,8 @@ def condensed_functions(
     for k in range(N):
         u = U[:, k]
         x_next = stage.step(x, u, k)
-        rows += stage.rows(x, x_next, u)  # stage by stage: 6 speed rows, then K CBF rows
-        rates.append(stage.rate(x_next, u))
+        rows += stage.rows(x, x_next, u, k)  # stage by stage: 6 speed rows, then K CBF rows
+        rates.append(stage.rate(x_next, u, float(stage.ends[k])))
         residuals.append(stage.residual(k, x, u))
         x = x_next
         states.append(x)
@@ -160,7 +160,7 @@ class RTISolver(RebuildsFunctions):
 
     def _build(self) -> None:
         config = self.spec.config
-        self.par = Parameters(self.K)
+        self.par = Parameters(self.K, forecast=self.spec.method.forecast)
         functions = condensed_functions(self.spec, self.par)
         t0 = time.perf_counter()
         self.compiled = False

@@ -97,3 +97,29 @@ def test_vrcbf_rollout_matches_the_plant_model_over_long_stages():
     for _ in range(round(s.stage_durations[k] / 0.01)):
         fine = np.asarray(fine_model(fine, u, np.zeros(8))[0]).ravel()
     assert np.allclose(coarse, fine, atol=2e-3 * (1 + np.abs(fine)))
+
+
+def test_the_forecast_parameter_is_appended_and_only_for_vrcbf():
+    from safety.ocp import Parameters
+
+    plain, forecast = Parameters(8), Parameters(8, forecast=True)
+    assert forecast.size == plain.size + 8
+    for name in ("x0", "goal", "centers", "w_f", "e_h", "u_prop", "heading_weight"):
+        assert forecast._slices[name] == plain._slices[name]  # the layout others pack
+    assert CBFSpec.parse("vrcbf").forecast
+    assert not any(CBFSpec.parse(m).forecast for m in ("cbf", "dcbf:0.1", "rcbf", "dobcbf"))
+
+
+def test_the_trend_of_w_f_is_the_least_squares_slope_of_the_last_second():
+    from safety.controller import TREND_STEPS, SafetyController
+
+    ctrl = SafetyController.__new__(SafetyController)  # the trend needs only its history
+    ctrl.spec, ctrl._w_history = spec("vrcbf"), []
+    slope = np.array([0.0, 0.0, 0.0, 0.0, 0.3, -0.2, 0.1, 0.0])
+    rate = np.zeros(8)
+    for k in range(TREND_STEPS + 5):  # a linear w_f (plus an offset): the slope, exactly
+        rate = ctrl._w_trend(1.0 + slope * k * DT)
+    assert len(ctrl._w_history) == TREND_STEPS
+    np.testing.assert_allclose(rate, slope, atol=1e-12)
+    ctrl._w_history = []
+    assert not ctrl._w_trend(np.ones(8)).any()  # one estimate: no trend yet

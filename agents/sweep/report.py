@@ -254,12 +254,19 @@ def plot_curves(path: Path, frame, x: str) -> None:
     ax_rate.set_ylim(-0.05, 1.05)
     ax_clear.set_ylabel("worst clearance (m)")
     ax_clear.set_xlabel(x)
-    if not numeric:
-        ax_clear.set_xticks(range(len(xs)), [_label(x, v) for v in xs])
+    if not numeric:  # many layouts: upright labels that do not run into each other
+        many = len(xs) > 6
+        ax_clear.set_xticks(
+            range(len(xs)),
+            [_label(x, v) for v in xs],
+            rotation=90 if many else 0,
+            fontsize=7 if many else None,
+        )
     ax_rate.legend(fontsize=8, ncol=min(len(methods), 4))
+    seeds = frame["seed"].nunique()
     fig.suptitle(
-        f"Along {x}: mean across {frame['seed'].nunique()} seeds (each pooled over the "
-        f"other factors), {'shaded' if numeric else 'bars'}: the seeds' range"
+        f"Along {x}: mean across {seeds} seed{'s' if seeds > 1 else ''} (each pooled over "
+        f"the other factors), {'shaded' if numeric else 'bars'}: the seeds' range"
     )
     fig.savefig(path, dpi=110)
 
