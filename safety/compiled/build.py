@@ -71,8 +71,10 @@ EXPRESSION_MODULES = (
     "auv_gym/dynamics.py",
     "auv_gym/geometry.py",
     "auv_gym/params.py",
+    "safety/compiled/build.py",
 )
-"""Modules whose code shapes the generated functions or the constants: part of the key."""
+"""Modules whose code shapes the generated functions or the constants (this one writes the
+constants header): part of the key."""
 
 GENERATED_NAMES = ("rti_qp", "rti_rollout", "rti_rates", "mhe_normal_equations", "mhe_trajectory")
 
