@@ -40,6 +40,7 @@ nav:
       - Comparing agents: compare.md
       - Training PPO behind the filter: training.md
       - Robustness sweeps: sweeps.md
+      - Beyond the design current: envelope.md
       - Watching the filter: watching.md
       - Extending: extending.md
   - Speed: speed.md

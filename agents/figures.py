@@ -23,6 +23,10 @@ OKABE_ITO = {
 }
 """Okabe and Ito's eight colours by name."""
 
+TOL_MUTED = {"wine": "#882255", "olive": "#999933", "indigo": "#332288"}
+"""Three more colour-blind-safe colours, from Paul Tol's muted scheme, for figures that need
+more lines than Okabe and Ito's give on white."""
+
 LINE_COLORS = tuple(
     OKABE_ITO[name]
     for name in ("blue", "orange", "bluish green", "reddish purple", "sky blue", "black")

@@ -20,7 +20,7 @@ import numpy as np
 
 from agents import tables
 from agents.episode import BatchOptions, Conditions, Episode
-from agents.figures import OKABE_ITO
+from agents.figures import OKABE_ITO, TOL_MUTED
 
 DEFAULT_METHODS = ("cbf", "dcbf:0.01", "dcbf:0.05", "dcbf:0.1", "rcbf")
 METHOD_COLORS = {
@@ -29,6 +29,9 @@ METHOD_COLORS = {
     "dcbf:0.05": OKABE_ITO["bluish green"],
     "dcbf:0.1": OKABE_ITO["reddish purple"],
     "rcbf": OKABE_ITO["blue"],
+    "vrcbf": TOL_MUTED["wine"],
+    "dobcbf:0.1": TOL_MUTED["olive"],
+    "oracle": OKABE_ITO["black"],
 }
 """Each method's colour in the figures (colour-blind safe, :mod:`agents.figures`)."""
 

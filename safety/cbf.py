@@ -25,7 +25,10 @@ Three variants, the rows of the paper's Fig. 1, each written as ``row >= 0``, an
 
 * ``vrcbf`` (viability-aware rcbf): the rcbf rows, unchanged, imposed over a look-ahead of
   ``lookahead`` seconds instead of N dt, at the same number of stages: the first stage
-  lasts one control period and the later ones grow geometrically (:meth:`CBFSpec.stage_durations`).
+  lasts one control period and the later ones grow geometrically (:meth:`CBFSpec.stage_durations`),
+  and the model forecasts the current over them, ``w_f + t w_rate`` with w_rate the trend of
+  the MHE's recent estimates (over 4 s a current of period 39 s turns by 0.6 rad: held
+  constant, the far stages would see another current).
   The rcbf row is a condition on a state and its rate, not on a step, so it reads the same
   on a long stage. Where the current outruns the thrust, a 0.4 s horizon sees a sphere too
   late to steer around it, and the rows fail with no input left to meet them; seeing the

@@ -211,10 +211,12 @@ def plot_heatmap(path: Path, frame, x: str, y: str) -> None:
         if i == 1:
             bar.set_ticks(CLEARANCE_BINS, labels=[f"{v:+g}" if v else "0" for v in CLEARANCE_BINS])
     grey = "; grey: not run" if missing else ""
+    seeds = frame["seed"].nunique()
+    judged = ", and where a method collided though the oracle did not" if rows == 3 else ""
     fig.suptitle(
-        f"Collision rate and worst clearance over {x} and {y}, pooled over the other "
-        f"factors and {frame['seed'].nunique()} seeds\n(clearance: red inside an obstacle, "
-        f"blue outside, in bins of centimetres{grey})"
+        f"Collision rate and worst clearance{judged} over {x} and {y}, pooled over the "
+        f"other factors and {seeds} seed{'s' if seeds > 1 else ''}\n(clearance: red inside "
+        f"an obstacle, blue outside, in bins of centimetres{grey})"
     )
     fig.savefig(path, dpi=110)
 
