@@ -30,6 +30,12 @@ from safety.slots import ReachBound, SlotSelection, select_slots
 TREND_STEPS = 20
 """Estimates (1 s) over which a forecasting variant fits the trend of w_f (least squares)."""
 
+TREND_MAX = 0.5
+"""m/s^3: the largest trend of w_f's translational part a forecast believes. A current's
+acceleration changes far slower (the paper's at 1.75x: about 0.2 m/s^3 at 0.16 rad/s); a
+step in the proposal makes the estimate jump, and its slope extrapolated over seconds
+would predict a current that is not there."""
+
 BRAKE_TIME_CONSTANT = 0.5
 """Seconds: the braking fallback applies tau = -M nu / T, clipped to the bounds."""
 
@@ -163,16 +169,16 @@ class SafetyController:
 
     def _w_trend(self, w_f: np.ndarray) -> np.ndarray:
         """The rate of change of w_f (per second): the least-squares slope of its last
-        :data:`TREND_STEPS` estimates, the acceleration part only (the rate part is held
-        near zero by the MHE's prior); zero until two estimates exist."""
+        :data:`TREND_STEPS` estimates, of the translational accelerations only (the rate
+        part is held near zero by the MHE's prior, the yaw moment is noise), each within
+        +-:data:`TREND_MAX`; zero until the window is full."""
         self._w_history.append(np.asarray(w_f, float).copy())
         del self._w_history[:-TREND_STEPS]
         rate = np.zeros_like(w_f)
-        n = len(self._w_history)
-        if n >= 2:
-            t = (np.arange(n) - (n - 1) / 2) * self.spec.dt
-            W = np.asarray(self._w_history)[:, 4:]
-            rate[4:] = t @ (W - W.mean(axis=0)) / (t @ t)
+        if len(self._w_history) == TREND_STEPS:
+            t = (np.arange(TREND_STEPS) - (TREND_STEPS - 1) / 2) * self.spec.dt
+            W = np.asarray(self._w_history)[:, 4:7]
+            rate[4:7] = np.clip(t @ (W - W.mean(axis=0)) / (t @ t), -TREND_MAX, TREND_MAX)
         return rate
 
     def step(

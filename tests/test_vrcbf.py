@@ -111,15 +111,18 @@ def test_the_forecast_parameter_is_appended_and_only_for_vrcbf():
 
 
 def test_the_trend_of_w_f_is_the_least_squares_slope_of_the_last_second():
-    from safety.controller import TREND_STEPS, SafetyController
+    from safety.controller import TREND_MAX, TREND_STEPS, SafetyController
 
     ctrl = SafetyController.__new__(SafetyController)  # the trend needs only its history
     ctrl.spec, ctrl._w_history = spec("vrcbf"), []
-    slope = np.array([0.0, 0.0, 0.0, 0.0, 0.3, -0.2, 0.1, 0.0])
-    rate = np.zeros(8)
-    for k in range(TREND_STEPS + 5):  # a linear w_f (plus an offset): the slope, exactly
-        rate = ctrl._w_trend(1.0 + slope * k * DT)
+    slope = np.array([0.1, 0.0, 0.0, 0.0, 0.3, -0.2, 0.1, 0.4])
+    rates = [ctrl._w_trend(1.0 + slope * k * DT) for k in range(TREND_STEPS + 5)]
     assert len(ctrl._w_history) == TREND_STEPS
-    np.testing.assert_allclose(rate, slope, atol=1e-12)
+    assert not np.any(rates[: TREND_STEPS - 1])  # no trend until the window is full
+    # a linear w_f (plus an offset): the slope of the translational accelerations, exactly;
+    # none for the rate part nor the yaw moment (noise)
+    np.testing.assert_allclose(rates[-1], [0, 0, 0, 0, 0.3, -0.2, 0.1, 0], atol=1e-12)
     ctrl._w_history = []
-    assert not ctrl._w_trend(np.ones(8)).any()  # one estimate: no trend yet
+    steep = np.array([0.0, 0, 0, 0, 50.0, -50.0, 0, 0])
+    rate = [ctrl._w_trend(steep * k * DT) for k in range(TREND_STEPS)][-1]
+    np.testing.assert_allclose(rate[4:6], [TREND_MAX, -TREND_MAX])  # a jump is not a trend
