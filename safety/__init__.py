@@ -3,8 +3,8 @@ eq. (30), and :class:`SafetyFilter`, a Gymnasium wrapper that projects actions o
 set; :class:`VectorSafetyFilter` filters a vector env's envs in one compiled call."""
 
 from safety.cbf import CBFSpec, cbf_row, dcbf_row, kappa, rcbf_row, safety_function
-from safety.controller import ControlStep, SafetyController, Task
 from safety.compiled.vector import VectorSafetyFilter
+from safety.controller import ControlStep, SafetyController, Task
 from safety.filter import SafetyFilter
 from safety.mhe import MHE, MHEConfig, MHEEstimate
 from safety.mpc import MPCConfig, MPCProblem, MPCSolution, ProblemSpec, SafeMPC

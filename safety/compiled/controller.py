@@ -31,8 +31,6 @@ from safety.slots import SlotSelection
 FALLBACKS = {0: None, 1: "shifted_plan", 2: "brake"}
 """The C step's status -> ``ControlStep.fallback``."""
 
-EARLY_WARNING = "foresight" in ControlStep.__dataclass_fields__
-"""Whether this version's ControlStep carries the early warning (foresight, warning)."""
 
 MIN_CAPACITY = 16
 """Obstacles a C filter is first created for (a larger map recreates it)."""
@@ -228,13 +226,8 @@ def control_step(
         qp_iterations=o.qp_iterations,
         soft=bool(o.soft),
     )
-    extra = {}
-    if EARLY_WARNING:  # as SafetyController.step: the first stage whose rows needed slack
-        first = o.first_slack_stage
-        extra = {
-            "foresight": float(stage_ends[first]) if first >= 0 else None,
-            "warning": first > 0,
-        }
+    first = o.first_slack_stage  # as SafetyController.step: the first stage whose rows
+    # needed slack, and whether it lies beyond the next state (the early warning)
     return ControlStep(
         tau=v["tau"].copy(),
         success=success,
@@ -246,7 +239,8 @@ def control_step(
         problem=problem,
         solve_time=o.step_time,
         cbf_slack=o.cbf_slack,
-        **extra,
+        foresight=float(stage_ends[first]) if first >= 0 else None,
+        warning=first > 0,
     )
 
 
