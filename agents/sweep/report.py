@@ -212,9 +212,13 @@ def plot_heatmap(path: Path, frame, x: str, y: str) -> None:
             bar.set_ticks(CLEARANCE_BINS, labels=[f"{v:+g}" if v else "0" for v in CLEARANCE_BINS])
     grey = "; grey: not run" if missing else ""
     seeds = frame["seed"].nunique()
-    judged = ", and where a method collided though the oracle did not" if rows == 3 else ""
+    what = (
+        "Collision rate, worst clearance and collisions the oracle avoided"
+        if rows == 3
+        else "Collision rate and worst clearance"
+    )
     fig.suptitle(
-        f"Collision rate and worst clearance{judged} over {x} and {y}, pooled over the "
+        f"{what} over {x} and {y}, pooled over the "
         f"other factors and {seeds} seed{'s' if seeds > 1 else ''}\n(clearance: red inside "
         f"an obstacle, blue outside, in bins of centimetres{grey})"
     )
