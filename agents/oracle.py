@@ -52,6 +52,7 @@ from agents.evaluate import BasePolicy
 from auv_gym.dynamics import N_INPUTS, N_STATES, casadi_dynamics
 from auv_gym.env import unwrap_auv
 from auv_gym.params import InputBounds, VehicleParams
+from safety.mpc import IPOPT_OPTIONS
 from safety.report import CBF_SLACK_TOL, SafetyReport
 
 _USABLE_INF_PR = 1e-6
@@ -59,19 +60,6 @@ _USABLE_INF_PR = 1e-6
 
 ORACLE = "oracle"
 """The oracle's agent name and its records' method label: no CBF, no filter."""
-
-_IPOPT_OPTIONS = {
-    "print_time": False,
-    "ipopt.print_level": 0,
-    "ipopt.sb": "yes",
-    "ipopt.acceptable_tol": 1e-4,
-    "ipopt.acceptable_iter": 5,
-    "ipopt.warm_start_init_point": "yes",
-    "ipopt.warm_start_bound_push": 1e-6,
-    "ipopt.warm_start_mult_bound_push": 1e-6,
-    "ipopt.mu_init": 1e-2,
-    "ipopt.mu_strategy": "adaptive",
-}
 
 
 @dataclass(frozen=True)
@@ -251,7 +239,7 @@ class OracleProblem:
 
     def _solver(self, soft: bool) -> dict[str, Any]:
         nlp = self._nlp(soft)
-        opts = dict(_IPOPT_OPTIONS)
+        opts = dict(IPOPT_OPTIONS)
         if soft:  # started from a failed hard solve: its duals are no guide
             opts["ipopt.warm_start_init_point"] = "no"
         else:  # the obstacle rows, to start the slacked problem's slacks where they hold

@@ -50,6 +50,22 @@ __all__ = [
 ]
 
 
+IPOPT_OPTIONS = {
+    "print_time": False,
+    "ipopt.print_level": 0,
+    "ipopt.sb": "yes",
+    "ipopt.acceptable_tol": 1e-4,
+    "ipopt.acceptable_iter": 5,
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.warm_start_bound_push": 1e-6,
+    "ipopt.warm_start_mult_bound_push": 1e-6,
+    "ipopt.mu_init": 1e-2,
+    "ipopt.mu_strategy": "adaptive",
+}
+"""ipopt's options for a problem solved every control step from the previous solution: quiet,
+warm-started (primal and dual), an adaptive barrier that starts small."""
+
+
 @dataclass
 class MPCSolution:
     u0: np.ndarray
@@ -162,18 +178,7 @@ class _Ipopt(RebuildsFunctions, _Solver):
 
     _functions = ("par", "solver")
 
-    OPTIONS = {
-        "print_time": False,
-        "ipopt.print_level": 0,
-        "ipopt.sb": "yes",
-        "ipopt.acceptable_tol": 1e-4,
-        "ipopt.acceptable_iter": 5,
-        "ipopt.warm_start_init_point": "yes",
-        "ipopt.warm_start_bound_push": 1e-6,
-        "ipopt.warm_start_mult_bound_push": 1e-6,
-        "ipopt.mu_init": 1e-2,
-        "ipopt.mu_strategy": "adaptive",
-    }
+    OPTIONS = IPOPT_OPTIONS
 
     def __init__(self, spec: ProblemSpec) -> None:
         N, K = spec.config.horizon, spec.config.obstacle_slots
