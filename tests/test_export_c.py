@@ -14,10 +14,15 @@ from agents.cli import main
 
 @pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
                     reason="needs make and cc")  # fmt: skip
-def test_export_build_and_replay(tmp_path, capsys):
+def test_export_build_and_replay(tmp_path):
+    """Through the installed console script, with its default flags but the folder."""
+    exe = shutil.which("auv-safe")
+    assert exe is not None, "the auv-safe console script is not installed"
     out = tmp_path / "filter"
-    assert main(["export-c", "--out", str(out), "--steps", "400"]) == 0
-    assert "make -C" in capsys.readouterr().out
+    export = subprocess.run([exe, "export-c", "--out", str(out)], capture_output=True,
+                            text=True, timeout=900)  # fmt: skip
+    assert export.returncode == 0, export.stdout[-2000:] + export.stderr[-2000:]
+    assert "make -C" in export.stdout
     for name in ("auv_filter.h", "auv_generated.c", "Makefile", "replay.c", "replay.dat",
                  "README.md", "daqp/include/api.h"):  # fmt: skip
         assert (out / name).is_file(), name
