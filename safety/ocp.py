@@ -187,19 +187,23 @@ class ProblemSpec:
         return self.method.stage_durations(self.dt, self.config.horizon)
 
     @property
+    def uniform(self) -> bool:
+        """Whether every stage lasts one control period (the paper's grid)."""
+        return len(set(self.stage_durations)) == 1
+
+    @property
     def lookahead(self) -> float:
         """Seconds the plan covers."""
-        durations = self.stage_durations
-        if len(set(durations)) == 1:
+        if self.uniform:
             return self.config.horizon * self.dt
-        return float(sum(durations))
+        return float(sum(self.stage_durations))
 
     def shift_index(self) -> np.ndarray:
         """For each stage of the next step's plan, the stage of this step's plan that covers
         the same time (the warm start moved one control period forward; the last repeats)."""
         durations = self.stage_durations
         N = len(durations)
-        if len(set(durations)) == 1:
+        if self.uniform:
             return np.minimum(np.arange(1, N + 1), N - 1)
         starts = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
         return np.minimum(np.searchsorted(starts, starts + self.dt + 1e-9, side="right") - 1, N - 1)
@@ -209,7 +213,7 @@ class ProblemSpec:
         at the same time or just after it (node N keeps its own)."""
         durations = self.stage_durations
         N = len(durations)
-        if len(set(durations)) == 1:
+        if self.uniform:
             return np.arange(1, N + 1)
         nodes = np.concatenate([[0.0], np.cumsum(durations)])
         return np.minimum(np.searchsorted(nodes, nodes[:-1] + self.dt - 1e-9, side="left"), N)
@@ -217,7 +221,7 @@ class ProblemSpec:
     def stage_at(self, t: float) -> int | None:
         """The stage of a plan made t seconds ago that covers now (None past its end)."""
         durations = self.stage_durations
-        if len(set(durations)) == 1:
+        if self.uniform:
             k = round(t / self.dt)
             return k if k < len(durations) else None
         ends = np.cumsum(durations)
