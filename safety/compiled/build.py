@@ -92,10 +92,9 @@ def check_supported(spec: ProblemSpec, mhe_config: MHEConfig) -> None:
             f"the compiled step covers the uniform-grid methods cbf, dcbf and rcbf, not "
             f"{spec.method.label!r}"
         )
-    if getattr(spec.method, "forecast", False):
+    if spec.method.forecast:
         raise Unsupported("the compiled step has no forecast of w_f")
-    durations = getattr(spec, "stage_durations", None)
-    if durations is not None and any(d != spec.dt for d in durations):
+    if not spec.uniform:
         raise Unsupported("the compiled step needs stages of one control period each")
     if shutil.which(spec.config.compiler) is None:
         raise Unsupported(f"the C compiler {spec.config.compiler!r} is not installed")
