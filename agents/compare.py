@@ -24,6 +24,7 @@ import numpy as np
 from agents import tables
 from agents.episode import (  # noqa: F401  (one make_agent)
     AGENTS,
+    CBF_VARIANTS,
     DEFAULT_AGENTS,
     BatchOptions,
     Conditions,
@@ -291,8 +292,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--filter-method",
         default="rcbf",
         metavar="CBF",
-        help="CBF variant of the filter and of the MPC planner: cbf, dcbf:GAMMA, rcbf, vrcbf "
-        "or dobcbf:GAMMA",
+        help=f"CBF variant of the filter and of the MPC planner: {CBF_VARIANTS}",
     )
     arguments.add_alias(p, "--method", method)
     p.add_argument(

@@ -36,6 +36,11 @@ DEFAULT_AGENTS = tuple(a for a in AGENTS if a != "oracle")
 """What ``auv-safe compare`` runs when no agents are named: all but the oracle, a reference
 that takes about a minute per episode and is asked for by name."""
 
+CBF_VARIANTS = "cbf, dcbf:GAMMA, rcbf, vrcbf[:T], dobcbf:GAMMA"
+"""How the CBF variants (:data:`safety.cbf.METHODS`) are spelled on the command line, for
+the help of every command that takes one (written here, so that a ``--help`` imports no
+CasADi; :meth:`safety.cbf.CBFSpec.parse` reads them)."""
+
 MISMATCH_KEYS = ("inertia", "damping", "buoyancy")
 
 
@@ -209,7 +214,7 @@ class Episode:
     agent: str = "mpc"
     """One of :data:`AGENTS`."""
     method: str = "rcbf"
-    """CBF variant of the MPC planner or of the filter: ``cbf``, ``dcbf:GAMMA``, ``rcbf``."""
+    """CBF variant of the MPC planner or of the filter (:data:`CBF_VARIANTS`)."""
     seed: int = 0
     """``env.reset(seed=...)``: the yaw noise, a random map error, a random agent."""
     conditions: Conditions = Conditions()

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from agents import tables
-from agents.episode import BatchOptions, Conditions, Episode
+from agents.episode import CBF_VARIANTS, BatchOptions, Conditions, Episode
 from agents.figures import OKABE_ITO, TOL_MUTED
 
 DEFAULT_METHODS = ("cbf", "dcbf:0.01", "dcbf:0.05", "dcbf:0.1", "rcbf")
@@ -189,7 +189,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="the paper's comparison of CBF variants (Fig. 1-4)",
         description=__doc__.split("\n\n")[0],
     )
-    variants = "CBF variants: cbf, dcbf:GAMMA, rcbf, vrcbf, dobcbf:GAMMA"
+    variants = f"CBF variants: {CBF_VARIANTS}"
     arguments.add_names_argument(p, "--methods", DEFAULT_METHODS, variants)
     arguments.add_seeds_argument(p, help="seeds of the yaw noise (and of a random map error)")
     arguments.add_condition_arguments(p)

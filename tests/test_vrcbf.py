@@ -126,3 +126,11 @@ def test_the_trend_of_w_f_is_the_least_squares_slope_of_the_last_second():
     steep = np.array([0.0, 0, 0, 0, 50.0, -50.0, 0, 0])
     rate = [ctrl._w_trend(steep * k * DT) for k in range(TREND_STEPS)][-1]
     np.testing.assert_allclose(rate[4:6], [TREND_MAX, -TREND_MAX])  # a jump is not a trend
+
+
+def test_the_command_lines_name_every_cbf_variant():
+    from agents.episode import CBF_VARIANTS
+    from safety.cbf import METHODS
+
+    named = {v.strip().partition(":")[0].partition("[")[0] for v in CBF_VARIANTS.split(",")}
+    assert named == set(METHODS)

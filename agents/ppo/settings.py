@@ -41,7 +41,8 @@ class TrainSettings:
     use_filter: bool = True
     """Put the :class:`~safety.filter.SafetyFilter` between the policy and the env."""
     filter_method: str = "rcbf"
-    """CBF variant of the filter: ``rcbf`` (the paper's), ``vrcbf``, ``cbf`` or ``dcbf:GAMMA``."""
+    """CBF variant of the filter: ``rcbf`` (the paper's), ``vrcbf``, ``dobcbf:GAMMA``, ``cbf`` or
+    ``dcbf:GAMMA``."""
     compile: bool = True
     """Compile the filter's solvers to C (the default; cached, about 20 s the first time per
     problem, then ~1.3-1.5x faster per step; a warned fallback where no compiler exists)."""

@@ -11,7 +11,7 @@ from typing import Any
 import agents.sweep
 from agents import arguments
 from agents.backend import BackendSpec
-from agents.episode import MISMATCH_KEYS
+from agents.episode import CBF_VARIANTS, MISMATCH_KEYS
 from agents.sweep.grid import DEFAULT_SWEEP, FACTORS, SweepError, build_grid, load_spec
 from agents.sweep.report import PLOT_FACTORS, summary_table, write_report
 from agents.sweep.runner import grid_results, run_sweep
@@ -19,9 +19,8 @@ from agents.sweep.store import STORE_NAME
 
 _FLAG_HELP = {
     "scenario": "layouts: paper, diagonal, random:K, random:A-B, or .json/.yaml files",
-    "method": "methods: cbf, dcbf:GAMMA, rcbf, vrcbf, dobcbf:GAMMA (the MPC planner with that "
-    "CBF), or agents: mpc, scripted+filter, ppo+filter (AGENT:CBF names the CBF), oracle (the "
-    "privileged reference)",
+    "method": f"methods: {CBF_VARIANTS} (the MPC planner with that CBF), or agents: mpc, "
+    "scripted+filter, ppo+filter (AGENT:CBF names the CBF), oracle (the privileged reference)",
     "amplitude_scale": "the current's force amplitudes (20, 20, 10) N times these, the yaw "
     "noise unchanged (sweep has no --disturbance-scale, the factor on the whole disturbance "
     "of paper and compare: vary --amplitude-scale and --yaw-noise-std)",

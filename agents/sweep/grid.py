@@ -5,8 +5,9 @@ A sweep is the product of each factor's values, optionally crossed with a list o
 
 * ``scenario``: ``paper``, ``diagonal``, ``random:K`` (the layout drawn from seed K;
   ``random:A-B`` for several) or a .json/.yaml file; default ``paper``.
-* ``method``: ``cbf``, ``dcbf:GAMMA``, ``rcbf`` (the MPC planner with that CBF, as in
-  ``paper``), or an agent of ``compare``: ``mpc``, ``scripted+filter``, ``ppo+filter``, ...
+* ``method``: a CBF variant (``cbf``, ``dcbf:GAMMA``, ``rcbf``, ``vrcbf``, ``dobcbf:GAMMA``:
+  the MPC planner with that CBF, as in ``paper``), or an agent of ``compare``: ``mpc``,
+  ``scripted+filter``, ``ppo+filter``, ...
   with the CBF of ``filter_method`` or the one named after a colon
   (``scripted+filter:cbf``), or ``oracle`` (:mod:`agents.oracle`, no CBF: the privileged
   reference whose collisions were unavoidable); default ``rcbf``.
@@ -40,7 +41,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.episode import AGENTS, MISMATCH_KEYS, Conditions, Episode
+from agents.episode import AGENTS, CBF_VARIANTS, MISMATCH_KEYS, Conditions, Episode
 from auv_gym.disturbances import SinusoidalDisturbance
 
 _PAPER_CURRENT = SinusoidalDisturbance()
@@ -134,7 +135,7 @@ FACTORS: dict[str, Factor] = {
         Factor(
             "method",
             "rcbf",
-            "cbf, dcbf:GAMMA, rcbf, vrcbf, dobcbf:GAMMA, mpc, scripted+filter, oracle, ...",
+            f"{CBF_VARIANTS}, mpc, scripted+filter, oracle, ...",
             _check_method,
         ),
         Factor("amplitude_scale", 1.0, "current amplitudes times this", _in_range(0)),
