@@ -60,6 +60,12 @@ class RewardWeights:
     earned by loitering near B (off by default)."""
     proximity_radius: float = 0.5
     """Width (m) of the proximity term's bell."""
+    clearance: float = 0.0
+    """Per step, per metre by which the clearance to the nearest true obstacle falls short of
+    ``clearance_margin`` (a penalty, off by default): a cost that begins before contact, so that
+    a policy learns to keep its distance rather than only to avoid the inside of a sphere."""
+    clearance_margin: float = 0.5
+    """Clearance (m) below which the clearance term starts to cost."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -70,6 +76,8 @@ class RewardWeights:
             "distance",
             "proximity",
             "proximity_radius",
+            "clearance",
+            "clearance_margin",
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
@@ -80,6 +88,16 @@ class RewardWeights:
             raise ValueError(
                 f"reward weight 'distance' must be >= 0 (a penalty on the distance to B), "
                 f"got {self.distance!r}"
+            )
+        if self.clearance < 0:
+            raise ValueError(
+                f"reward weight 'clearance' must be >= 0 (a penalty near obstacles), "
+                f"got {self.clearance!r}"
+            )
+        if self.clearance_margin <= 0:
+            raise ValueError(
+                f"'clearance_margin' must be > 0 (m, where the clearance term starts), "
+                f"got {self.clearance_margin!r}"
             )
         if self.proximity_radius <= 0:
             raise ValueError(
@@ -165,10 +183,11 @@ class AUVObstacleEnv(gym.Env):
     ## Rewards
 
     ``r_k = w_p (d_{k-1} - d_k) + w_x (phi(d_k) - phi(d_{k-1})) - w_d d_k - w_e ||a_k||^2 -
-    w_c c_k + w_s [first arrival at B]``, with d the distance to B, ``phi(d) = exp(-(d /
-    rho)^2)``, a_k the clipped normalised action, c_k = 1 while inside any true obstacle after
-    the step (else 0) and the weights of :class:`RewardWeights` (defaults w_p = 10 per m,
-    w_x = 0, rho = 0.5 m, w_d = 0, w_e = 0.01, w_c = 1, w_s = 50). ``c_k`` is also given as
+    w_c c_k - w_m max(m - s_k, 0) + w_s [first arrival at B]``, with d the distance to B,
+    ``phi(d) = exp(-(d / rho)^2)``, a_k the clipped normalised action, c_k = 1 while inside any
+    true obstacle after the step (else 0), s_k the clearance to the nearest true obstacle and
+    the weights of :class:`RewardWeights` (defaults w_p = 10 per m, w_x = 0, rho = 0.5 m,
+    w_d = 0, w_e = 0.01, w_c = 1, w_m = 0, m = 0.5 m, w_s = 50). ``c_k`` is also given as
     ``info["cost"]``: safety-gymnasium's name for the constraint signal a safe-RL method
     bounds, not an objective value (the safety layer's objective is its "cost function"; see
     docs/design.md, "Names").
@@ -432,6 +451,8 @@ class AUVObstacleEnv(gym.Env):
         reward = w.progress * (self._dist - dist) - w.effort * effort - w.collision * cost
         if w.distance:
             reward -= w.distance * dist
+        if w.clearance and clearance:
+            reward -= w.clearance * max(w.clearance_margin - min(clearance), 0.0)
         if w.proximity:
             r2 = w.proximity_radius * w.proximity_radius
             reward += w.proximity * (

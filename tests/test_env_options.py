@@ -81,6 +81,31 @@ def test_the_proximity_term_is_a_bell_shaped_progress_that_telescopes():
         RewardWeights(proximity=1.0, proximity_radius=0.0)
 
 
+def test_the_clearance_term_charges_the_shortfall_below_the_margin():
+    """-w_m max(m - s_k, 0) with s_k the env's own min_clearance: zero far from the sphere,
+    linear within the margin, and growing on inside it (where the collision term adds)."""
+    from auv_gym.env import AUVObstacleEnv, RewardWeights
+
+    zero = dict(progress=0.0, effort=0.0, collision=0.0, success=0.0)
+    weights = RewardWeights(**zero, clearance=2.0, clearance_margin=0.4)
+    env = AUVObstacleEnv(scenario=TINY, disturbance="none", reward_weights=weights)
+    env.reset(seed=0)
+    seen = {"far": 0, "near": 0, "inside": 0}
+    for _ in range(200):  # straight at the sphere of TINY (0.7 m ahead, radius 0.3)
+        _, reward, _, _, info = env.step(np.array([0.6, 0.0, 0.0, 0.0], dtype=np.float32))
+        s = info["min_clearance"]
+        assert reward == pytest.approx(-2.0 * max(0.4 - s, 0.0), abs=1e-12)
+        seen["far" if s >= 0.4 else "near" if s >= 0.0 else "inside"] += 1
+    assert all(seen.values()), seen  # the run crossed every regime of the term
+    assert RewardWeights().clearance == 0.0  # off by default
+    for bad, match in (
+        (dict(clearance=-1.0), "'clearance' must be >= 0"),
+        (dict(clearance=1.0, clearance_margin=0.0), "'clearance_margin' must be > 0 \\(m"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            RewardWeights(**bad)
+
+
 def test_the_disturbance_reset_options_change_one_episode_and_keep_the_envs_own():
     """disturbance_scale multiplies the env's disturbance (gym.make's disturbance_scale
     included) and current_time_shift moves it in time, for one episode; env.disturbance
