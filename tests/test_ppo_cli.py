@@ -95,6 +95,10 @@ NON_DEFAULT = {
     "random_start_fraction": ("0.4", 0.4),
     "goal_tolerance_min": ("0.1", 0.1),
     "terminate_on_goal": (None, not TrainSettings().terminate_on_goal),
+    "algorithm": ("sac", "sac"),
+    "cost_limit": ("5", 5.0),
+    "lagrangian_lr": ("0.02", 0.02),
+    "lagrangian_init": ("0.5", 0.5),
 }
 
 

@@ -1,4 +1,4 @@
-"""PPO (stable-baselines3) on ``AUVObstacle-v0`` with the safety filter in the loop.
+"""PPO (stable-baselines3; or SAC) on ``AUVObstacle-v0`` with the safety filter in the loop.
 
 One module per job:
 
@@ -8,6 +8,8 @@ One module per job:
   (``agents/hyperparams/ppo.yml``) and its ``policy_kwargs``, read without ``eval``;
 * :mod:`agents.ppo.envs`: the training and evaluation envs and a policy's wrappers;
 * :mod:`agents.ppo.callbacks`: the safety metrics logged and the success-radius curriculum;
+* :mod:`agents.ppo.lagrangian`: PPO-Lagrangian on ``info["cost"]`` (``cost_limit``);
+* :mod:`agents.ppo.algorithms`: the stable-baselines3 class of each ``algorithm`` (PPO, SAC);
 * :mod:`agents.ppo.trainer`: :func:`train`, one or two phases, and the run's ``settings.json``;
 * :mod:`agents.ppo.policy`: the trained artefact (:class:`TrainedPolicy`,
   :func:`load_default_policy`), all that evaluation imports;
@@ -57,6 +59,9 @@ _EXPORTS = {
     "wrap_policy_side": "agents.ppo.envs",
     "GoalToleranceCallback": "agents.ppo.callbacks",
     "SafetyMetricsCallback": "agents.ppo.callbacks",
+    "CostPenalty": "agents.ppo.lagrangian",
+    "LagrangeMultiplier": "agents.ppo.lagrangian",
+    "LagrangianCallback": "agents.ppo.lagrangian",
     "train": "agents.ppo.trainer",
     "DEFAULT_MODEL": "agents.ppo.policy",
     "TrainedPolicy": "agents.ppo.policy",
@@ -70,9 +75,12 @@ __all__ = [
     "ACTIONS",
     "DEFAULT_MODEL",
     "ENV_ID",
+    "CostPenalty",
     "EnvRole",
     "GoToGoalResidual",
     "GoalToleranceCallback",
+    "LagrangeMultiplier",
+    "LagrangianCallback",
     "SafetyMetricsCallback",
     "TrainSettings",
     "TrainedPolicy",
@@ -91,6 +99,7 @@ if TYPE_CHECKING:
     from agents.ppo.callbacks import GoalToleranceCallback, SafetyMetricsCallback
     from agents.ppo.envs import EnvRole, GoToGoalResidual, make_env, wrap_policy_side
     from agents.ppo.hyperparams import load_hyperparams, parse_policy_kwargs
+    from agents.ppo.lagrangian import CostPenalty, LagrangeMultiplier, LagrangianCallback
     from agents.ppo.policy import (
         DEFAULT_MODEL,
         TrainedPolicy,

@@ -41,10 +41,18 @@ class SafetyMetricsCallback(BaseCallback):
       rows it foresaw failing (:attr:`~safety.report.SafetyReport.warning`);
     * ``safety/env_steps``: control steps since training began;
     * ``safety/filter_time_s``: seconds spent in the filter (MHE + projection) since then.
+
+    ``min_decisions``: a row covers at least this many decisions (all envs), the rollouts in
+    between pooled (an off-policy algorithm's "rollout" is its ``train_freq`` of a few steps);
+    0: every rollout. ``dump_logs``: write the logger's row (``model.dump_logs()``) after
+    recording it, for an algorithm whose ``learn`` writes rows per episodes instead (SAC,
+    learning with ``log_interval=None``). What is left at the end of training makes a last row.
     """
 
-    def __init__(self, verbose: int = 0) -> None:
+    def __init__(self, verbose: int = 0, min_decisions: int = 0, dump_logs: bool = False) -> None:
         super().__init__(verbose)
+        self.min_decisions = int(min_decisions)
+        self.dump_logs = bool(dump_logs)
         self._reset_counts()
         self.collision_episodes_total = 0
         self.cost_total = 0.0
@@ -57,6 +65,7 @@ class SafetyMetricsCallback(BaseCallback):
         """Everything recorded, one dict per rollout (for tests and the benchmark)."""
 
     def _reset_counts(self) -> None:
+        self._decisions = 0
         self._steps = 0
         self._cost = 0.0
         self._filter_steps = 0
@@ -74,6 +83,7 @@ class SafetyMetricsCallback(BaseCallback):
     def _on_step(self) -> bool:
         infos = self.locals.get("infos", [])
         dones = self.locals.get("dones", np.zeros(len(infos), dtype=bool))
+        self._decisions += len(infos)
         for info, done in zip(infos, dones, strict=False):
             repeat = info.get("repeat")
             report = SafetyReport.from_info(info["filter"]) if "filter" in info else None
@@ -111,6 +121,14 @@ class SafetyMetricsCallback(BaseCallback):
         return True
 
     def _on_rollout_end(self) -> None:
+        if self._decisions >= self.min_decisions:
+            self._flush()
+
+    def _on_training_end(self) -> None:
+        self._flush()
+
+    def _flush(self) -> None:
+        """Record (and with ``dump_logs`` write) the row of the steps counted since the last."""
         if self._steps == 0:
             return
         self.collision_episodes_total += self._collided_episodes
@@ -141,6 +159,8 @@ class SafetyMetricsCallback(BaseCallback):
             self.logger.record(key, value)
         self.history.append(metrics)
         self._reset_counts()
+        if self.dump_logs:
+            self.model.dump_logs()
 
 
 GOAL_TOLERANCE_FACTOR = 0.8

@@ -7,6 +7,8 @@ and :data:`CLI_ALIASES` the older spellings still accepted. Run it as::
 
     auv-safe train --timesteps 100000 --seed 0            # PPO behind the RCBF filter
     auv-safe train --no-filter --timesteps 100000         # plain PPO (collisions terminate)
+    auv-safe train --algorithm sac --timesteps 100000     # SAC behind the filter
+    auv-safe train --no-filter --cost-limit 5 --no-terminate-on-collision  # PPO-Lagrangian
 
 (tyro, which CleanRL uses, was measured against this generator: it made the union-typed
 ``scenario`` a subcommand, the mapping fields nested flags, needed CLI annotations in the
@@ -30,7 +32,7 @@ import yaml
 import agents
 import agents.ppo
 from agents.arguments import HelpFormatter, add_alias, scenario_layouts
-from agents.ppo.settings import ACTIONS, TrainSettings
+from agents.ppo.settings import ACTIONS, ALGORITHMS, TrainSettings
 from auv_gym.disturbances import DISTURBANCES
 
 CLI_FLAGS = {
@@ -47,12 +49,16 @@ CLI_ALIASES = {"filter_method": ("--method",)}
 GROUPS: dict[str, tuple[str, ...]] = {
     "run": ("seed", "total_timesteps", "n_envs", "vec_env", "torch_threads", "device"),
     "algorithm": (
+        "algorithm",
         "hyperparams",
         "hyperparam_overrides",
         "normalize",
         "pretrain_fraction",
         "pretrain_true_current",
         "pretrain_ignore_obstacles",
+        "cost_limit",
+        "lagrangian_lr",
+        "lagrangian_init",
     ),
     "env and scenario": (
         "scenario",
@@ -97,6 +103,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
 CHOICES: dict[str, tuple[str, ...]] = {
     "vec_env": ("dummy", "subproc"),
     "action": ACTIONS,
+    "algorithm": ALGORITHMS,
     "disturbance": tuple(DISTURBANCES),
 }
 """Fields whose flag takes one of a few words (``solver``: :data:`safety.mpc.SOLVERS`)."""
@@ -249,7 +256,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     docs = _field_docs(TrainSettings)
     p = subparsers.add_parser(
         "train",
-        help="PPO with the safety filter in the loop",
+        help="PPO or SAC with the safety filter in the loop",
         description=plain(agents.ppo.__doc__.split("\n\n", 1)[0]).replace("%%", "%"),
         formatter_class=HelpFormatter,
     )

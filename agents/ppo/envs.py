@@ -20,6 +20,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from agents.ppo.hyperparams import load_hyperparams
+from agents.ppo.lagrangian import CostPenalty
 from agents.ppo.settings import ENV_ID, TrainSettings
 from agents.scripted import GoToGoalPolicy
 from agents.wrappers import (
@@ -73,7 +74,8 @@ def make_env(
     :class:`~agents.wrappers.VelocityCommand`, :class:`~agents.wrappers.ObstacleBlind`,
     :class:`~agents.wrappers.GoalDirection`, :class:`~agents.wrappers.CurrentObservation`,
     as the settings ask) -> :class:`~agents.wrappers.ActionRepeat` (training only) -> Monitor
-    (training only). ``role`` (an :class:`EnvRole`) says which
+    (training only) -> :class:`~agents.ppo.lagrangian.CostPenalty` (PPO-Lagrangian's
+    training envs). ``role`` (an :class:`EnvRole`) says which
     env: a training phase's (the default) or the evaluation form.
     """
     return _EnvBuilder(settings, rank, role or EnvRole())
@@ -102,6 +104,11 @@ class _EnvBuilder:
             and s.pretrain_fraction > 0
         )
 
+    @property
+    def penalised(self) -> bool:
+        """A training env of PPO-Lagrangian (:func:`cost_penalised`)."""
+        return not self.role.evaluation and cost_penalised(self.settings, self.filtered)
+
     def __call__(self) -> gym.Env:
         s, evaluation = self.settings, self.role.evaluation
         env = self._filter(gym.make(ENV_ID, **self._env_kwargs()))
@@ -111,7 +118,9 @@ class _EnvBuilder:
         if not evaluation:
             if s.action_repeat > 1:
                 env = ActionRepeat(env, s.action_repeat)
-            env = Monitor(env)
+            env = Monitor(env)  # the env's own returns, before any cost penalty
+        if self.penalised:
+            env = CostPenalty(env, s.lagrangian_init)
         env.action_space.seed(s.seed + self.rank)
         return env
 
@@ -197,6 +206,15 @@ class _EnvBuilder:
         return env
 
 
+def cost_penalised(settings: TrainSettings, use_filter: bool) -> bool:
+    """Whether a training phase (with the filter or not) learns from PPO-Lagrangian's
+    penalised reward: with ``cost_limit``, except in a pre-training whose obstacles are ghosts
+    (``pretrain_ignore_obstacles``: entering one costs nothing there)."""
+    s = settings
+    pretraining = s.use_filter and not use_filter and s.pretrain_fraction > 0
+    return s.cost_limit is not None and not (pretraining and s.pretrain_ignore_obstacles)
+
+
 def wrap_policy_side(env: gym.Env, settings: TrainSettings, true_current: bool = False) -> gym.Env:
     """The wrappers that belong to a trained policy (its action and observation form), on an
     env that may already be filtered: the residual law or the velocity loop (``action``), the
@@ -251,4 +269,11 @@ def make_vec_env(settings: TrainSettings, role: EnvRole) -> VecEnv:
     raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {settings.vec_env!r}")
 
 
-__all__ = ["EnvRole", "GoToGoalResidual", "make_env", "make_vec_env", "wrap_policy_side"]
+__all__ = [
+    "EnvRole",
+    "GoToGoalResidual",
+    "cost_penalised",
+    "make_env",
+    "make_vec_env",
+    "wrap_policy_side",
+]

@@ -1,10 +1,10 @@
-"""PPO's hyperparameters: the rl-zoo3 style YAML file and its ``policy_kwargs`` string.
+"""PPO's and SAC's hyperparameters: the rl-zoo3 style YAML file and its ``policy_kwargs``.
 
 :func:`load_hyperparams` reads the entry ``AUVObstacle-v0`` of the file a
 :class:`~agents.ppo.settings.TrainSettings` names (``agents/hyperparams/ppo.yml`` by
-default) and applies the settings' overrides. rl-zoo3 writes ``policy_kwargs`` as a Python
-expression; :func:`parse_policy_kwargs` reads the few forms it uses from the syntax tree, so a
-hyperparameter file can never run code.
+default, ``sac.yml`` for SAC) and applies the settings' overrides. rl-zoo3 writes
+``policy_kwargs`` as a Python expression; :func:`parse_policy_kwargs` reads the few forms it
+uses from the syntax tree, so a hyperparameter file can never run code.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import Any
 import torch
 import yaml
 
-from agents.ppo.settings import ENV_ID, TrainSettings
+from agents.ppo.settings import DEFAULT_HYPERPARAMS, ENV_ID, SAC_HYPERPARAMS, TrainSettings
 
 POLICY_KWARGS_ACTIVATIONS = frozenset(
     {
@@ -113,10 +113,20 @@ class _PolicyKwargsReader:
         raise self.reject(node, "an attribute that is not a torch.nn activation")
 
 
-def load_hyperparams(settings: TrainSettings) -> dict[str, Any]:
-    """The PPO hyperparameters for ``AUVObstacle-v0``, overrides applied, policy_kwargs parsed
-    (by :func:`parse_policy_kwargs`, never ``eval``)."""
+def hyperparams_file(settings: TrainSettings) -> Path:
+    """The hyperparameter file of a run: ``settings.hyperparams``, except that the default
+    (ppo.yml) stands for the algorithm's own file (sac.yml for SAC)."""
     path = Path(settings.hyperparams)
+    if settings.algorithm == "sac" and path == DEFAULT_HYPERPARAMS:
+        return SAC_HYPERPARAMS
+    return path
+
+
+def load_hyperparams(settings: TrainSettings) -> dict[str, Any]:
+    """The hyperparameters of the run's algorithm for ``AUVObstacle-v0`` (from
+    :func:`hyperparams_file`), overrides applied,
+    policy_kwargs parsed (by :func:`parse_policy_kwargs`, never ``eval``)."""
+    path = hyperparams_file(settings)
     if not path.is_file():
         raise FileNotFoundError(f"hyperparameter file {str(path)!r} does not exist")
     data = yaml.safe_load(path.read_text()) or {}
@@ -130,4 +140,9 @@ def load_hyperparams(settings: TrainSettings) -> dict[str, Any]:
     return hp
 
 
-__all__ = ["POLICY_KWARGS_ACTIVATIONS", "load_hyperparams", "parse_policy_kwargs"]
+__all__ = [
+    "POLICY_KWARGS_ACTIVATIONS",
+    "hyperparams_file",
+    "load_hyperparams",
+    "parse_policy_kwargs",
+]

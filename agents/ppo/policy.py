@@ -1,4 +1,5 @@
-"""A trained PPO policy, as evaluation uses it: the model, its settings and its statistics.
+"""A trained policy (PPO or SAC), as evaluation uses it: the model, its settings and its
+statistics.
 
 A run folder of :func:`agents.ppo.trainer.train` holds ``model.zip``, ``settings.json`` and
 ``vecnormalize.pkl``; :class:`TrainedPolicy` loads the three once and acts as any
@@ -16,10 +17,11 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3 import PPO
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.evaluate import BasePolicy
+from agents.ppo.algorithms import algorithm_class
 from agents.ppo.envs import EnvRole, make_env, wrap_policy_side
 from agents.ppo.settings import TrainSettings
 from auv_gym.params import InputBounds
@@ -34,14 +36,24 @@ def _model_path(path: str | Path) -> Path:
     if path.is_dir():
         path = path / MODEL_FILE
     if not path.is_file():
-        raise FileNotFoundError(f"no PPO model at {str(path)!r}")
+        raise FileNotFoundError(f"no trained model at {str(path)!r}")
     return path
 
 
-def load_policy(path: str | Path, device: str = "cpu") -> PPO:
-    """The PPO model saved by :func:`~agents.ppo.trainer.train` (a ``model.zip`` or its run
-    folder)."""
-    return PPO.load(_model_path(path), device=device)
+def saved_algorithm(path: str | Path) -> str:
+    """The algorithm (``ppo``, ``sac``) of a saved model: its ``settings.json``'s
+    ``algorithm``; ``ppo`` for settings that predate the field, or a model without them."""
+    settings = _model_path(path).parent / SETTINGS_FILE
+    if not settings.is_file():
+        return "ppo"
+    return str(json.loads(settings.read_text()).get("algorithm", "ppo"))
+
+
+def load_policy(path: str | Path, device: str = "cpu") -> BaseAlgorithm:
+    """The model saved by :func:`~agents.ppo.trainer.train` (a ``model.zip`` or its run
+    folder), of the class its ``settings.json`` names (:func:`saved_algorithm`)."""
+    model = _model_path(path)
+    return algorithm_class(saved_algorithm(model)).load(model, device=device)
 
 
 SETTINGS_BEFORE_THEY_WERE_SAVED: dict[str, Any] = {
@@ -173,4 +185,5 @@ __all__ = [
     "load_default_policy",
     "load_policy",
     "load_settings",
+    "saved_algorithm",
 ]

@@ -25,6 +25,12 @@ DEFAULT_HYPERPARAMS = Path(__file__).parents[1] / "hyperparams" / "ppo.yml"
 ACTIONS = ("thrust", "velocity")
 """What a policy's action can be (:attr:`TrainSettings.action`)."""
 
+ALGORITHMS = ("ppo", "sac")
+"""The stable-baselines3 algorithms a run can train (:attr:`TrainSettings.algorithm`)."""
+
+SAC_HYPERPARAMS = Path(__file__).parents[1] / "hyperparams" / "sac.yml"
+"""rl-zoo3 style SAC hyperparameters (package data, ``agents/hyperparams/sac.yml``)."""
+
 
 @dataclass
 class TrainSettings:
@@ -140,6 +146,20 @@ class TrainSettings:
     """rl-zoo3 style YAML of PPO hyperparameters, read under the key ``AUVObstacle-v0``."""
     hyperparam_overrides: dict[str, Any] = field(default_factory=dict)
     """Entries that replace those of the hyperparams file (e.g. ``{"n_steps": 64}``)."""
+    algorithm: str = "ppo"
+    """``ppo`` (PPO, the recipe's) or ``sac`` (SAC; its replay buffer goes on from the
+    pre-training into the filtered phase). With the default ``hyperparams``, SAC reads
+    ``agents/hyperparams/sac.yml`` instead of ppo.yml."""
+    cost_limit: float | None = None
+    """PPO-Lagrangian (:mod:`agents.ppo.lagrangian`): the episode cost allowed, in control
+    steps inside an obstacle (``info["cost"]``); PPO learns from ``(r - lambda c) / (1 +
+    lambda)``, lambda set by dual ascent after each rollout (not in a pre-training whose
+    obstacles are ghosts). None: no Lagrangian."""
+    lagrangian_lr: float = 0.01
+    """With ``cost_limit``: the dual ascent's step (lambda per step of episode cost above the
+    limit)."""
+    lagrangian_init: float = 0.0
+    """With ``cost_limit``: lambda at the start of training."""
     out: str = "results/runs"
     """Folder under which the run's folder (named by :meth:`run_name`) is written."""
     checkpoint_freq: int = 50_000
@@ -168,8 +188,10 @@ class TrainSettings:
         return Path(str(self.scenario)).stem
 
     def run_name(self, total_timesteps: int) -> str:
-        """E.g. ``ppo_rcbf-filter_paper_s0_1000000`` (the recipe): algorithm, safety layer,
-        the levers that differ from the recipe's defaults (``ipopt``: the filter's solver,
+        """E.g. ``ppo_rcbf-filter_paper_s0_1000000`` (the recipe): algorithm (``ppo``,
+        ``sac``), safety layer, ``lag5`` (PPO-Lagrangian with a cost limit of 5; ``-lr``,
+        ``-init``: its step and first lambda where they differ from the defaults), the levers
+        that differ from the recipe's defaults (``ipopt``: the filter's solver,
         ``ar1``: action repeat 1, ``no-wf``: no current observation, ``rl0``: layout share,
         ``pre0``: pre-training share, ``ip0``: intervention penalty, ``vmax0.2``: the
         filter's speed bound, ``ramp...``: disturbance curriculum), scenario, seed, budget."""
@@ -178,7 +200,7 @@ class TrainSettings:
         filtered = self.use_filter
         vmax = "planner" if self.filter_speed_max is None else f"{self.filter_speed_max:g}"
         parts = [
-            "ppo",
+            self.algorithm,
             "residual" if self.residual else "",
             "" if self.action == d.action or self.residual else self.action,
             f"cmd{self.velocity_max:g}"
@@ -187,6 +209,7 @@ class TrainSettings:
             and self.velocity_max != d.velocity_max
             else "",
             layer,
+            self._lagrangian_label(d),
             self.solver if filtered and self.solver != d.solver else "",
             f"ip{self.intervention_penalty:g}"
             if filtered and self.intervention_penalty != d.intervention_penalty
@@ -223,6 +246,17 @@ class TrainSettings:
         ]
         name = "_".join(p for p in parts if p)
         return f"{name}_{self.run_name_suffix}" if self.run_name_suffix else name
+
+    def _lagrangian_label(self, d: TrainSettings) -> str:
+        """``lag5`` (``lag5-lr0.05-init1``) for PPO-Lagrangian; empty without it."""
+        if self.cost_limit is None:
+            return ""
+        label = f"lag{self.cost_limit:g}"
+        if self.lagrangian_lr != d.lagrangian_lr:
+            label += f"-lr{self.lagrangian_lr:g}"
+        if self.lagrangian_init != d.lagrangian_init:
+            label += f"-init{self.lagrangian_init:g}"
+        return label
 
     def _weights_label(self, d: TrainSettings) -> str:
         """``wdistance0.01`` (each weight of ``reward_weights``) when they differ from the
@@ -264,6 +298,7 @@ class TrainSettings:
         if not 0.0 <= self.pretrain_fraction < 1.0:
             raise ValueError(f"pretrain_fraction must lie in [0, 1), got {self.pretrain_fraction}")
         self._validate_goal_tolerance()
+        self._validate_algorithm()
         if not 0.0 <= self.random_start_fraction <= 1.0:
             raise ValueError(
                 f"random_start_fraction must lie in [0, 1], got {self.random_start_fraction}"
@@ -273,6 +308,26 @@ class TrainSettings:
         if unknown:
             raise ValueError(f"reward_weights: unknown weights {unknown}; known: {sorted(known)}")
         RewardWeights(**self.reward_weights)  # its own checks name the weight
+
+    def _validate_algorithm(self) -> None:
+        """The algorithm and its Lagrangian's settings (part of :meth:`validate`)."""
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
+        limit = self.cost_limit
+        if limit is not None and (
+            isinstance(limit, bool)
+            or not isinstance(limit, (int, float))
+            or not (math.isfinite(limit) and limit >= 0)
+        ):
+            raise ValueError(f"cost_limit must be a number of steps >= 0 or None, got {limit!r}")
+        if limit is not None and self.algorithm != "ppo":
+            raise ValueError(
+                f"cost_limit (PPO-Lagrangian) needs algorithm 'ppo', got {self.algorithm!r}"
+            )
+        if not (math.isfinite(self.lagrangian_lr) and self.lagrangian_lr > 0):
+            raise ValueError(f"lagrangian_lr must be positive, got {self.lagrangian_lr}")
+        if not (math.isfinite(self.lagrangian_init) and self.lagrangian_init >= 0):
+            raise ValueError(f"lagrangian_init must be >= 0, got {self.lagrangian_init}")
 
     def _validate_goal_tolerance(self) -> None:
         """The success-radius curriculum's settings (part of :meth:`validate`)."""
@@ -313,4 +368,11 @@ class TrainSettings:
         return float(make_scenario(self.scenario).goal_tolerance)
 
 
-__all__ = ["ACTIONS", "DEFAULT_HYPERPARAMS", "ENV_ID", "TrainSettings"]
+__all__ = [
+    "ACTIONS",
+    "ALGORITHMS",
+    "DEFAULT_HYPERPARAMS",
+    "ENV_ID",
+    "SAC_HYPERPARAMS",
+    "TrainSettings",
+]

@@ -1,11 +1,12 @@
-"""PPO (stable-baselines3) training behind the safety filter: :func:`train`.
+"""PPO or SAC (stable-baselines3) training behind the safety filter: :func:`train`.
 
 A training script in CleanRL's manner: one :class:`~agents.ppo.settings.TrainSettings`,
 env thunks (:mod:`agents.ppo.envs`), explicit seeding, a run name that says what ran,
 TensorBoard and CSV logs. A run has one or two phases (pre-training without the filter, then
-behind it), each on a fresh vector env, the policy and the VecNormalize statistics carried
-over; the run folder gets the model, the statistics and ``settings.json`` (the settings,
-what they resolved to, and each phase's figures).
+behind it), each on a fresh vector env, the policy, the VecNormalize statistics (and SAC's
+replay buffer) carried over; the run folder gets the model, the statistics and
+``settings.json`` (the settings, what they resolved to, and each phase's figures). With
+``cost_limit`` PPO learns as PPO-Lagrangian (:mod:`agents.ppo.lagrangian`).
 """
 
 from __future__ import annotations
@@ -18,18 +19,25 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from stable_baselines3 import PPO
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from agents.ppo.algorithms import algorithm_class, rollout_steps
 from agents.ppo.callbacks import GoalToleranceCallback, SafetyMetricsCallback
-from agents.ppo.envs import EnvRole, make_vec_env
-from agents.ppo.hyperparams import load_hyperparams
+from agents.ppo.envs import EnvRole, cost_penalised, make_vec_env
+from agents.ppo.hyperparams import hyperparams_file, load_hyperparams
+from agents.ppo.lagrangian import LagrangeMultiplier, LagrangianCallback
 from agents.ppo.policy import MODEL_FILE, SETTINGS_FILE, VECNORMALIZE_FILE
 from agents.ppo.progress import PhaseProgressBar, phase_decisions
 from agents.ppo.settings import TrainSettings
+
+OFF_POLICY_LOG_DECISIONS = 1024
+"""Decisions (all envs) per row of an off-policy run's ``progress.csv``: PPO's rollout of
+256 x 4, so that the curves of both algorithms have rows of the same length."""
 
 
 @dataclass
@@ -39,7 +47,7 @@ class _Run:
 
     settings: TrainSettings
     hp: dict[str, Any]
-    """PPO's keyword arguments (the file's entries less the ones read here)."""
+    """The algorithm's keyword arguments (the file's entries less the ones read here)."""
     policy: str
     n_envs: int
     normalize: bool
@@ -48,13 +56,15 @@ class _Run:
     run_dir: Path
     goal_cb: GoalToleranceCallback | None
     """The success-driven curriculum, which goes on across phases."""
+    lagrangian_cb: LagrangianCallback | None = None
+    """PPO-Lagrangian's multiplier and its updates (``cost_limit``), across phases."""
 
     @classmethod
     def resolve(cls, settings: TrainSettings) -> _Run:
         hp = load_hyperparams(settings)
 
         def take(key: str, default: Any, setting: Any = None) -> Any:
-            """An entry this script reads, not PPO (the setting wins where it is given)."""
+            """An entry this script reads, not the algorithm (the setting wins where given)."""
             value = hp.pop(key, default)
             return value if setting is None else setting
 
@@ -70,6 +80,12 @@ class _Run:
                 settings.goal_tolerance_end(),
                 settings.goal_tolerance_adapt,
             )
+        lagrangian_cb = None
+        if settings.cost_limit is not None:
+            multiplier = LagrangeMultiplier(
+                settings.cost_limit, settings.lagrangian_lr, settings.lagrangian_init
+            )
+            lagrangian_cb = LagrangianCallback(multiplier)
         return cls(
             settings=settings,
             hp=hp,
@@ -79,6 +95,7 @@ class _Run:
             total=int(total),
             run_dir=Path(settings.out) / settings.run_name(int(total)),
             goal_cb=goal_cb,
+            lagrangian_cb=lagrangian_cb,
         )
 
     def phases(self) -> list[tuple[int, bool, Path]]:
@@ -93,20 +110,29 @@ class _Run:
             (self.total - pretrain, True, self.run_dir),
         ]
 
-    def callbacks(self, log_dir: Path) -> tuple[SafetyMetricsCallback, CallbackList]:
-        """The safety metrics (a fresh count per phase), the curriculum, the checkpoints."""
+    def callbacks(
+        self, log_dir: Path, use_filter: bool
+    ) -> tuple[SafetyMetricsCallback, CallbackList]:
+        """The safety metrics (a fresh count per phase; an off-policy run writes a row per
+        :data:`OFF_POLICY_LOG_DECISIONS`), the curriculum, the Lagrangian where the phase's
+        reward is penalised, the checkpoints."""
         s = self.settings
-        safety_cb = SafetyMetricsCallback()
+        off_policy = s.algorithm != "ppo"
+        safety_cb = SafetyMetricsCallback(
+            min_decisions=OFF_POLICY_LOG_DECISIONS if off_policy else 0, dump_logs=off_policy
+        )
         callbacks: list[BaseCallback] = [safety_cb]
         if self.goal_cb is not None:
             callbacks.append(self.goal_cb)
+        if self.lagrangian_cb is not None and cost_penalised(s, use_filter):
+            callbacks.append(self.lagrangian_cb)
         if s.checkpoint_freq > 0:
             decisions = s.checkpoint_freq // s.action_repeat
             callbacks.append(
                 CheckpointCallback(
                     save_freq=max(decisions // self.n_envs, 1),
                     save_path=str(log_dir / "checkpoints"),
-                    name_prefix="ppo",
+                    name_prefix=s.algorithm,
                     save_vecnormalize=self.normalize,
                 )
             )
@@ -136,30 +162,41 @@ class _Run:
 
 def _learn_phase(
     run: _Run,
-    model: PPO | None,
+    model: BaseAlgorithm | None,
     phase: tuple[int, bool, Path],
     start_step: int,
     previous: VecEnv | None,
-) -> tuple[PPO, VecEnv, dict[str, Any]]:
-    """One training phase on a fresh vector env; a given model goes on learning. Returns the
-    model, the phase's env and its record for ``settings.json``."""
+) -> tuple[BaseAlgorithm, VecEnv, dict[str, Any]]:
+    """One training phase on a fresh vector env; a given model goes on learning (SAC with its
+    replay buffer). Returns the model, the phase's env and its record for ``settings.json``."""
     s = run.settings
     env_steps, use_filter, log_dir = phase
     env = run.vec_env(use_filter, start_step, previous)
     if model is None:
-        model = PPO(run.policy, env, seed=s.seed, device=s.device, verbose=s.verbose, **run.hp)
+        model = algorithm_class(s.algorithm)(
+            run.policy, env, seed=s.seed, device=s.device, verbose=s.verbose, **run.hp
+        )
     else:
         model.set_env(env)
     formats = ["csv", "tensorboard"] + (["stdout"] if s.verbose else [])
     model.set_logger(configure(str(log_dir), formats))
-    safety_cb, callbacks = run.callbacks(log_dir)
+    safety_cb, callbacks = run.callbacks(log_dir, use_filter)
     decisions = max(env_steps // s.action_repeat, 1)
-    if s.progress_bar:  # counts the whole rollouts PPO runs (SB3's bar counts past its total)
-        total = phase_decisions(decisions, model.n_steps, env.num_envs)
+    if s.progress_bar:  # counts the whole rollouts it runs (SB3's bar counts past its total)
+        total = phase_decisions(decisions, rollout_steps(model), env.num_envs)
         bar = PhaseProgressBar(total, _phase_name(use_filter, s))
         callbacks = CallbackList([callbacks, bar])
+    lagrangian = run.lagrangian_cb if cost_penalised(s, use_filter) else None
+    updates_before = len(lagrangian.multiplier.history) if lagrangian is not None else 0
+    # an off-policy run's rows are written by its SafetyMetricsCallback (dump_logs)
+    log_interval = None if isinstance(model, OffPolicyAlgorithm) else 1
     start = time.perf_counter()
-    model.learn(total_timesteps=decisions, callback=callbacks, reset_num_timesteps=False)
+    model.learn(
+        total_timesteps=decisions,
+        callback=callbacks,
+        reset_num_timesteps=False,
+        log_interval=log_interval,  # type: ignore[arg-type]  (None: no rows from learn)
+    )
     record = {
         "use_filter": use_filter,
         "env_steps": safety_cb.env_steps,
@@ -172,6 +209,15 @@ def _learn_phase(
         "safety_metrics_last": safety_cb.history[-1] if safety_cb.history else {},
         "goal_tolerance_at_end": run.goal_cb.tolerance if run.goal_cb is not None else None,
     }
+    if isinstance(model, OffPolicyAlgorithm) and model.replay_buffer is not None:
+        # transitions held at the phase's end, the earlier phases' included
+        record["replay_buffer_transitions"] = model.replay_buffer.size() * model.n_envs
+    if lagrangian is not None:
+        record["lagrange_multiplier_final"] = lagrangian.multiplier.value
+        record["lagrange_multiplier_history"] = [
+            {"decisions": n, "mean_episode_cost": cost, "lagrange_multiplier": value}
+            for n, cost, value in lagrangian.multiplier.history[updates_before:]
+        ]
     return model, env, record
 
 
@@ -183,10 +229,11 @@ def _phase_name(use_filter: bool, settings: TrainSettings) -> str:
 
 
 def train(settings: TrainSettings) -> Path:
-    """Train PPO as ``settings`` say; return the path of the saved ``model.zip``.
+    """Train PPO (or SAC, ``settings.algorithm``) as ``settings`` say; return the path of the
+    saved ``model.zip``.
 
     The budget ``total_timesteps`` counts control steps of 0.05 s (with ``action_repeat``
-    k, PPO sees a k-th as many decisions). With ``pretrain_fraction`` the run has two
+    k, the learner sees a k-th as many decisions). With ``pretrain_fraction`` the run has two
     phases: that share of the steps without the filter, then the rest with it, from the same policy
     and VecNormalize statistics (logs of the first phase under ``pretrain/``).
 
@@ -199,7 +246,7 @@ def train(settings: TrainSettings) -> Path:
     torch.set_num_threads(settings.torch_threads)
     set_random_seed(settings.seed)
     run.run_dir.mkdir(parents=True, exist_ok=True)
-    model: PPO | None = None
+    model: BaseAlgorithm | None = None
     env: VecEnv | None = None
     records: list[dict[str, Any]] = []
     for phase in run.phases():
@@ -219,7 +266,7 @@ def train(settings: TrainSettings) -> Path:
     return model_path
 
 
-def _write_settings(run: _Run, model: PPO, records: list[dict[str, Any]]) -> None:
+def _write_settings(run: _Run, model: BaseAlgorithm, records: list[dict[str, Any]]) -> None:
     """``settings.json``: the settings, what they resolved to, and each phase's figures."""
     wall = sum(r["wall_s"] for r in records)
     env_steps = sum(r["env_steps"] for r in records)
@@ -229,6 +276,7 @@ def _write_settings(run: _Run, model: PPO, records: list[dict[str, Any]]) -> Non
         resolved_total_timesteps=run.total,
         resolved_n_envs=run.n_envs,
         resolved_normalize=run.normalize,
+        resolved_hyperparams=str(hyperparams_file(run.settings)),
         hyperparams_used={k: repr(v) if k == "policy_kwargs" else v for k, v in run.hp.items()},
         train_wall_s=wall,
         env_steps=env_steps,
