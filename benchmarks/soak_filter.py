@@ -5,16 +5,21 @@ defaults, a new random layout at every reset (``scenario="random"``, seeded), al
 random proposals (uniform in the action box) and the scripted go-to-goal controller, each
 episode up to ``--max-steps`` steps (default 1200, 60 s). Printed: exceptions (any is a
 failure), solver failures and fallbacks (counted from ``info["filter"]``), slot overflows,
-collisions, the step time, and the resident memory after the first episodes and at the end
-(a leak shows as growth).
+collisions, the step time, and the memory after the first 10 episodes and at the end (a
+leak shows as growth): the resident set from ``/proc`` and, with ``--trace-allocations``,
+the Python allocations still alive (``tracemalloc``, which slows every step: read the step
+time from a run without it), with the source lines that grew most. The step times go into
+an array allocated before the first measurement, so that the soak's own bookkeeping does not
+count as growth (a list of 240,000 floats alone takes about 7 MiB).
 
-    python benchmarks/soak_filter.py [--episodes 200] [--max-steps 1200]
+    python benchmarks/soak_filter.py [--episodes 200] [--max-steps 1200] [--trace-allocations]
 """
 
 from __future__ import annotations
 
 import argparse
 import traceback
+import tracemalloc
 from collections import Counter
 from pathlib import Path
 
@@ -39,12 +44,21 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=200)
     ap.add_argument("--max-steps", type=int, default=1200)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--trace-allocations",
+        action="store_true",
+        help="also count the Python allocations alive (tracemalloc; slows the steps)",
+    )
     args = ap.parse_args()
     env = SafetyFilter(gym.make("AUVObstacle-v0", scenario="random"), method="rcbf")
     proposers = [RandomPolicy(env.action_space, seed=args.seed), GoToGoalPolicy(env)]
     exceptions, fallbacks = [], Counter()
     failures = overflows = collided = steps = 0
-    times, rss = [], {}
+    times = np.full(args.episodes * args.max_steps, np.nan)  # allocated before any measurement
+    rss: dict[int, float] = {}
+    snapshots: dict[int, tracemalloc.Snapshot] = {}
+    if args.trace_allocations:
+        tracemalloc.start()
     for episode in range(args.episodes):
         policy = proposers[episode % 2]
         try:
@@ -56,8 +70,8 @@ def main() -> None:
                 action, _ = policy.predict(obs)
                 obs, _, term, trunc, info = env.step(action)
                 f = info["filter"]
+                times[steps] = f["solve_time"]
                 steps += 1
-                times.append(f["solve_time"])
                 failures += not f["success"]
                 if f["fallback"] is not None:
                     fallbacks[f["fallback"]] += 1
@@ -70,7 +84,11 @@ def main() -> None:
             exceptions.append((episode, traceback.format_exc()))
         if episode + 1 in (10, args.episodes):
             rss[episode + 1] = rss_mib()
-    t = 1e3 * np.asarray(times)
+            if args.trace_allocations:
+                snapshots[episode + 1] = tracemalloc.take_snapshot().filter_traces(
+                    [tracemalloc.Filter(False, tracemalloc.__file__)]
+                )
+    t = 1e3 * times[:steps]
     print(f"{args.episodes} episodes, {steps} filtered steps (random and scripted proposals)")
     print(f"exceptions: {len(exceptions)}")
     for episode, text in exceptions[:3]:
@@ -83,6 +101,16 @@ def main() -> None:
         f"RSS after 10 episodes {first:.1f} MiB, after {args.episodes}: {last:.1f} MiB "
         f"(growth {last - first:+.1f} MiB)"
     )
+    if 10 in snapshots and args.episodes in snapshots and args.episodes > 10:
+        early, late = snapshots[10], snapshots[args.episodes]
+        live = lambda snap: sum(st.size for st in snap.statistics("filename"))  # noqa: E731
+        print(
+            f"Python allocations alive after 10 episodes {live(early) / 2**20:.2f} MiB, after "
+            f"{args.episodes}: {live(late) / 2**20:.2f} MiB "
+            f"(growth {(live(late) - live(early)) / 2**20:+.2f} MiB); largest growth:"
+        )
+        for stat in late.compare_to(early, "lineno")[:5]:
+            print(f"  {stat}")
 
 
 if __name__ == "__main__":
