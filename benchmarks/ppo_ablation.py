@@ -105,25 +105,40 @@ def episode_rates(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def evaluate(policy: TrainedPolicy, scenarios: list[tuple[str, Any, int]], use_filter: bool):
-    """Deterministic episodes of ``policy``: (label, scenario, seed) each."""
+def evaluate(
+    policy: TrainedPolicy,
+    scenarios: list[tuple[str, Any, int]],
+    use_filter: bool,
+    max_episode_steps: int | None = None,
+    filter_method: str | None = None,
+) -> dict[str, Any]:
+    """Deterministic episodes of ``policy``: (label, scenario, seed) each, of the scenario's
+    duration (or ``max_episode_steps``), behind its training's filter or ``filter_method``."""
     rows = []
     for label, scenario, seed in scenarios:
-        env = policy.make_eval_env(scenario, use_filter=use_filter)
+        env = policy.make_eval_env(scenario, max_episode_steps, use_filter, filter_method)
         rec = rollout(env, policy, seed=seed)
-        goal = np.asarray(env.unwrapped.scenario.goal)
+        rows.append(episode_row(label, seed, rec, env.unwrapped.scenario.goal))
         env.close()
-        s = rec.summary()
-        distance = np.linalg.norm(rec.states[:, :3] - goal, axis=1)
-        rows.append(
-            {
-                "scenario": label,
-                "seed": seed,
-                **s,
-                "final_distance": float(distance[-1]),
-                "min_distance": float(distance.min()),
-            }
-        )
+    return summarise(rows)
+
+
+def episode_row(label: str, seed: int, rec: Any, goal: Any) -> dict[str, Any]:
+    """One evaluation episode's record (an :class:`~agents.evaluate.EpisodeRecord`): its
+    summary and its final and closest distances to B (``goal``)."""
+    goal = np.asarray(goal, dtype=float)
+    distance = np.linalg.norm(rec.states[:, :3] - goal, axis=1)
+    return {
+        "scenario": label,
+        "seed": seed,
+        **rec.summary(),
+        "final_distance": float(distance[-1]),
+        "min_distance": float(distance.min()),
+    }
+
+
+def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The figures of a list of :func:`episode_row` records, and the records themselves."""
     return {
         **episode_rates(rows),
         "median_final_distance": float(np.median([r["final_distance"] for r in rows])),
@@ -141,6 +156,8 @@ def evaluate(policy: TrainedPolicy, scenarios: list[tuple[str, Any, int]], use_f
                     "min_distance",
                     "interventions",
                     "return",
+                    "steps",
+                    "cost",
                 )
             }  # fmt: skip
             for r in rows
@@ -303,6 +320,7 @@ def write_curve(run_dir: Path, path: Path) -> None:
                     "success": num("safety/episode_success_rate"),
                     "collision": num("safety/episode_collision_rate"),
                     "interventions": num("safety/episode_interventions"),
+                    "intervention_rate": num("safety/intervention_rate"),
                     "return": num("rollout/ep_rew_mean"),
                     "collision_episodes_total": num("safety/collision_episodes_total"),
                     "final_distance": num("safety/episode_final_distance"),

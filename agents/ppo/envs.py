@@ -47,6 +47,8 @@ class EnvRole:
     :class:`TrainedPolicy` holds its decisions itself, so a rollout records every step)."""
     use_filter: bool | None = None
     """Overrides ``settings.use_filter`` (pre-training runs without the filter)."""
+    filter_method: str | None = None
+    """Overrides ``settings.filter_method`` (an evaluation behind another CBF variant)."""
     scenario: Any = None
     """Overrides ``settings.scenario``."""
     max_episode_steps: int | None = None
@@ -154,7 +156,7 @@ class _EnvBuilder:
         s = self.settings
         return SafetyFilter(
             env,
-            method=s.filter_method,
+            method=self.role.filter_method or s.filter_method,
             mpc_config=MPCConfig(solver=s.solver, compile=s.compile),
             intervention_penalty=0.0 if self.role.evaluation else s.intervention_penalty,
         )

@@ -125,14 +125,17 @@ class TrainedPolicy(BasePolicy):
         scenario: Any = "paper",
         max_episode_steps: int | None = None,
         use_filter: bool | None = None,
+        filter_method: str | None = None,
     ) -> gym.Env:
-        """The env this policy acts in: the filter of its training (or ``use_filter``), the
-        scenario's full duration, collisions not terminal."""
+        """The env this policy acts in: the filter of its training (or ``use_filter``; with
+        the CBF variant ``filter_method``, default its training's), the scenario's full
+        duration, collisions not terminal."""
         role = EnvRole(
             evaluation=True,
             scenario=scenario,
             max_episode_steps=max_episode_steps,
             use_filter=use_filter,
+            filter_method=filter_method,
         )
         return make_env(self.settings, role=role)()
 
