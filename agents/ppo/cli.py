@@ -8,7 +8,7 @@ and :data:`CLI_ALIASES` the older spellings still accepted. Run it as::
     auv-safe train --timesteps 100000 --seed 0            # PPO behind the RCBF filter
     auv-safe train --no-filter --timesteps 100000         # plain PPO (collisions terminate)
     auv-safe train --algorithm sac --timesteps 100000     # SAC behind the filter
-    auv-safe train --no-filter --cost-limit 5 --no-terminate-on-collision  # PPO-Lagrangian
+    auv-safe train --no-filter --terminate-on-collision no --cost-limit 5  # PPO-Lagrangian
 
 (tyro, which CleanRL uses, was measured against this generator: it made the union-typed
 ``scenario`` a subcommand, the mapping fields nested flags, needed CLI annotations in the
