@@ -77,7 +77,7 @@ NON_DEFAULT = {
     "random_layout_fraction": ("0.25", 0.25),
     "filter_speed_max": ("0.4", 0.4),
     "pretrain_fraction": ("0.5", 0.5),
-    "pretrain_ignore_obstacles": (None, False),
+    "pretrain_ignore_obstacles": (None, not TrainSettings().pretrain_ignore_obstacles),
     "pretrain_true_current": (None, False),
     "normalize": ("no", False),
     "hyperparams": ("h.yml", "h.yml"),

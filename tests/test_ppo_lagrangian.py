@@ -25,22 +25,28 @@ GRAZE = {**TINY, "name": "graze", "obstacles": [{"center": [0.5, 0.0, 0.0], "rad
 """An obstacle 0.11 m ahead of A: the untrained policy's first episodes enter it."""
 
 
-def test_dual_ascent_against_hand_computed_steps():
+def adam_ascent(lam: float, lr: float, costs, limit: float) -> list[float]:
+    """The reference: Adam (Kingma & Ba 2015, beta1 0.9, beta2 0.999, eps 1e-8) on the loss
+    -lambda (J_c - d), projected onto lambda >= 0 after each step."""
+    m = v = 0.0
+    out = []
+    for t, cost in enumerate(costs, start=1):
+        g = -(cost - limit)
+        m, v = 0.9 * m + 0.1 * g, 0.999 * v + 0.001 * g * g
+        m_hat, v_hat = m / (1 - 0.9**t), v / (1 - 0.999**t)
+        lam = max(0.0, lam - lr * m_hat / (np.sqrt(v_hat) + 1e-8))
+        out.append(lam)
+    return out
+
+
+def test_dual_ascent_against_a_reference_adam():
     lam = LagrangeMultiplier(limit=5.0, lr=0.1)
-    # lambda <- max(0, lambda + 0.1 (J_c - 5))
-    assert lam.update(25.0, decisions=10) == pytest.approx(2.0)  # 0 + 0.1 * 20
-    assert lam.update(10.0, decisions=20) == pytest.approx(2.5)  # 2 + 0.1 * 5
-    assert lam.update(0.0, decisions=30) == pytest.approx(2.0)  # 2.5 - 0.5
-    assert lam.update(5.0, decisions=40) == pytest.approx(2.0)  # at the limit: unchanged
-    for expected in (1.5, 1.0, 0.5, 0.0, 0.0):  # projected onto lambda >= 0
-        assert lam.update(0.0) == pytest.approx(expected)
-    assert lam.value == 0.0
-    assert lam.history[:4] == [
-        (10, 25.0, pytest.approx(2.0)),
-        (20, 10.0, pytest.approx(2.5)),
-        (30, 0.0, pytest.approx(2.0)),
-        (40, 5.0, pytest.approx(2.0)),
-    ]
+    costs = [25.0, 10.0, 300.0, 0.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 40.0]
+    got = [lam.update(c, decisions=10 * (k + 1)) for k, c in enumerate(costs)]
+    assert got == pytest.approx(adam_ascent(0.0, 0.1, costs, 5.0), abs=1e-12)
+    assert got[0] == pytest.approx(0.1)  # Adam's first step is lr, whatever the violation
+    assert max(np.diff([0.0, *got])) <= 0.1 + 1e-9  # a cost of 300 moves it by lr at most
+    assert lam.history[:2] == [(10, 25.0, pytest.approx(got[0])), (20, 10.0, pytest.approx(got[1]))]
 
 
 def test_lambda_never_goes_negative():
@@ -109,7 +115,8 @@ def test_the_penalty_sits_outside_the_monitor_and_not_in_ghost_pretraining(tmp_p
     assert isinstance(env, CostPenalty)
     assert type(env.env).__name__ == "Monitor"
     assert not isinstance(make_env(settings, role=EnvRole(evaluation=True))(), CostPenalty)
-    settings.use_filter, settings.pretrain_fraction = True, 0.5  # ghosts in pre-training
+    settings.use_filter, settings.pretrain_fraction = True, 0.5
+    settings.pretrain_ignore_obstacles = True  # ghosts in pre-training
     assert not isinstance(make_env(settings, role=EnvRole(use_filter=False))(), CostPenalty)
     settings.pretrain_ignore_obstacles = False
     assert isinstance(make_env(settings, role=EnvRole(use_filter=False))(), CostPenalty)
@@ -149,11 +156,10 @@ def test_tiny_lagrangian_training_updates_lambda_from_the_episode_costs(tmp_path
     (phase,) = saved["phases"]
     history = phase["lagrange_multiplier_history"]
     assert len(history) == 3  # one update per rollout of 2 x 64 steps, each ending episodes
-    lam = 0.2
-    for entry in history:  # the projected dual ascent, step by step
-        lam = max(0.0, lam + 0.1 * (entry["mean_episode_cost"] - 1.0))
-        assert entry["lagrange_multiplier"] == pytest.approx(lam)
-    assert phase["lagrange_multiplier_final"] == pytest.approx(lam)
+    costs = [entry["mean_episode_cost"] for entry in history]
+    want = adam_ascent(0.2, 0.1, costs, 1.0)  # the projected dual ascent, step by step
+    assert [entry["lagrange_multiplier"] for entry in history] == pytest.approx(want)
+    assert phase["lagrange_multiplier_final"] == pytest.approx(want[-1])
     assert phase["steps_inside_obstacles"] > 0
     rows = progress_rows(model.parent)
     assert [float(r["safety/lagrange_multiplier"]) for r in rows] == pytest.approx(

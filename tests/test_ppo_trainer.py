@@ -62,7 +62,7 @@ def test_training_with_the_filter_records_interventions(tmp_path):
 def test_training_logs_the_shrinking_success_radius(tmp_path):
     settings = tiny_settings(tmp_path, use_filter=False)
     settings.goal_tolerance_start, settings.goal_tolerance_fraction = 1.5, 1.0
-    settings.reward_weights = {"distance": 0.01}
+    settings.reward_weights = dict(TrainSettings().reward_weights)
     model = train(settings)
     rows = progress_rows(model.parent)
     radii = [float(r["safety/goal_tolerance"]) for r in rows if r.get("safety/goal_tolerance")]
@@ -75,8 +75,9 @@ def test_training_logs_the_shrinking_success_radius(tmp_path):
     ]
     assert distances and all(0.0 <= d < 5.0 for d in distances)
     saved = json.loads((model.parent / "settings.json").read_text())
-    assert saved["goal_tolerance_start"] == 1.5 and saved["reward_weights"] == {"distance": 0.01}
-    assert "_gtol1.5-1_tiny_" in model.parent.name  # the distance penalty is the recipe's
+    assert saved["goal_tolerance_start"] == 1.5
+    assert saved["reward_weights"] == {"distance": 0.01, "collision": 20.0}
+    assert "_gtol1.5-1_tiny_" in model.parent.name  # the reward weights are the recipe's
 
 
 def test_training_with_the_success_driven_curriculum_goes_on_across_phases(tmp_path):
@@ -113,16 +114,17 @@ def test_pretraining_without_the_filter_then_fine_tuning_with_it(tmp_path):
     assert model.parent.name.endswith("_pre0.5_gtol-scenario_wenv_tiny_s0_256")
     rows = progress_rows(model.parent)  # the fine-tuning phase's log, with the filter's counts
     assert max(float(r["safety/intervention_rate"]) for r in rows) > 0.0
-    # pre-training envs: obstacles are ghosts (no termination, no collision cost)
+    # pre-training envs: obstacles end the episode and cost (the recipe), or are ghosts
     from agents.ppo.envs import EnvRole, make_env
 
     pre = make_env(settings, role=EnvRole(use_filter=False))().unwrapped
-    assert not pre.terminate_on_collision and pre.reward_weights.collision == 0.0
-    strict = make_env(
-        dataclasses.replace(settings, pretrain_ignore_obstacles=False),
+    assert pre.terminate_on_collision and pre.reward_weights.collision == 1.0  # wenv: the env's
+    ghosts = make_env(
+        dataclasses.replace(settings, pretrain_ignore_obstacles=True),
         role=EnvRole(use_filter=False),
-    )
-    assert strict().unwrapped.terminate_on_collision
+    )().unwrapped
+    assert not ghosts.terminate_on_collision and ghosts.reward_weights.collision == 0.0
+    assert "_ghosts_" in dataclasses.replace(settings, pretrain_ignore_obstacles=True).run_name(1)
     with pytest.raises(ValueError, match="pretrain_fraction"):
         train(dataclasses.replace(settings, pretrain_fraction=1.0))
 

@@ -9,6 +9,10 @@ obstacle) and ``d`` the limit (``TrainSettings.cost_limit``). Its Lagrangian
 rollout (:meth:`LagrangeMultiplier.update`), as in Ray, Achiam & Amodei, "Benchmarking Safe
 Exploration in Deep Reinforcement Learning" (2019), and OmniSafe's ``PPOLag``, whose
 scaling by ``1 / (1 + lambda)`` keeps the penalised reward's size bounded as lambda grows.
+As there, the ascent is Adam's (torch.optim.Adam on the loss ``-lambda (J_c - d)``): its
+step is about ``lr`` whatever the size of the violation. A plain gradient step
+``lr (J_c - d)`` would jump by the cost of the first episodes, which drive through spheres
+for hundreds of steps, and then take hundreds of rollouts to come down.
 
 OmniSafe itself pins gymnasium 0.28 and cannot be installed beside this project's
 gymnasium 1.x, hence this small implementation on top of stable-baselines3.
@@ -28,6 +32,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
 
@@ -50,14 +55,16 @@ def penalised_reward(reward: float, cost: float, multiplier: float) -> float:
 class LagrangeMultiplier:
     """lambda >= 0 and its projected dual ascent on the episode cost.
 
-    ``update(J_c)`` sets ``lambda <- max(0, lambda + lr (J_c - limit))``: lambda grows while
-    the episodes cost more than the limit and shrinks, down to 0, while they cost less.
+    ``update(J_c)`` takes one Adam step (torch.optim.Adam, its default betas) on the loss
+    ``-lambda (J_c - limit)`` and projects onto lambda >= 0: lambda grows while the
+    episodes cost more than the limit and shrinks, down to 0, while they cost less, by about
+    ``lr`` per update.
     """
 
     limit: float
     """d: the episode cost allowed (control steps inside an obstacle per episode)."""
     lr: float
-    """Step size of the dual ascent (lambda per unit of cost above the limit)."""
+    """Adam's step size (about the change of lambda per update)."""
     value: float = 0.0
     """lambda, the current multiplier."""
     history: list[tuple[int, float, float]] = field(default_factory=list)
@@ -70,12 +77,19 @@ class LagrangeMultiplier:
                 raise ValueError(f"LagrangeMultiplier.{name} must be a finite number >= 0, got {v}")
         if not (math.isfinite(self.lr) and self.lr > 0):
             raise ValueError(f"LagrangeMultiplier.lr must be positive, got {self.lr}")
+        self._lambda = torch.nn.Parameter(torch.tensor(float(self.value), dtype=torch.float64))
+        self._optimizer = torch.optim.Adam([self._lambda], lr=self.lr)
 
     def update(self, mean_episode_cost: float, decisions: int = 0) -> float:
         """One projected dual-ascent step on the mean cost of the episodes just finished;
         returns the new lambda."""
         violation = float(mean_episode_cost) - self.limit
-        self.value = max(0.0, self.value + self.lr * violation)
+        self._optimizer.zero_grad()
+        (-self._lambda * violation).backward()
+        self._optimizer.step()
+        with torch.no_grad():
+            self._lambda.clamp_(min=0.0)
+        self.value = float(self._lambda.detach())
         self.history.append((int(decisions), float(mean_episode_cost), self.value))
         return self.value
 

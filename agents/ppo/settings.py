@@ -71,10 +71,14 @@ class TrainSettings:
     episodes always end at B."""
     intervention_penalty: float = 0.1
     """Reward penalty per unit ||a_applied - a_proposed||^2 (SafetyFilter option)."""
-    reward_weights: dict[str, float] = field(default_factory=lambda: {"distance": 0.01})
+    reward_weights: dict[str, float] = field(
+        default_factory=lambda: {"distance": 0.01, "collision": 20.0}
+    )
     """Overrides of :class:`~auv_gym.env.RewardWeights` (progress, effort, collision, success,
-    distance: a penalty per step and metre of distance to B); the recipe adds the distance
-    penalty 0.01 (``{}``: the env's own weights)."""
+    distance: a penalty per step and metre of distance to B, clearance: a penalty near the
+    obstacles); the recipe adds the distance penalty 0.01 and a collision cost of 20, which
+    with the pre-training's terminal collisions is paid once and ends the episode (``{}``:
+    the env's own weights)."""
     goal_tolerance_start: float | None = 3.0
     """Success radius (m) around B of the first training episodes; it shrinks to the
     scenario's own (0.2 m), as ``goal_tolerance_adapt`` or, without it, geometrically over
@@ -137,9 +141,12 @@ class TrainSettings:
     """In pre-training, ``observe_current`` reads the true perturbation (eq. 10c) instead of
     running an MHE (~3 ms per step, 10x the env's step); behind the filter the policy always
     sees the filter's MHE estimate."""
-    pretrain_ignore_obstacles: bool = True
-    """In pre-training, obstacles neither end an episode nor cost reward (the filter takes
-    care of them later): the policy learns to reach B against the current."""
+    pretrain_ignore_obstacles: bool = False
+    """In pre-training, obstacles neither end an episode nor cost reward ("ghosts": the filter
+    takes care of them later, and the policy learns only to reach B against the current). Off
+    (the recipe): pre-training collisions end the episode and cost ``reward_weights``'
+    collision weight, so that the policy learns to keep out of the spheres itself and the
+    filter stays a net."""
     normalize: bool | None = None
     """VecNormalize observations and rewards; None: ``normalize`` of the hyperparams file."""
     hyperparams: str = str(DEFAULT_HYPERPARAMS)
@@ -155,11 +162,11 @@ class TrainSettings:
     steps inside an obstacle (``info["cost"]``); PPO learns from ``(r - lambda c) / (1 +
     lambda)``, lambda set by dual ascent after each rollout (not in a pre-training whose
     obstacles are ghosts). None: no Lagrangian."""
-    lagrangian_lr: float = 0.01
-    """With ``cost_limit``: the dual ascent's step (lambda per step of episode cost above the
-    limit)."""
-    lagrangian_init: float = 0.0
-    """With ``cost_limit``: lambda at the start of training."""
+    lagrangian_lr: float = 0.035
+    """With ``cost_limit``: Adam's step size in the dual ascent (about the change of lambda
+    per rollout; OmniSafe's default)."""
+    lagrangian_init: float = 0.001
+    """With ``cost_limit``: lambda at the start of training (OmniSafe's default)."""
     out: str = "results/runs"
     """Folder under which the run's folder (named by :meth:`run_name`) is written."""
     checkpoint_freq: int = 50_000
@@ -194,7 +201,8 @@ class TrainSettings:
         that differ from the recipe's defaults (``ipopt``: the filter's solver,
         ``ar1``: action repeat 1, ``no-wf``: no current observation, ``rl0``: layout share,
         ``pre0``: pre-training share, ``ip0``: intervention penalty, ``vmax0.2``: the
-        filter's speed bound, ``ramp...``: disturbance curriculum), scenario, seed, budget."""
+        filter's speed bound, ``ramp...``: disturbance curriculum, ``ghosts``: obstacles that
+        cost nothing in pre-training), scenario, seed, budget."""
         d = TrainSettings()
         layer = f"{self.filter_method.replace(':', '')}-filter" if self.use_filter else "no-filter"
         filtered = self.use_filter
@@ -237,6 +245,9 @@ class TrainSettings:
             f"vmax{vmax}" if filtered and self.filter_speed_max != d.filter_speed_max else "",
             f"pre{self.pretrain_fraction:g}"
             if filtered and self.pretrain_fraction != d.pretrain_fraction
+            else "",
+            ("ghosts" if self.pretrain_ignore_obstacles else "solid")
+            if filtered and self.pretrain_ignore_obstacles != d.pretrain_ignore_obstacles
             else "",
             self._goal_label(d),
             self._weights_label(d),
