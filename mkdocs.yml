@@ -39,6 +39,7 @@ nav:
       - The paper's comparison: paper.md
       - Comparing agents: compare.md
       - Training PPO behind the filter: training.md
+      - The policy's own safety: safe-rl.md
       - Robustness sweeps: sweeps.md
       - Beyond the design current: envelope.md
       - Watching the filter: watching.md

@@ -162,6 +162,10 @@ def _with_model(agents: list[str], model: str | None) -> tuple[list[str], str | 
         if dropped:
             print(f"no --model given and no shipped model: skipping {', '.join(dropped)}")
         return [a for a in agents if not a.startswith("ppo")], None
+    from agents.ppo.policy import MODEL_FILE, SHIPPED_MODELS
+
+    if model in SHIPPED_MODELS:  # a shipped policy by name
+        return agents, str(SHIPPED_MODELS[model] / MODEL_FILE)
     if not Path(model).exists() and not Path(f"{model}.zip").exists():
         raise FileNotFoundError(f"model file {model!r} does not exist")
     return agents, model
@@ -299,7 +303,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--model",
         default=None,
         metavar="PATH",
-        help="trained PPO model (.zip) for the ppo agents (default: the shipped one)",
+        help="trained PPO model (.zip) for the ppo agents, or the name of a shipped one "
+        "(ppo_rcbf, ppo_rcbf_ghosts; default: ppo_rcbf)",
     )
     arguments.add_run_arguments(p, out="results/compare")
     add_video_arguments(p)

@@ -133,7 +133,8 @@ def test_the_shipped_policy_loads_with_one_call_and_acts_behind_its_bounds():
     assert policy.path == DEFAULT_MODEL / "model.zip" and policy.obs_rms is not None
     saved = json.loads((DEFAULT_MODEL / "settings.json").read_text())
     assert saved["env_steps"] <= 1.01 * load_hyperparams(TrainSettings())["n_timesteps"]
-    assert saved["seed"] == 100 and saved["total_timesteps"] is None
+    assert saved["seed"] == 101 and saved["total_timesteps"] is None
+    assert saved["pretrain_ignore_obstacles"] is False  # solid obstacles in pre-training
     assert sum(p["collision_episodes"] for p in saved["phases"] if p["use_filter"]) == 0
     env = policy.make_eval_env("paper")
     obs, _ = env.reset(seed=0)
@@ -144,10 +145,10 @@ def test_the_shipped_policy_loads_with_one_call_and_acts_behind_its_bounds():
     assert size < 1_000_000, f"the shipped model takes {size} bytes"
 
 
-def test_the_shipped_policy_reaches_b_behind_the_filter_and_collides_without_it():
-    """The shipped policy's documented result (docs/ppo/fifth/compare_shipped), re-run on the
-    default scenario's seed 0: behind the rcbf filter it reaches B at the recorded time
-    without touching a sphere; without the filter it reaches B through one."""
+def test_the_shipped_policy_reaches_b_with_and_without_the_filter():
+    """The shipped policy's documented result (docs/ppo/solid/compare_shipped), re-run on the
+    default scenario's seed 0: it reaches B at the recorded time without touching a sphere,
+    behind the rcbf filter and without it (it keeps out of the spheres itself)."""
     from agents.evaluate import rollout
     from agents.ppo.policy import load_default_policy
 
@@ -155,7 +156,7 @@ def test_the_shipped_policy_reaches_b_behind_the_filter_and_collides_without_it(
     documented = {
         (r["agent"], r["seed"]): r
         for r in json.loads(
-            (Path(__file__).parents[1] / "docs/ppo/fifth/compare_shipped/results.json").read_text()
+            (Path(__file__).parents[1] / "docs/ppo/solid/compare_shipped/results.json").read_text()
         )["runs"]
         if r["scenario"] == "paper"
     }
@@ -164,10 +165,28 @@ def test_the_shipped_policy_reaches_b_behind_the_filter_and_collides_without_it(
         summary = rollout(env, policy, seed=0).summary()
         env.close()
         want = documented[(agent, 0)]
-        assert summary["reached_goal"] and summary["collided"] is want["collided"], agent
+        assert summary["reached_goal"] and not summary["collided"] and not want["collided"]
         assert summary["time_to_goal"] == pytest.approx(want["time_to_goal"], abs=0.5), agent
         assert summary["min_clearance"] == pytest.approx(want["min_clearance"], abs=0.01), agent
-    assert documented[("ppo+filter", 0)]["min_clearance"] > 0.02
+        assert summary["interventions"] <= 0.05 * summary["steps"], agent
+
+
+def test_the_earlier_policy_ships_by_name_and_drives_through_a_sphere_without_the_filter():
+    """``ppo_rcbf_ghosts`` (pre-trained on ghost obstacles): its documented result
+    (docs/ppo/fifth/compare_shipped) on seed 0, without the filter: B reached through a
+    sphere."""
+    from agents.evaluate import rollout
+    from agents.ppo.policy import SHIPPED_MODELS, load_default_policy
+
+    policy = load_default_policy(name="ppo_rcbf_ghosts")
+    assert policy.path == SHIPPED_MODELS["ppo_rcbf_ghosts"] / "model.zip"
+    assert policy.settings.pretrain_ignore_obstacles is True
+    env = policy.make_eval_env("paper", use_filter=False)
+    summary = rollout(env, policy, seed=0).summary()
+    env.close()
+    assert summary["reached_goal"] and summary["collided"]
+    with pytest.raises(ValueError, match="no shipped policy 'ppo'; shipped: ppo_rcbf, "):
+        load_default_policy(name="ppo")
 
 
 def test_compare_uses_the_shipped_policy_without_model(tmp_path):

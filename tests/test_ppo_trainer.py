@@ -130,7 +130,7 @@ def test_pretraining_without_the_filter_then_fine_tuning_with_it(tmp_path):
 
 
 def test_the_shipped_policy_was_trained_by_the_documented_command():
-    """The training guide (docs/training.md): ``auv-safe train --seed 100`` made the shipped
+    """The training guide (docs/training.md): ``auv-safe train --seed 101`` made the shipped
     policy.
     The settings that command gives are the shipped settings.json's, but for the fields that
     change nothing that is learnt (where the run was written, its console output, the
@@ -139,12 +139,14 @@ def test_the_shipped_policy_was_trained_by_the_documented_command():
     from agents.ppo.policy import DEFAULT_MODEL, SETTINGS_FILE, load_settings
     from agents.ppo.trainer import _Run
 
-    command = "auv-safe train --seed 100"
+    command = "auv-safe train --seed 101"
     guide = (Path(__file__).parents[1] / "docs" / "training.md").read_text()
     assert f"came from `{command}`" in " ".join(guide.split())
     settings = settings_from_args(build_parser().parse_args(command.split()[1:]))
     saved = json.loads((DEFAULT_MODEL / SETTINGS_FILE).read_text())
     not_learnt = {"out", "progress_bar", "verbose", "hyperparams"}
+    if settings.cost_limit is None:  # no Lagrangian: its step and start change nothing
+        not_learnt |= {"lagrangian_lr", "lagrangian_init"}
     documented = {k: v for k, v in dataclasses.asdict(settings).items() if k not in not_learnt}
     loaded = dataclasses.asdict(load_settings(DEFAULT_MODEL))  # a newer field: its default
     assert {k: loaded[k] for k in documented} == documented

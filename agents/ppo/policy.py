@@ -166,19 +166,38 @@ def learner_bounds(settings: TrainSettings) -> dict[str, Any]:
     return {"bounds": InputBounds(speed_max=float(settings.filter_speed_max))}
 
 
-DEFAULT_MODEL = Path(__file__).parents[1] / "models" / "ppo_rcbf"
-"""The shipped policy (package data): model.zip, vecnormalize.pkl and the settings.json of
-the run that made it (README, "PPO behind the filter", gives the command)."""
+MODELS_DIR = Path(__file__).parents[1] / "models"
+SHIPPED_MODELS: dict[str, Path] = {
+    "ppo_rcbf": MODELS_DIR / "ppo_rcbf",
+    "ppo_rcbf_ghosts": MODELS_DIR / "ppo_rcbf_ghosts",
+}
+"""The policies that ship with the package (package data), by name: ``ppo_rcbf``, the
+default, trained by the recipe (pre-training on solid obstacles, then behind the rcbf
+filter); ``ppo_rcbf_ghosts``, the earlier recipe's, pre-trained on ghost obstacles, which
+reaches B behind the filter but drives through the spheres without it (the filter steering,
+not guarding). Each folder holds model.zip, vecnormalize.pkl and the settings.json of the
+run that made it (the training guide gives the commands)."""
+DEFAULT_MODEL = SHIPPED_MODELS["ppo_rcbf"]
+"""The shipped policy that :func:`load_default_policy` and ``auv-safe compare`` use."""
 
 
-def load_default_policy(device: str = "cpu") -> TrainedPolicy:
-    """The trained policy that ships with the package, ready for :func:`agents.evaluate.rollout`
-    in ``policy.make_eval_env()``."""
-    return TrainedPolicy(DEFAULT_MODEL, device=device)
+def shipped_model(name: str) -> Path:
+    """The folder of the shipped policy ``name`` (a key of :data:`SHIPPED_MODELS`)."""
+    if name not in SHIPPED_MODELS:
+        raise ValueError(f"no shipped policy {name!r}; shipped: {', '.join(SHIPPED_MODELS)}")
+    return SHIPPED_MODELS[name]
+
+
+def load_default_policy(device: str = "cpu", name: str = "ppo_rcbf") -> TrainedPolicy:
+    """A trained policy that ships with the package (by default the recipe's, ``name``: a
+    key of :data:`SHIPPED_MODELS`), ready for :func:`agents.evaluate.rollout` in
+    ``policy.make_eval_env()``."""
+    return TrainedPolicy(shipped_model(name), device=device)
 
 
 __all__ = [
     "DEFAULT_MODEL",
+    "SHIPPED_MODELS",
     "MODEL_FILE",
     "SETTINGS_BEFORE_THEY_WERE_SAVED",
     "SETTINGS_FILE",
