@@ -2,7 +2,7 @@
 
 auv-safe paper    the paper's comparison of CBF variants in the MPC planner (Fig. 1-4)
 auv-safe compare  scripted, PPO and MPC agents, with and without the safety filter
-auv-safe train    PPO with the safety filter in the loop
+auv-safe train    PPO or SAC with the safety filter in the loop
 auv-safe sweep    robustness sweeps over a grid of conditions (Ray or a process pool)
 
 paper, compare and sweep take the same flags for the same thing (--seeds, --scenario,
@@ -34,7 +34,7 @@ class Command:
 COMMANDS = (
     Command("paper", "the paper's comparison of CBF variants (Fig. 1-4)", "agents.paper"),
     Command("compare", "all agents, with and without the safety filter", "agents.compare"),
-    Command("train", "PPO with the safety filter in the loop", "agents.ppo.cli"),
+    Command("train", "PPO or SAC with the safety filter in the loop", "agents.ppo.cli"),
     Command(
         "sweep",
         "robustness sweep: where each safety layer breaks, over a grid of conditions",

@@ -17,6 +17,7 @@ from agents.ppo.hyperparams import hyperparams_file, load_hyperparams
 from agents.ppo.policy import (
     DEFAULT_MODEL,
     SETTINGS_FILE,
+    SHIPPED_MODELS,
     TrainedPolicy,
     load_policy,
     saved_algorithm,
@@ -108,10 +109,11 @@ def test_a_saved_sac_run_loads_as_sac_and_acts(sac_run):
 
 
 def test_settings_without_the_algorithm_field_load_as_ppo(tmp_path):
-    saved = json.loads((DEFAULT_MODEL / SETTINGS_FILE).read_text())
-    assert "algorithm" not in saved  # the shipped run predates the field
-    assert saved_algorithm(DEFAULT_MODEL) == "ppo"
-    assert isinstance(load_policy(DEFAULT_MODEL), PPO)
+    ghosts = SHIPPED_MODELS["ppo_rcbf_ghosts"]
+    saved = json.loads((ghosts / SETTINGS_FILE).read_text())
+    assert "algorithm" not in saved  # that shipped run predates the field
+    assert saved_algorithm(ghosts) == "ppo"
+    assert isinstance(load_policy(ghosts), PPO)
     bare = tmp_path / "model.zip"  # a model without its settings.json
     bare.write_bytes((DEFAULT_MODEL / "model.zip").read_bytes())
     assert saved_algorithm(bare) == "ppo" and isinstance(load_policy(bare), PPO)
