@@ -221,3 +221,16 @@ def test_the_probe_splits_each_closest_approach_into_across_and_depth():
         assert np.hypot(across, depth) == pytest.approx(closest, abs=1e-9)
         assert closest <= final + 1e-12 and 0 < t <= 120.0 + 1e-9 and inside >= 0
         assert reached == (closest < 0.2)
+
+
+def test_compare_takes_a_shipped_policy_by_name():
+    """``auv-safe compare --model ppo_rcbf_ghosts``: a name of SHIPPED_MODELS stands for its
+    model.zip; a path that does not exist is refused by name."""
+    from agents.compare import _with_model
+    from agents.ppo.policy import SHIPPED_MODELS
+
+    agents, model = _with_model(["ppo", "mpc"], "ppo_rcbf_ghosts")
+    assert agents == ["ppo", "mpc"]
+    assert model == str(SHIPPED_MODELS["ppo_rcbf_ghosts"] / "model.zip")
+    with pytest.raises(FileNotFoundError, match="'no_such_model' does not exist"):
+        _with_model(["ppo"], "no_such_model")
