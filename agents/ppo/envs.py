@@ -97,14 +97,8 @@ class _EnvBuilder:
 
     @property
     def pretraining(self) -> bool:
-        """The pre-training phase of a filtered run."""
-        s = self.settings
-        return (
-            not self.role.evaluation
-            and not self.filtered
-            and s.use_filter
-            and s.pretrain_fraction > 0
-        )
+        """The pre-training phase of a filtered run (:func:`is_pretraining`)."""
+        return not self.role.evaluation and is_pretraining(self.settings, self.filtered)
 
     @property
     def penalised(self) -> bool:
@@ -208,13 +202,18 @@ class _EnvBuilder:
         return env
 
 
+def is_pretraining(settings: TrainSettings, use_filter: bool) -> bool:
+    """Whether a training phase (with the filter or not) is the pre-training of a filtered
+    run: the phase without the filter before the filtered one."""
+    return settings.use_filter and not use_filter and settings.pretrain_fraction > 0
+
+
 def cost_penalised(settings: TrainSettings, use_filter: bool) -> bool:
     """Whether a training phase (with the filter or not) learns from PPO-Lagrangian's
     penalised reward: with ``cost_limit``, except in a pre-training whose obstacles are ghosts
     (``pretrain_ignore_obstacles``: entering one costs nothing there)."""
-    s = settings
-    pretraining = s.use_filter and not use_filter and s.pretrain_fraction > 0
-    return s.cost_limit is not None and not (pretraining and s.pretrain_ignore_obstacles)
+    ghosts = is_pretraining(settings, use_filter) and settings.pretrain_ignore_obstacles
+    return settings.cost_limit is not None and not ghosts
 
 
 def wrap_policy_side(env: gym.Env, settings: TrainSettings, true_current: bool = False) -> gym.Env:
@@ -275,6 +274,7 @@ __all__ = [
     "EnvRole",
     "GoToGoalResidual",
     "cost_penalised",
+    "is_pretraining",
     "make_env",
     "make_vec_env",
     "wrap_policy_side",

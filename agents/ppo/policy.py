@@ -177,7 +177,8 @@ filter); ``ppo_rcbf_ghosts``, the earlier recipe's, pre-trained on ghost obstacl
 reaches B behind the filter but drives through the spheres without it (the filter steering,
 not guarding). Each folder holds model.zip, vecnormalize.pkl and the settings.json of the
 run that made it (the training guide gives the commands)."""
-DEFAULT_MODEL = SHIPPED_MODELS["ppo_rcbf"]
+DEFAULT_MODEL_NAME = "ppo_rcbf"
+DEFAULT_MODEL = SHIPPED_MODELS[DEFAULT_MODEL_NAME]
 """The shipped policy that :func:`load_default_policy` and ``auv-safe compare`` use."""
 
 
@@ -188,7 +189,7 @@ def shipped_model(name: str) -> Path:
     return SHIPPED_MODELS[name]
 
 
-def load_default_policy(device: str = "cpu", name: str = "ppo_rcbf") -> TrainedPolicy:
+def load_default_policy(device: str = "cpu", name: str = DEFAULT_MODEL_NAME) -> TrainedPolicy:
     """A trained policy that ships with the package (by default the recipe's, ``name``: a
     key of :data:`SHIPPED_MODELS`), ready for :func:`agents.evaluate.rollout` in
     ``policy.make_eval_env()``."""
@@ -197,6 +198,7 @@ def load_default_policy(device: str = "cpu", name: str = "ppo_rcbf") -> TrainedP
 
 __all__ = [
     "DEFAULT_MODEL",
+    "DEFAULT_MODEL_NAME",
     "SHIPPED_MODELS",
     "MODEL_FILE",
     "SETTINGS_BEFORE_THEY_WERE_SAVED",
