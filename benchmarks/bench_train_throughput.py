@@ -1,17 +1,19 @@
 """Training throughput of ``auv-safe train`` behind the rcbf filter, against no filter.
 
-Two short runs of :func:`agents.ppo.trainer.train` with the recipe's defaults except: the
-given budget of control steps (default 20,000), 2 ``SubprocVecEnv`` workers (one per core
-of this machine), no pre-training phase (every step filtered), no checkpoints, no progress
-bar. Printed per run: env steps (0.05 s control steps, each projected by the filter) per
-second of ``model.learn`` and the collision episodes; then the ratio.
+Short runs of :func:`agents.ppo.trainer.train` with the recipe's defaults (its 4 envs)
+except: the given budget of control steps (default 20,480), no pre-training phase (every
+step filtered), no checkpoints, no progress bar; each with the envs in one process
+(``--vec-env dummy``, the default) and spread over 2 worker processes (``--vec-env subproc
+--n-workers 2``, one per core of this machine). Printed per run: env steps (0.05 s control
+steps, each projected by the filter) per second of ``model.learn`` and the collision
+episodes; then the ratios.
 
 ``model.learn``'s time includes its start: the workers' first reset, where each builds
 (or loads from the compile cache) its solvers, 5-10 s here, paid once per training
 however long it runs. So each configuration also runs a short budget (``--short``), and
 the steady rate is the difference of the two runs' steps over the difference of their
 times: what every step after the start costs.
-Target: >= 600 filtered env steps/s on 2 cores.
+Target: >= 2,500 filtered env steps/s on 2 cores with 2 workers.
 
     python benchmarks/bench_train_throughput.py [--steps 20480] [--short 5120]
 """
@@ -27,18 +29,22 @@ from agents.ppo.policy import SETTINGS_FILE
 from agents.ppo.settings import TrainSettings
 from agents.ppo.trainer import train
 
+CONFIGS = {"dummy": ("dummy", None), "2 workers": ("subproc", 2)}
+"""The vector envs compared: (``vec_env``, ``n_workers``)."""
 
-def run(steps: int, use_filter: bool, out: str) -> dict:
+
+def run(steps: int, use_filter: bool, config: str, out: str) -> dict:
+    vec_env, n_workers = CONFIGS[config]
     settings = TrainSettings(
         total_timesteps=steps,
-        n_envs=2,
-        vec_env="subproc",
+        vec_env=vec_env,
+        n_workers=n_workers,
         use_filter=use_filter,
         pretrain_fraction=0.0,
         checkpoint_freq=0,
         progress_bar=False,
         out=out,
-        run_name_suffix="filter" if use_filter else "nofilter",
+        run_name_suffix=f"{vec_env}{n_workers or ''}",
     )
     model = train(settings)
     record = json.loads((Path(model).parent / SETTINGS_FILE).read_text())
@@ -56,22 +62,28 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20_480)
     ap.add_argument("--short", type=int, default=5_120, help="the short run's budget")
     args = ap.parse_args()
+    cases = [(config, f) for config in CONFIGS for f in (True, False)]
     with tempfile.TemporaryDirectory() as out:
-        results = {f: run(args.steps, f, out) for f in (True, False)}
-        short = {f: run(args.short, f, out) for f in (True, False)}
-    steady = {}
-    for use_filter, r in results.items():
-        label = "with the rcbf filter" if use_filter else "without the filter"
-        q = short[use_filter]
-        steady[use_filter] = (r["steps"] - q["steps"]) / (r["wall"] - q["wall"])
+        long = {c: run(args.steps, c[1], c[0], out) for c in cases}
+        short = {c: run(args.short, c[1], c[0], out) for c in cases}
+    steady = {
+        c: (long[c]["steps"] - short[c]["steps"]) / (long[c]["wall"] - short[c]["wall"])
+        for c in cases
+    }
+    print("| envs | filter | env steps/s | steady (after the start) | collision episodes |")
+    print("|---|---|---|---|---|")
+    for config, use_filter in cases:
+        r = long[(config, use_filter)]
         print(
-            f"{label:22s}: {r['steps']} env steps in {r['wall']:.1f} s = {r['rate']:.0f} "
-            f"env steps/s; collision episodes {r['collision_episodes']}; "
-            f"{q['steps']} steps in {q['wall']:.1f} s; steady rate {steady[use_filter]:.0f} "
-            "env steps/s"
+            f"| {config} | {'rcbf' if use_filter else 'none'} | {r['rate']:.0f} "
+            f"({r['steps']} in {r['wall']:.1f} s) | {steady[(config, use_filter)]:.0f} "
+            f"| {r['collision_episodes']} |"
         )
-    print(f"ratio unfiltered / filtered: {results[False]['rate'] / results[True]['rate']:.2f}x")
-    print(f"steady ratio unfiltered / filtered: {steady[False] / steady[True]:.2f}x")
+    for config in CONFIGS:
+        ratio = steady[(config, False)] / steady[(config, True)]
+        print(f"{config}: steady unfiltered / filtered {ratio:.2f}x")
+    gain = steady[("2 workers", True)] / steady[("dummy", True)]
+    print(f"filtered, steady: 2 workers / dummy {gain:.2f}x")
 
 
 if __name__ == "__main__":

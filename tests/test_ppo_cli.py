@@ -54,6 +54,7 @@ NON_DEFAULT = {
     "total_timesteps": ("123", 123),
     "n_envs": ("3", 3),
     "vec_env": ("subproc", "subproc"),
+    "n_workers": ("2", 2),
     "use_filter": (None, False),
     "filter_method": ("dcbf:0.05", "dcbf:0.05"),
     "compile": (None, False),

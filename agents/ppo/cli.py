@@ -47,7 +47,7 @@ CLI_ALIASES = {"filter_method": ("--method",)}
 """Older spellings of a field's flag, still accepted (hidden from the help)."""
 
 GROUPS: dict[str, tuple[str, ...]] = {
-    "run": ("seed", "total_timesteps", "n_envs", "vec_env", "torch_threads", "device"),
+    "run": ("seed", "total_timesteps", "n_envs", "vec_env", "n_workers", "torch_threads", "device"),
     "algorithm": (
         "algorithm",
         "hyperparams",

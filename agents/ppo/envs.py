@@ -3,12 +3,13 @@ env of a training phase, and the wrappers that belong to a trained policy
 (:func:`wrap_policy_side`), which its evaluation env carries too
 (:class:`~agents.ppo.policy.TrainedPolicy`), so that it acts in the form it learnt in.
 
-Every filter is built inside the process that steps its env (each ``SubprocVecEnv`` worker
-builds its own solvers lazily at its first reset).
+Every filter is built inside the process that steps its env (each worker of a
+:class:`~agents.ppo.vec_env.WorkerVecEnv` builds its own solvers lazily at its first reset).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -16,12 +17,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from agents.ppo.hyperparams import load_hyperparams
 from agents.ppo.lagrangian import CostPenalty
 from agents.ppo.settings import ENV_ID, TrainSettings
+from agents.ppo.vec_env import WorkerVecEnv
 from agents.scripted import GoToGoalPolicy
 from agents.wrappers import (
     ActionRepeat,
@@ -264,7 +266,8 @@ def make_vec_env(settings: TrainSettings, role: EnvRole) -> VecEnv:
     """``role.n_envs`` envs of one training phase, ranks 0 to n - 1."""
     thunks = [make_env(settings, rank=i, role=role) for i in range(role.n_envs)]
     if settings.vec_env == "subproc":
-        return SubprocVecEnv(thunks, start_method="forkserver")
+        workers = settings.n_workers or os.cpu_count() or 1
+        return WorkerVecEnv(thunks, n_workers=min(workers, role.n_envs))
     if settings.vec_env == "dummy":
         return DummyVecEnv(thunks)
     raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {settings.vec_env!r}")

@@ -37,13 +37,17 @@ class TrainSettings:
     """Everything a training run depends on; saved next to the model as ``settings.json``."""
 
     seed: int = 0
-    """Seed of torch, numpy, Python's random, the envs (worker i gets seed + i) and PPO."""
+    """Seed of torch, numpy, Python's random, the envs (env i gets seed + i) and PPO."""
     total_timesteps: int | None = None
     """Env steps to train for (all envs together); None: ``n_timesteps`` of the hyperparams."""
     n_envs: int | None = None
     """Parallel envs; None: ``n_envs`` of the hyperparams file."""
     vec_env: str = "dummy"
-    """``"dummy"`` (one process) or ``"subproc"`` (one process per env)."""
+    """``"dummy"`` (every env in this process) or ``"subproc"`` (the envs spread over
+    ``n_workers`` processes, :class:`~agents.ppo.vec_env.WorkerVecEnv`); both give the same
+    model."""
+    n_workers: int | None = None
+    """Worker processes of ``vec_env="subproc"``; None: one per core, at most one per env."""
     use_filter: bool = True
     """Put the :class:`~safety.filter.SafetyFilter` between the policy and the env."""
     filter_method: str = "rcbf"
@@ -298,6 +302,9 @@ class TrainSettings:
 
     def validate(self) -> None:
         """Raise a ValueError naming the first setting that cannot be trained with."""
+        workers = self.n_workers
+        if workers is not None and not (isinstance(workers, int) and workers >= 1):
+            raise ValueError(f"n_workers must be a positive integer or None, got {workers!r}")
         if not (isinstance(self.action_repeat, int) and self.action_repeat >= 1):
             raise ValueError(f"action_repeat must be a positive integer, got {self.action_repeat}")
         if self.action not in ACTIONS:
