@@ -6,6 +6,7 @@ to one thread:
 
 * ``VectorSafetyFilter``: the 16 proposals filtered in one call into the compiled step (a C
   loop over the envs' states);
+* ``VecSafetyFilter``: the same over a stable-baselines3 ``DummyVecEnv`` of the 16 envs;
 * 16 ``SafetyFilter``s with the compiled step, one C call each;
 * 16 ``SafetyFilter``s with the Python step (``MPCConfig(step="python")``), the reference.
 
@@ -29,10 +30,11 @@ import time  # noqa: E402
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv  # noqa: E402
 
 import auv_gym  # noqa: E402, F401
 from agents.scripted import GoToGoalPolicy  # noqa: E402
-from safety import MPCConfig, SafetyFilter, VectorSafetyFilter  # noqa: E402
+from safety import MPCConfig, SafetyFilter, VecSafetyFilter, VectorSafetyFilter  # noqa: E402
 
 
 def build(kind: str, n: int):
@@ -40,6 +42,8 @@ def build(kind: str, n: int):
         return VectorSafetyFilter(
             gym.vector.SyncVectorEnv([lambda: gym.make("AUVObstacle-v0")] * n), "rcbf"
         )
+    if kind == "VecSafetyFilter (SB3)":
+        return VecSafetyFilter(DummyVecEnv([lambda: gym.make("AUVObstacle-v0")] * n), "rcbf")
     step = "compiled" if kind.endswith("compiled") else "python"
     return gym.vector.SyncVectorEnv(
         [lambda: SafetyFilter(gym.make("AUVObstacle-v0"), "rcbf", MPCConfig(step=step))] * n
@@ -48,9 +52,14 @@ def build(kind: str, n: int):
 
 def run(envs, proposer: str, n: int, steps: int, warmup: int) -> tuple[float, float]:
     """Env steps per second (wall, CPU) over ``steps`` vector steps after ``warmup``."""
-    obs, _ = envs.reset(seed=list(range(n)))
+    sb3 = isinstance(envs, VecEnv)
+    if sb3:
+        envs.seed(0)  # env i gets seed i, as below
+        obs = envs.reset()
+    else:
+        obs, _ = envs.reset(seed=list(range(n)))
     rng = np.random.default_rng(0)
-    policy = GoToGoalPolicy(envs.envs[0] if hasattr(envs, "envs") else envs.env.envs[0])
+    policy = GoToGoalPolicy(gym.make("AUVObstacle-v0"))
     t0 = c0 = 0.0
     for k in range(warmup + steps):
         if k == warmup:
@@ -59,7 +68,7 @@ def run(envs, proposer: str, n: int, steps: int, warmup: int) -> tuple[float, fl
             actions = rng.uniform(-1, 1, (n, 4)).astype(np.float32)
         else:
             actions = policy.predict(obs)[0]
-        obs, *_ = envs.step(actions)
+        obs = envs.step(actions)[0]
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return n * steps / wall, n * steps / cpu
 
@@ -73,7 +82,12 @@ def main() -> None:
     args = ap.parse_args()
     if args.core >= 0 and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {args.core})
-    kinds = ("VectorSafetyFilter", "SafetyFilter x N, compiled", "SafetyFilter x N, python")
+    kinds = (
+        "VectorSafetyFilter",
+        "VecSafetyFilter (SB3)",
+        "SafetyFilter x N, compiled",
+        "SafetyFilter x N, python",
+    )
     results = {}
     for kind in kinds:
         envs = build(kind, args.envs)

@@ -1,6 +1,9 @@
 """The paper's safety layer in CasADi: CBF variants, the MHE of eq. (29), the safe MPC of
 eq. (30), and :class:`SafetyFilter`, a Gymnasium wrapper that projects actions onto the safe
-set; :class:`VectorSafetyFilter` filters a vector env's envs in one compiled call."""
+set; :class:`VectorSafetyFilter` (Gymnasium) and :class:`VecSafetyFilter` (stable-baselines3)
+filter a vector env's envs in one compiled call."""
+
+from typing import Any
 
 from safety.cbf import CBFSpec, cbf_row, dcbf_row, kappa, rcbf_row, safety_function
 from safety.compiled.vector import VectorSafetyFilter
@@ -23,6 +26,7 @@ __all__ = [
     "SafetyController",
     "SafetyFilter",
     "Task",
+    "VecSafetyFilter",
     "VectorSafetyFilter",
     "cbf_row",
     "dcbf_row",
@@ -30,3 +34,13 @@ __all__ = [
     "rcbf_row",
     "safety_function",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """``VecSafetyFilter`` is imported when first read: it needs stable-baselines3 (and
+    through it torch), which the rest of the package does not."""
+    if name == "VecSafetyFilter":
+        from safety.compiled.sb3 import VecSafetyFilter
+
+        return VecSafetyFilter
+    raise AttributeError(f"module 'safety' has no attribute {name!r}")

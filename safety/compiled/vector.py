@@ -36,6 +36,128 @@ def _task(base: Any) -> Task:
     )
 
 
+class FilterBank:
+    """The state of N envs' filters and their step in one call: what
+    :class:`VectorSafetyFilter` (Gymnasium) and :class:`~safety.compiled.sb3.VecSafetyFilter`
+    (stable-baselines3) share.
+
+    ``plants`` holds, per env, anything with the env's ``vehicle``, ``dt`` and ``bounds``
+    (an ``AUVObstacleEnv``); all must be equal. A step is :meth:`project` (the proposals of
+    the envs in ``live`` to the actions the envs apply) and, once the envs stepped,
+    :meth:`record` (their measurements, applied inputs and rewards to the filters' records);
+    :meth:`reset` starts env ``i``'s filter on a new episode.
+    """
+
+    def __init__(
+        self,
+        plants: list[Any],
+        method: str | CBFSpec,
+        mpc_config: MPCConfig | None,
+        mhe_config: MHEConfig | None,
+        intervention_penalty: float,
+        wrapper: str,
+    ) -> None:
+        if not (np.isfinite(intervention_penalty) and intervention_penalty >= 0):
+            raise ValueError(f"intervention_penalty must be >= 0, got {intervention_penalty}")
+        first = plants[0]
+        for b in plants[1:]:
+            if (b.vehicle, b.dt, b.bounds) != (first.vehicle, first.dt, first.bounds):
+                raise ValueError(f"{wrapper} needs envs of one vehicle, period and bounds")
+        self.method = CBFSpec.parse(method)
+        self.mpc_config = mpc_config or MPCConfig()
+        self.mhe_config = mhe_config or MHEConfig()
+        self.intervention_penalty = float(intervention_penalty)
+        self.controllers = [
+            make_controller(
+                b, self.method, "filter", mpc_config=self.mpc_config, mhe_config=self.mhe_config
+            )
+            for b in plants
+        ]
+        self.compiled = all(isinstance(c, CompiledController) for c in self.controllers)
+        """Whether the envs are filtered by one batched C call (else one Python step each)."""
+        n = len(plants)
+        self.num_envs = n
+        self._tau_max = first.bounds.tau_max_array
+        self._y = np.zeros((n, 4))
+        self._applied = np.zeros((n, 4))
+        self._pending: tuple | None = None
+        self.failures = np.zeros(n, dtype=int)
+        self.interventions = np.zeros(n, dtype=int)
+        self.slot_overflows = np.zeros(n, dtype=int)
+
+    def reset(self, i: int, measurement: np.ndarray, task: Task) -> None:
+        self.controllers[i].reset(measurement, task)
+        self._y[i] = measurement
+        self._applied[i] = 0.0
+        self.failures[i] = self.interventions[i] = self.slot_overflows[i] = 0
+
+    def project(self, actions: Any, live: np.ndarray) -> np.ndarray:
+        """The float32 actions the envs apply: the proposals (clipped to [-1, 1]) projected
+        for the envs in ``live`` (indices), passed through for the others."""
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 4):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("actions must be finite")
+        a_prop = np.clip(a, -1.0, 1.0)
+        u_prop = a_prop * self._tau_max
+        if self.compiled:
+            controllers = [self.controllers[i] for i in live]
+            steps = step_many(controllers, self._y[live], self._applied[live], u_prop[live])
+        else:
+            steps = [
+                self.controllers[i].step(self._y[i], u_prop=u_prop[i], u_applied=self._applied[i])
+                for i in live
+            ]
+        env_actions = a_prop.astype(np.float32)
+        safe = intervened = penalties = None
+        if len(live):
+            taus = np.array([st.tau for st in steps])
+            safe = np.clip(taus / self._tau_max, -1.0, 1.0)
+            env_actions[live] = safe.astype(np.float32)
+            gap = safe - a_prop[live]
+            intervened = np.max(np.abs(gap), axis=1) > INTERVENTION_TOLERANCE
+            penalties = np.sum(gap**2, axis=1)
+        self._pending = (live, steps, a_prop, safe, intervened, penalties)
+        return env_actions
+
+    def record(
+        self, rewards: np.ndarray, measurements: Any, taus: Any
+    ) -> list[tuple[int, dict[str, Any]]]:
+        """After the envs applied :meth:`project`'s actions: each live env's
+        ``info["filter"]`` as ``(env index, info)``; ``rewards`` (float64, one per env) get
+        the intervention penalty in place. ``measurements`` and ``taus`` are the envs'
+        ``info["measurement"]`` and ``info["tau"]``, indexable by env."""
+        if self._pending is None:
+            raise RuntimeError("FilterBank.record() called before project()")
+        live, steps, a_prop, safe, intervened, penalties = self._pending
+        self._pending = None
+        reports: list[tuple[int, dict]] = []
+        for j, (i, st) in enumerate(zip(live, steps, strict=True)):
+            self._y[i] = measurements[i]
+            self._applied[i] = taus[i]
+            self.interventions[i] += intervened[j]
+            self.failures[i] += not st.success
+            self.slot_overflows[i] += st.slots.overflow
+            env_reward = float(rewards[i])
+            if self.intervention_penalty:
+                rewards[i] = env_reward - self.intervention_penalty * float(penalties[j])
+            report = SafetyReport.from_step(
+                st,
+                self.method.label,
+                self._tau_max,
+                proposed=a_prop[i],
+                applied=safe[j],
+                intervened=bool(intervened[j]),
+                failures=int(self.failures[i]),
+                interventions=int(self.interventions[i]),
+                slot_overflows=int(self.slot_overflows[i]),
+                env_reward=env_reward,
+            )
+            reports.append((i, report.as_info()))
+        return reports
+
+
 class VectorSafetyFilter(VectorWrapper):
     """Project the proposals of a synchronous ``AUVObstacle-v0`` vector env onto the safe set.
 
@@ -80,41 +202,16 @@ class VectorSafetyFilter(VectorWrapper):
         mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         if mode != AutoresetMode.NEXT_STEP:
             raise ValueError(f"VectorSafetyFilter supports the NEXT_STEP autoreset, got {mode}")
-        if not (np.isfinite(intervention_penalty) and intervention_penalty >= 0):
-            raise ValueError(f"intervention_penalty must be >= 0, got {intervention_penalty}")
         self.bases = [unwrap_auv(e, "VectorSafetyFilter (it reads each env's model and map)")
                       for e in envs]  # fmt: skip
-        first = self.bases[0]
-        for b in self.bases[1:]:
-            if (b.vehicle, b.dt, b.bounds) != (first.vehicle, first.dt, first.bounds):
-                raise ValueError("VectorSafetyFilter needs envs of one vehicle, period and bounds")
-        self.method = CBFSpec.parse(method)
-        self.mpc_config = mpc_config or MPCConfig()
-        self.mhe_config = mhe_config or MHEConfig()
-        self.intervention_penalty = float(intervention_penalty)
-        self.controllers = [
-            make_controller(
-                b, self.method, "filter", mpc_config=self.mpc_config, mhe_config=self.mhe_config
-            )
-            for b in self.bases
-        ]
-        self.compiled = all(isinstance(c, CompiledController) for c in self.controllers)
+        self.bank = FilterBank(
+            self.bases, method, mpc_config, mhe_config, intervention_penalty, "VectorSafetyFilter"
+        )
+        self.method = self.bank.method
+        self.compiled = self.bank.compiled
         """Whether the envs are filtered by one batched C call (else one Python step each)."""
-        n = self.num_envs
-        self._tau_max = first.bounds.tau_max_array
-        self._y = np.zeros((n, 4))
-        self._applied = np.zeros((n, 4))
-        self._autoreset = np.zeros(n, dtype=bool)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._ready = False
-        self.failures = np.zeros(n, dtype=int)
-        self.interventions = np.zeros(n, dtype=int)
-        self.slot_overflows = np.zeros(n, dtype=int)
-
-    def _reset_env(self, i: int, measurement: np.ndarray) -> None:
-        self.controllers[i].reset(measurement, _task(self.bases[i]))
-        self._y[i] = measurement
-        self._applied[i] = 0.0
-        self.failures[i] = self.interventions[i] = self.slot_overflows[i] = 0
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
@@ -122,72 +219,29 @@ class VectorSafetyFilter(VectorWrapper):
         obs, infos = self.env.reset(seed=seed, options=options)
         mask = (options or {}).get("reset_mask", np.ones(self.num_envs, dtype=bool))
         for i in np.flatnonzero(mask):
-            self._reset_env(i, np.asarray(infos["measurement"][i], float))
+            self._reset_env(i, infos)
         self._autoreset[mask] = False
         self._ready = True
         return obs, infos
 
+    def _reset_env(self, i: int, infos: dict[str, Any]) -> None:
+        self.bank.reset(i, np.asarray(infos["measurement"][i], float), _task(self.bases[i]))
+
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
         if not self._ready:
             raise RuntimeError("VectorSafetyFilter.step() called before reset()")
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, 4):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 4), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError("actions must be finite")
-        a_prop = np.clip(a, -1.0, 1.0)
-        live = np.flatnonzero(~self._autoreset)
-        u_prop = a_prop * self._tau_max
-        if self.compiled:
-            controllers = [self.controllers[i] for i in live]
-            steps = step_many(controllers, self._y[live], self._applied[live], u_prop[live])
-        else:
-            steps = [
-                self.controllers[i].step(self._y[i], u_prop=u_prop[i], u_applied=self._applied[i])
-                for i in live
-            ]
-        env_actions = a_prop.astype(np.float32)
-        if len(live):
-            taus = np.array([st.tau for st in steps])
-            safe = np.clip(taus / self._tau_max, -1.0, 1.0)
-            env_actions[live] = safe.astype(np.float32)
-            gap = safe - a_prop[live]
-            intervened = np.max(np.abs(gap), axis=1) > INTERVENTION_TOLERANCE
-            penalties = np.sum(gap**2, axis=1)
+        env_actions = self.bank.project(actions, np.flatnonzero(~self._autoreset))
         obs, rewards, terminated, truncated, infos = self.env.step(env_actions)
         rewards = np.array(rewards, dtype=np.float64)
-        add_info = self.env.unwrapped._add_info
-        reports: list[tuple[int, dict]] = []
-        if len(live):
-            self._y[live] = infos["measurement"][live]
-            self._applied[live] = infos["tau"][live]
-            self.interventions[live] += intervened
-        for j, (i, st) in enumerate(zip(live, steps, strict=True)):
-            self.failures[i] += not st.success
-            self.slot_overflows[i] += st.slots.overflow
-            env_reward = float(rewards[i])
-            if self.intervention_penalty:
-                rewards[i] = env_reward - self.intervention_penalty * float(penalties[j])
-            report = SafetyReport.from_step(
-                st,
-                self.method.label,
-                self._tau_max,
-                proposed=a_prop[i],
-                applied=safe[j],
-                intervened=bool(intervened[j]),
-                failures=int(self.failures[i]),
-                interventions=int(self.interventions[i]),
-                slot_overflows=int(self.slot_overflows[i]),
-                env_reward=env_reward,
-            )
-            reports.append((i, report.as_info()))
+        reports = self.bank.record(rewards, infos["measurement"], infos["tau"])
         if "filter" in infos:  # an inner wrapper's own "filter" key: merge env by env
+            add_info = self.env.unwrapped._add_info
             for i, info in reports:
                 add_info(infos, {"filter": info}, i)
         elif reports:
             infos["filter"], infos["_filter"] = stack_infos(reports, self.num_envs)
         for i in np.flatnonzero(self._autoreset):  # reset by the vector env at this step
-            self._reset_env(i, np.asarray(infos["measurement"][i], float))
+            self._reset_env(i, infos)
         self._autoreset = np.logical_or(terminated, truncated)
         return obs, rewards, terminated, truncated, infos
 
