@@ -103,9 +103,8 @@ class VelocityLoop:
         error = np.asarray(v_ref, dtype=np.float64) - np.asarray(v, dtype=np.float64)
         if self.integral is None or self.integral.shape != error.shape:
             self.integral = np.zeros_like(error)
-        self.integral = np.clip(
-            self.integral + self.k_i * error * self.dt, -self.tau_max, self.tau_max
-        )
+        integral = self.integral + self.k_i * error * self.dt
+        self.integral = np.minimum(np.maximum(integral, -self.tau_max), self.tau_max)  # np.clip
         return self.k_v * error + self.integral
 
 

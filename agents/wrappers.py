@@ -34,7 +34,7 @@ from agents.scripted import GoToGoalGains, VelocityLoop
 from auv_gym.dynamics import earth_to_body
 from auv_gym.env import N_NEAREST, N_OWN, unwrap_auv
 from auv_gym.scenario import Scenario, make_scenario, random_scenario
-from safety.report import SafetyReport
+from safety.report import SafetyReport, rows_infeasible
 
 CURRENT_CLIP = 3.0
 """Bound of the appended current estimate (m/s^2, rad/s^2); the paper's current peaks at
@@ -75,13 +75,13 @@ class ActionRepeat(gym.Wrapper):
             steps += 1
             cost += float(info.get("cost", 0.0))
             collision |= bool(info.get("collision", False))
-            if "filter" in info:
-                report = SafetyReport.from_info(info["filter"])
-                interventions += report.intervened
-                failures += not report.success
-                slack_steps += report.rows_infeasible
-                warning_steps += report.warning
-                solve_time += report.solve_time
+            report = info.get("filter")  # the plain dict of a SafetyReport, read as it is
+            if report is not None:
+                interventions += bool(report["intervened"])
+                failures += not report["success"]
+                slack_steps += rows_infeasible(float(report["cbf_slack"]))
+                warning_steps += bool(report["warning"])
+                solve_time += float(report["solve_time"])
             if terminated or truncated:
                 break
         info["repeat"] = {
@@ -169,13 +169,14 @@ class VelocityCommand(gym.Wrapper):
 
     def command(self, action: Any) -> np.ndarray:
         """The reference ``[u, v, w, r]`` (m/s, rad/s) of a normalised action."""
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(4), -1.0, 1.0)
+        a = np.asarray(action, dtype=np.float64).reshape(4)
+        a = np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip, without its overhead
         t = self.tracking
         v_ref = t.speed_max * a[:3]
-        speed = float(np.linalg.norm(v_ref))
+        speed = math.sqrt(float(v_ref @ v_ref))  # np.linalg.norm's arithmetic
         if speed > t.speed_max:
             v_ref *= t.speed_max / speed
-        return np.append(v_ref, t.yaw_rate_max * a[3])
+        return np.concatenate((v_ref, [t.yaw_rate_max * a[3]]))
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
@@ -188,7 +189,7 @@ class VelocityCommand(gym.Wrapper):
             raise RuntimeError("VelocityCommand.step() called before reset()")
         reference = self.command(action)
         tau = self.loop(reference[None], self._velocity[None])[0]
-        thrust = np.clip(tau / self.tau_max, -1.0, 1.0).astype(np.float32)
+        thrust = np.minimum(np.maximum(tau / self.tau_max, -1.0), 1.0).astype(np.float32)
         obs, reward, terminated, truncated, info = self.env.step(thrust)
         self._velocity = np.asarray(obs[5:9], dtype=np.float64)
         info["velocity_command"] = reference

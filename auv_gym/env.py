@@ -509,7 +509,8 @@ class AUVObstacleEnv(gym.Env):
         if self._n_empty:
             obs += _EMPTY_SLOT * self._n_empty
         out = np.array(obs, dtype=np.float32)
-        return out.clip(self._obs_low, self._obs_high, out=out)
+        np.maximum(out, self._obs_low, out=out)  # clipped in place, as out.clip(low, high),
+        return np.minimum(out, self._obs_high, out=out)  # without its overhead
 
     # ----------------------------------------------------------------------------------------
     def snapshot(self) -> Snapshot:

@@ -162,15 +162,15 @@ class SafetyFilter(gym.Wrapper, RecordConstructorArgs):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (4,):
             raise ValueError(f"action must have shape (4,), got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a.tolist()}")
-        a_prop = np.clip(a, -1.0, 1.0)
+        a_prop = np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip, without its overhead
         x_oracle = self._x_true if self.oracle else None
         step = self.controller.step(
             self._y, u_prop=a_prop * self._tau_max, u_applied=self._applied, x_oracle=x_oracle
         )
-        a_safe = np.clip(step.tau / self._tau_max, -1.0, 1.0)
-        intervened = bool(np.max(np.abs(a_safe - a_prop)) > INTERVENTION_TOLERANCE)
+        a_safe = np.minimum(np.maximum(step.tau / self._tau_max, -1.0), 1.0)
+        intervened = bool(np.abs(a_safe - a_prop).max() > INTERVENTION_TOLERANCE)
         self.interventions += intervened
         if not step.success:
             self.failures += 1

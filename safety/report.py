@@ -23,6 +23,12 @@ if TYPE_CHECKING:
     from safety.controller import ControlStep
 
 
+def rows_infeasible(cbf_slack: float) -> bool:
+    """Whether CBF rows that needed this slack could not all hold: it is above
+    :data:`CBF_SLACK_TOL`."""
+    return cbf_slack > CBF_SLACK_TOL
+
+
 @dataclass(frozen=True)
 class SafetyReport:
     """One step of a safety layer: what it was asked, what it applied, how sure it was.
@@ -90,8 +96,8 @@ class SafetyReport:
 
     @property
     def rows_infeasible(self) -> bool:
-        """Whether the CBF rows could not all hold: their slack is above :data:`CBF_SLACK_TOL`."""
-        return self.cbf_slack > CBF_SLACK_TOL
+        """Whether the CBF rows could not all hold (:func:`rows_infeasible`)."""
+        return rows_infeasible(self.cbf_slack)
 
     @classmethod
     def from_step(

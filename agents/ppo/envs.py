@@ -109,7 +109,9 @@ class _EnvBuilder:
 
     def __call__(self) -> gym.Env:
         s, evaluation = self.settings, self.role.evaluation
-        env = self._filter(gym.make(ENV_ID, **self._env_kwargs()))
+        # the env checker checks an env's first reset and step only; these envs are the one
+        # registered env, checked by its tests, so a training's envs go without it
+        env = self._filter(gym.make(ENV_ID, disable_env_checker=True, **self._env_kwargs()))
         if not evaluation:
             env = self._curriculum(env)
         env = wrap_policy_side(env, s, true_current=self.pretraining and s.pretrain_true_current)
