@@ -1,7 +1,7 @@
 """Training throughput of ``auv-safe train`` behind the rcbf filter, against no filter.
 
 Short runs of :func:`agents.ppo.trainer.train` with the recipe's defaults (its 4 envs)
-except: the given budget of control steps (default 20,480), no pre-training phase (every
+except: the given budget of control steps (default 40,960), no pre-training phase (every
 step filtered), no checkpoints, no progress bar; each with the envs in one process
 (``--vec-env dummy``, the default) and spread over 2 worker processes (``--vec-env subproc
 --n-workers 2``, one per core of this machine). Printed per run: env steps (0.05 s control
@@ -15,7 +15,7 @@ the steady rate is the difference of the two runs' steps over the difference of 
 times: what every step after the start costs.
 Target: >= 2,500 filtered env steps/s on 2 cores with 2 workers.
 
-    python benchmarks/bench_train_throughput.py [--steps 20480] [--short 5120]
+    python benchmarks/bench_train_throughput.py [--steps 40960] [--short 10240]
 """
 
 from __future__ import annotations
@@ -59,8 +59,8 @@ def run(steps: int, use_filter: bool, config: str, out: str) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=20_480)
-    ap.add_argument("--short", type=int, default=5_120, help="the short run's budget")
+    ap.add_argument("--steps", type=int, default=40_960)
+    ap.add_argument("--short", type=int, default=10_240, help="the short run's budget")
     args = ap.parse_args()
     cases = [(config, f) for config in CONFIGS for f in (True, False)]
     with tempfile.TemporaryDirectory() as out:
