@@ -165,3 +165,24 @@ def test_installed_console_script_trains_with_its_default_flags(tmp_path):
     assert saved["action"] == "velocity" and saved["observe_goal_direction"] is True
     assert saved["env_steps"] >= 128
     assert f"saved {model}" in done.stdout
+
+
+def test_installed_console_script_trains_over_worker_processes(tmp_path):
+    """``--vec-env subproc --n-workers 2`` from the installed script: the workers start by
+    forkserver from the console script's entry point and the run saves its model."""
+    import shutil
+    import subprocess
+
+    exe = shutil.which("auv-safe")
+    assert exe is not None, "the auv-safe console script is not installed"
+    tiny = tmp_path / "tiny.json"
+    tiny.write_text(json.dumps(TINY))
+    cmd = [exe, "train", "--vec-env", "subproc", "--n-workers", "2", "--n-envs", "3"]
+    cmd += ["--no-filter", "--timesteps", "192", "--scenario", str(tiny), "--no-progress"]
+    cmd += ["--hyperparam-overrides", "{n_steps: 16, batch_size: 16, n_epochs: 1}"]
+    cmd += ["--out", str(tmp_path / "runs")]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    (model,) = (tmp_path / "runs").glob("*/model.zip")
+    saved = json.loads((model.parent / "settings.json").read_text())
+    assert (saved["vec_env"], saved["n_workers"], saved["resolved_n_envs"]) == ("subproc", 2, 3)
