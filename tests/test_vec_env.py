@@ -68,6 +68,8 @@ def test_three_envs_over_workers_step_exactly_as_one_dummy_vec_env(n_workers):
         assert [s.max_episode_steps for s in venv.get_attr("spec")] == [15, 19, 23]
         venv.set_attr("marker", 7, indices=1)
         assert venv.get_attr("marker", indices=[1]) == [7]
+        with pytest.raises(IndexError, match=r"env indices must lie in 0\.\.2, got \[3\]"):
+            venv.get_attr("marker", indices=[3])
     finally:
         venv.close()
     assert venv.closed and not any(p.is_alive() for p in venv.processes)

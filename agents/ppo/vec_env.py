@@ -199,7 +199,9 @@ class WorkerVecEnv(VecEnv):
 
     def _call(self, name: str, indices: VecEnvIndices, *args: Any, **kwargs: Any) -> list[Any]:
         """``DummyVecEnv.<name>`` on the workers that hold ``indices``, in their order."""
-        wanted = list(self._get_indices(indices))
+        wanted = [int(i) for i in self._get_indices(indices)]
+        if any(not 0 <= i < self.num_envs for i in wanted):
+            raise IndexError(f"env indices must lie in 0..{self.num_envs - 1}, got {wanted}")
         asked = []
         for w, group in enumerate(self.groups):
             local = [i - group[0] for i in wanted if i in group]
