@@ -109,8 +109,8 @@ class _EnvBuilder:
 
     def __call__(self) -> gym.Env:
         s, evaluation = self.settings, self.role.evaluation
-        # the env checker checks an env's first reset and step only; these envs are the one
-        # registered env, checked by its tests, so a training's envs go without it
+        # the env checker checks an env's first reset and step only; these envs (a run's and
+        # its evaluation's) are the one registered env, which its tests check, so go without it
         env = self._filter(gym.make(ENV_ID, disable_env_checker=True, **self._env_kwargs()))
         if not evaluation:
             env = self._curriculum(env)
