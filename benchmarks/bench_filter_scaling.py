@@ -2,18 +2,24 @@
 
 The MPC holds a fixed number of obstacle slots (:mod:`safety.slots`), so its problem does
 not grow with the map; what grows is the MHE's bound for every obstacle and the slot
-selection, both vectorised NumPy. For each obstacle count, a random layout (seeded: the
-4 spheres of a random scenario near the path, and the rest scattered around it) is
-filtered: the rcbf ``SafetyFilter`` with its defaults, projecting the go-to-goal
-controller's proposals. The counts are run in interleaved blocks, so that the machine's
-load drifts over all of them alike. Printed: median and p99 of the filter's step
-(``info["filter"]["solve_time"]``: MHE + slots + MPC) and the ratio of medians to 4
-obstacles (target: 100 obstacles <= 1.3x), for the Python step and the compiled one
-(``MPCConfig(step=...)``, both in the same run); the medians of its parts (MHE, MPC, the rest:
-slot selection and glue) and the mean QP iterations, which grow with how many spheres are
-near the path, not with the map's size; the slot overflows and solver failures.
+selection. The question is what the map's size costs, so every count filters the same base
+layouts: layout s is the seeded random scenario s (4 spheres near the path A-B), and the
+map of n obstacles is that layout grown by n - 4 spheres scattered around it (seeded too,
+so each map holds the smaller ones: 16 spheres are the first 12 added of 32). An added
+sphere may land near the path and make the problem near it harder; ``--far D`` keeps every
+added sphere D metres from the straight path, so the problem near the path stays that of 4.
+For each count and layout the rcbf ``SafetyFilter`` with its defaults projects the
+go-to-goal controller's proposals; the runs step in interleaved blocks, so the machine's
+load drifts over all of them alike. Printed per count: median and p99 of the filter's step
+(``info["filter"]["solve_time"]``: MHE + slots + MPC) over all its layouts' steps and the
+ratio of medians to the first count (target: 100 obstacles <= 1.3x of 4), for the Python
+step and the compiled one (``MPCConfig(step=...)``, both in the same run); the medians of
+its parts (MHE, MPC, the rest: slot selection and glue), the mean QP iterations (which
+follow how many spheres are near the path, not the map's size), the slot overflows and the
+solver failures.
 
-    python benchmarks/bench_filter_scaling.py [--steps 600] [--counts 4 16 32 64 100] [--far 2]
+    python benchmarks/bench_filter_scaling.py [--steps 1200] [--layouts 8] \\
+        [--counts 4 16 32 64 100] [--far 2]
 """
 
 from __future__ import annotations
@@ -61,7 +67,8 @@ def layout(n: int, seed: int, far: float = 0.0) -> Scenario:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=600, help="filtered steps per count")
+    ap.add_argument("--steps", type=int, default=1200, help="filtered steps per count and layout")
+    ap.add_argument("--layouts", type=int, default=8, help="base layouts (seeds 0 to L-1)")
     ap.add_argument("--counts", type=int, nargs="+", default=[4, 16, 32, 64, 100])
     ap.add_argument("--block", type=int, default=100, help="steps per interleaved block")
     ap.add_argument(
@@ -71,17 +78,18 @@ def main() -> None:
         "--far",
         type=float,
         default=0.0,
-        help="one layout for every count, its added spheres this far (m) from the path",
+        help="keep the added spheres this far (m) from the straight path",
     )
     args = ap.parse_args()
     runs = {}
     for path in args.paths:
         for n in args.counts:
-            scenario = layout(n, seed=0, far=args.far) if args.far else layout(n, seed=n)
-            env = SafetyFilter(
-                gym.make("AUVObstacle-v0", scenario=scenario), "rcbf", MPCConfig(step=path)
-            )
-            runs[path, n] = new_run(env)
+            for seed in range(args.layouts):
+                scenario = layout(n, seed=seed, far=args.far)
+                env = SafetyFilter(
+                    gym.make("AUVObstacle-v0", scenario=scenario), "rcbf", MPCConfig(step=path)
+                )
+                runs[path, n, seed] = new_run(env)
     for _ in range(0, args.steps, args.block):
         for r in runs.values():
             env, policy = r["env"], r["policy"]
@@ -97,20 +105,43 @@ def main() -> None:
                 r["overflow"] += f["slot_overflow"]
                 if term or trunc:
                     r["obs"], _ = env.reset(seed=len(r["t"]))
-    print(f"rcbf filter, {args.steps} steps per obstacle count and step, ms per step")
+    print(
+        f"rcbf filter, {args.steps} steps per obstacle count, layout and step, "
+        f"{args.layouts} layouts"
+        + (f", added spheres >= {args.far} m from the path" if args.far else "")
+        + ", ms per step"
+    )
     print(
         f"{'step':8s} {'obstacles':>9s} | {'median':>7s} {'p99':>7s} | ratio | MHE    MPC    "
         "rest | QP iter | overflows | failures"
     )
-    for (path, n), r in runs.items():
-        base = np.median(runs[path, args.counts[0]]["t"])
-        t = 1e3 * np.asarray(r["t"])
-        mhe, mpc = (1e3 * float(np.median(r[k])) for k in ("mhe", "mpc"))
-        rest = float(np.median(t - 1e3 * np.asarray(r["mhe"]) - 1e3 * np.asarray(r["mpc"])))
+    pooled = {
+        (path, n): {
+            k: np.concatenate([runs[path, n, s][k] for s in range(args.layouts)])
+            for k in ("t", "mhe", "mpc", "qp_iterations")
+        }
+        for path in args.paths
+        for n in args.counts
+    }
+    for (path, n), r in pooled.items():
+        base = np.median(pooled[path, args.counts[0]]["t"])
+        t, mhe, mpc = (1e3 * r[k] for k in ("t", "mhe", "mpc"))
+        rest = float(np.median(t - mhe - mpc))
+        fail = sum(runs[path, n, s]["fail"] for s in range(args.layouts))
+        overflow = sum(runs[path, n, s]["overflow"] for s in range(args.layouts))
         print(
             f"{path:8s} {n:9d} | {np.median(t):7.3f} {np.percentile(t, 99):7.3f} | "
-            f"{np.median(t) / (1e3 * base):5.2f} | {mhe:.3f}  {mpc:.3f}  {rest:.3f} | "
-            f"{np.mean(r['qp_iterations']):7.1f} | {r['overflow']:9d} | {r['fail']:8d}"
+            f"{np.median(t) / (1e3 * base):5.2f} | {np.median(mhe):.3f}  {np.median(mpc):.3f}  "
+            f"{rest:.3f} | {np.mean(r['qp_iterations']):7.1f} | {overflow:9d} | {fail:8d}"
+        )
+    print("the layouts apart (what the path asks of the QP, at the first count):")
+    for path in args.paths:
+        per_layout = [runs[path, args.counts[0], s] for s in range(args.layouts)]
+        medians = [1e3 * float(np.median(r["t"])) for r in per_layout]
+        iterations = [float(np.mean(r["qp_iterations"])) for r in per_layout]
+        print(
+            f"{path:8s} median {min(medians):.3f}-{max(medians):.3f} ms, "
+            f"mean QP iterations {min(iterations):.1f}-{max(iterations):.1f}"
         )
 
 
