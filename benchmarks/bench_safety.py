@@ -18,7 +18,10 @@ solution, so all rows see identical closed-loop states:
 * ``Opti+ipopt``: the same problem written plainly with ``casadi.Opti`` (MX, default ipopt
   options but printing, primal warm start with ``set_initial``), the map's 4 obstacles;
 * ``do-mpc``: written as a do-mpc user would (``benchmarks/dompc_filter.py``), when do-mpc
-  is installed (``pip install -e ".[bench]"``).
+  is installed (``pip install -e ".[bench]"``);
+* the C library of ``auv-safe export-c`` (:func:`safety.compiled.export.export_c`), built
+  with ``make`` and run by its own replay program on a recorded loop of the same scenario,
+  with no Python: the step's median as the program measures it (``--no-c`` skips it).
 
 Printed per row, in ms: the solve (median, p99) and ``MHE+MPC``, the whole filter step (for
 ``rti`` its measured ``SafetyController.step``; for a replayed row the recorded MHE and slot
@@ -39,6 +42,9 @@ the condensed QP is refused; the multiple-shooting form it needs was not built.)
 from __future__ import annotations
 
 import argparse
+import re
+import subprocess
+import tempfile
 import time
 
 import casadi as ca
@@ -219,6 +225,23 @@ def compiled_loop(steps: int) -> tuple[Row, list]:
     return row, record
 
 
+def standalone_c(steps: int) -> str:
+    """Export the default scenario's rcbf filter as C, build it with ``make`` and run its
+    replay program; returns the program's two lines of results (match and step time)."""
+    from safety.compiled.export import export_c
+
+    env = gym.make("AUVObstacle-v0")
+    policy = GoToGoalPolicy(env)
+    with tempfile.TemporaryDirectory(prefix="auv_filter_c_") as out:
+        export_c(out, env, "rcbf", lambda obs: policy.predict(obs)[0], steps=steps, seed=0)
+        subprocess.run(["make", "-s", "-C", out], check=True, capture_output=True)
+        run = subprocess.run(
+            [f"{out}/replay", f"{out}/replay.dat"], capture_output=True, text=True, check=False
+        )
+    lines = [line for line in run.stdout.splitlines() if re.match(r"rcbf filter|step time", line)]
+    return "\n".join(lines) + ("" if run.returncode == 0 else f"\nreplay FAILED ({run.returncode})")
+
+
 def replay(name: str, solve, build: float, record: list, ref: list | None, tau_max) -> Row:
     row = Row(name, build)
     mhe_cpu = MHE_CPU[0]
@@ -353,6 +376,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=1500)
     ap.add_argument("--no-opti", action="store_true", help="skip Opti+ipopt and do-mpc")
     ap.add_argument("--qp", action="store_true", help="add the QP solver candidates")
+    ap.add_argument("--no-c", action="store_true", help="skip the exported C library's replay")
     ap.add_argument(
         "--dompc-steps", type=int, default=300, help="replay do-mpc on the first N steps"
     )
@@ -461,6 +485,8 @@ def main() -> None:
                 f"{np.median(by[other].step) / np.median(rti.step):.1f}x wall, "
                 f"{np.median(by[other].cpu) / np.median(rti.cpu):.1f}x CPU"
             )
+    if not args.no_c:
+        print(f"\nthe exported C library, its replay program:\n{standalone_c(len(record))}")
     if args.qp:
         qp_candidates(base, record)
 
