@@ -85,7 +85,7 @@ class MPCSolution:
     qp_iterations: int = 0
     """RTI: the active-set iterations of the last QP."""
     soft: bool = False
-    """RTI: the hard rows were infeasible and the slack form was solved."""
+    """RTI: the hard QP was infeasible (or DAQP failed on it) and the slack form was solved."""
 
 
 class SafeMPC:

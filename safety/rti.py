@@ -14,14 +14,18 @@ eliminated by single shooting (x_0 is fixed, so the QP has 4 N = 32 variables): 
 CasADi function returns ``H, f, g, J_g`` and the predicted states, generated as C and
 compiled once per problem (:mod:`safety.codegen`).
 
-Soft rows, exactly: the QP is first solved with every row hard. When it is infeasible, it
-is solved again with one non-negative slack per stage for the CBF rows and one for the
-speed rows, under the L1 weights of :class:`~safety.mpc.MPCConfig`: an exact penalty, so a
-feasible problem gets zero slack and an infeasible one is still solved, with its violation
-visible in the slacks. The QP solver is DAQP (a dual active-set method for dense QPs),
-warm-started with the previous active set shifted by one stage.
-``benchmarks/bench_safety.py`` measures the step against ipopt and the alternatives that
-were tried.
+Soft rows, exactly: the QP is first solved with every row hard. When it is infeasible (or
+DAQP fails on it otherwise: near the edge of feasibility the active rows can be nearly
+dependent, and the active set cycles), it is solved again with the slacks of eq. (30): one
+non-negative slack for every CBF row and one for each speed axis (both signs of its bound),
+as the ipopt form of :mod:`safety.mpc` has them, under the L1 weights of
+:class:`~safety.mpc.MPCConfig`. An exact penalty: a feasible problem gets zero slack and an
+infeasible one is still solved, with its violation visible in the slacks. A slack shared by
+several rows would let one row that cannot hold relax the others for free.
+
+The QP solver is DAQP (a dual active-set method for dense QPs), warm-started with the
+previous active set shifted by one stage. ``benchmarks/bench_safety.py`` measures the step
+against ipopt and the alternatives that were tried.
 """
 
 from __future__ import annotations
@@ -47,7 +51,6 @@ TINY = 1e-200
 
 
 QP_SOLVED = 1
-QP_INFEASIBLE = -1
 
 
 @dataclass
@@ -58,7 +61,7 @@ class QPResult:
     exitflag: int
     iterations: int
     soft: bool
-    """Whether the slack form was needed (the hard rows were infeasible)."""
+    """Whether the slack form was solved (the hard QP was infeasible, or DAQP failed on it)."""
     cbf_violation: np.ndarray
     """Per stage, the largest violation of a linearised CBF row after the step (>= 0)."""
     speed_violation: np.ndarray
@@ -111,6 +114,25 @@ def condensed_functions(
     return qp, rollout, rates_fn
 
 
+N_SPEED_AXES = N_SPEED_ROWS // 2
+"""The speed rows bound each axis from both sides; one slack serves both (as in ipopt's form)."""
+
+
+def soft_slack_map(horizon: int, slots: int) -> np.ndarray:
+    """E of the slack form's rows ``J_g dU + E s >= -g``: the slacks ``s`` are every stage's
+    K CBF slacks (stage by stage), then every stage's 3 speed-axis slacks; each CBF row has
+    its own slack, each speed row that of its axis."""
+    rows_per_stage = N_SPEED_ROWS + slots
+    E = np.zeros((rows_per_stage * horizon, (slots + N_SPEED_AXES) * horizon))
+    for k in range(horizon):
+        top = k * rows_per_stage
+        for i in range(N_SPEED_ROWS):
+            E[top + i, horizon * slots + k * N_SPEED_AXES + i % N_SPEED_AXES] = 1.0
+        for j in range(slots):
+            E[top + N_SPEED_ROWS + j, k * slots + j] = 1.0
+    return E
+
+
 class RTISolver(RebuildsFunctions):
     """Condensed Gauss-Newton RTI with DAQP, built once for a problem.
 
@@ -134,20 +156,16 @@ class RTISolver(RebuildsFunctions):
         n, m = N_INPUTS * horizon, self._rows_per_stage * horizon
         self._n, self._m = n, m
         self.size = {"variables": n, "rows": m}
-        """Of the hard QP; the slack form adds 2 N variables."""
+        """Of the hard QP; the slack form adds (K + 3) N variables."""
         self._lb_u = -np.tile(self._tau_max, horizon)
         self._ub_u = np.tile(self._tau_max, horizon)
-        # soft form: variables [dU, s_cbf (N), s_speed (N)], rows [J_g dU + E s >= -g; -s <= 0]
-        E = np.zeros((m, 2 * horizon))
-        for k in range(horizon):
-            rows = slice(k * self._rows_per_stage, (k + 1) * self._rows_per_stage)
-            E[rows.start : rows.start + N_SPEED_ROWS, horizon + k] = 1.0
-            E[rows.start + N_SPEED_ROWS : rows.stop, k] = 1.0
-        self._E = E
+        self._E = soft_slack_map(horizon, slots)
+        n_s = self._E.shape[1]
+        self._n_s = n_s
         self._slack_cost = np.r_[
-            np.full(horizon, config.cbf_slack_weight), np.full(horizon, config.speed_slack_weight)
+            np.full(horizon * slots, config.cbf_slack_weight),
+            np.full(n_s - horizon * slots, config.speed_slack_weight),
         ]
-        n_s = 2 * horizon
         self._sense = np.zeros(n + m, dtype=np.int32)
         self._sense_soft = np.zeros(n + n_s + m, dtype=np.int32)
         self._lower, self._upper = np.empty(n + m), np.full(n + m, INF)
@@ -241,9 +259,9 @@ class RTISolver(RebuildsFunctions):
         soft = False
         iterations = int(info["iterations"])
         lam = info["lam"]
-        if flag == QP_INFEASIBLE:
+        if flag != QP_SOLVED:  # infeasible, or DAQP cycled on nearly dependent active rows
             soft = True
-            n_s = 2 * self.N
+            n_s = self._n_s
             H_s = self._H_soft
             H_s[:n, :n] = H
             lower_s, upper_s = self._lower_soft, self._upper_soft

@@ -1,13 +1,13 @@
-"""The robust CBF off the tuned layout: a random layout at 1.5x the paper's current.
+"""The robust CBF off the tuned layout: random layouts at 1.5x the paper's current.
 
 At 1.5x the current pushes with 42 N horizontally against about 25 N of thrust, so near its
 peak no input within the bounds can meet the robust rows (eqs. 25-28) and the guarantee of
 Theorem 1 lapses: the planner may then enter a sphere. What must hold wherever it does is
 that the rows had already failed: the safety layer never enters an obstacle while its rows
 were satisfiable, and it reports the steps where they were not (``cbf_slack_steps``). The
-paper's default scenario at its design amplitude cannot show this; layout ``random:93`` at
-1.5x, seed 7, is a case where the planner is driven in (min clearance about -3 cm on the
-real-time solver), with and without model mismatch.
+paper's default scenario at its design amplitude cannot show this. Layout ``random:93`` at
+1.5x, seed 7, is a case where the rows fail for a while (the planner keeps clear by about
+4 cm); layout ``random:16`` with model mismatch, one where the planner is driven in.
 """
 
 from __future__ import annotations
@@ -21,30 +21,35 @@ from agents.episode import Conditions, Episode, SafetyCache, run_episode
 from safety.report import CBF_SLACK_TOL
 
 CASE = Conditions(scenario="random:93", disturbance_scale=1.5)
+MISMATCH = (("damping", 0.8), ("inertia", 1.2))
 
 
-@pytest.mark.parametrize("mismatch", [(), (("damping", 0.8), ("inertia", 1.2))])
-def test_beyond_the_thrust_envelope_rcbf_enters_only_after_its_rows_failed(mismatch):
-    conditions = dataclasses.replace(CASE, mismatch=mismatch)
-    episode = Episode("mpc", "rcbf", seed=7, conditions=conditions, hold_at_goal=True)
+@pytest.mark.parametrize(
+    ("scenario", "seed", "mismatch", "deepest"),
+    [("random:93", 7, (), 0.0), ("random:16", 0, MISMATCH, -0.08)],
+)
+def test_beyond_the_thrust_envelope_rcbf_enters_only_after_its_rows_failed(
+    scenario, seed, mismatch, deepest
+):
+    conditions = dataclasses.replace(CASE, scenario=scenario, mismatch=mismatch)
+    episode = Episode("mpc", "rcbf", seed=seed, conditions=conditions, hold_at_goal=True)
     record = run_episode(episode, SafetyCache())
     infeasible = record.cbf_slack > CBF_SLACK_TOL
     assert infeasible.any()  # the current outran the thrust: the rows could not hold
+    assert record.summary()["cbf_slack_steps"] == int(infeasible.sum())
     inside = np.flatnonzero((record.clearance[1:] < 0).any(axis=1))
     if inside.size:  # the first step that ends inside an obstacle follows a failed row
         assert infeasible[: inside[0] + 1].any()
-        assert record.summary()["cbf_slack_steps"] == int(infeasible.sum()) > 0
     assert record.steps == 2400
-    # how deep it may go: a regression guard (measured: -0.029 m, and +0.034 m with the
-    # mismatch, on the real-time solver)
-    assert record.min_clearance > -0.06
+    # how deep it may go: a regression guard (measured on the real-time solver: +0.038 m,
+    # and -0.050 m on the second case)
+    assert record.min_clearance > deepest
 
 
-@pytest.mark.parametrize("mismatch", [(), (("damping", 0.8), ("inertia", 1.2))])
+@pytest.mark.parametrize("mismatch", [(), MISMATCH])
 def test_the_lookahead_filter_keeps_clear_where_rcbf_is_driven_in(mismatch):
-    """vrcbf on the case above: the same robust rows over a 4 s look-ahead see the drift
-    coming and steer across the current while the thrust still can (rcbf enters by about
-    3 cm there without the mismatch)."""
+    """vrcbf on the first case above: the same robust rows over a 4 s look-ahead see the
+    drift coming and steer across the current while the thrust still can."""
     conditions = dataclasses.replace(CASE, mismatch=mismatch)
     episode = Episode("mpc", "vrcbf", seed=7, conditions=conditions, hold_at_goal=True)
     record = run_episode(episode, SafetyCache())
@@ -67,3 +72,23 @@ def test_rcbf_warns_before_its_rows_fail():
     # a warning always names a horizon: how far ahead the failing state lies
     assert np.all(record.foresight[record.warning] > 0.05 - 1e-12)
     assert np.all(record.foresight[record.warning] <= 0.4 + 1e-9)
+
+
+@pytest.mark.parametrize(
+    ("layout", "seed", "solver", "mismatch"),
+    [(18, 1, "rti", ()), (35, 3, "rti", ()), (21, 0, "rti", MISMATCH), (18, 1, "ipopt", ())],
+)
+def test_rcbf_keeps_clear_where_only_a_shared_slack_let_it_in(layout, seed, solver, mismatch):
+    """Random layouts at 1.5x where some rows cannot hold for a while: rcbf keeps clear
+    with both solvers (the older ipopt-only rcbf: +0.041 m and +0.082 m on the first two).
+    With one slack per stage shared by all its CBF rows, the real-time solver's plan used
+    the slack that a failing row needed to relax its neighbours' rows too, and entered a
+    sphere (-0.083 m, -0.027 m and, with the mismatch, -0.146 m)."""
+    conditions = dataclasses.replace(
+        CASE, scenario=f"random:{layout}", solver=solver, mismatch=mismatch
+    )
+    episode = Episode("mpc", "rcbf", seed=seed, conditions=conditions, hold_at_goal=True)
+    record = run_episode(episode, SafetyCache())
+    assert record.steps == 2400
+    assert (record.cbf_slack > CBF_SLACK_TOL).any(), "the case needs the soft form"
+    assert record.min_clearance > 0.01

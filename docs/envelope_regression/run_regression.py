@@ -1,12 +1,16 @@
-"""rcbf at 1.5x the paper's disturbance: commit 3d3f4f6 (ipopt) against HEAD (RTI, ipopt).
+"""rcbf at 1.5x the paper's disturbance: commit 3d3f4f6 (ipopt) against today's code (RTI,
+ipopt) and against f237097, the last commit whose RTI soft form had one CBF slack per stage.
 
-Run at HEAD with the installed package. The OLD column runs in a subprocess with
-``PYTHONPATH=<old worktree>`` (``--old-tree``), its compile cache pointed at a /tmp folder.
+Run with the installed package. The ``old`` and ``rti_shared`` columns run in a subprocess
+with ``PYTHONPATH=<worktree>`` (``--old-tree``: a worktree of 3d3f4f6, or of f237097 for
+``rti_shared``), their compile caches pointed at /tmp folders.
 
     python run_regression.py probe --old-tree /tmp/old3d > probe.txt  # the conditions, both
     python run_regression.py run --column old --old-tree /tmp/old3d --episodes 93:0-9
+    python run_regression.py run --column rti_shared --old-tree /tmp/f237097 --episodes 93:0-9
     python run_regression.py run --column rti --episodes 93:0-9
     python run_regression.py run --column ipopt --episodes 10-39:0
+    python run_regression.py run --column rti_converged --episodes 10-39:0
     python run_regression.py report > table.md
 
 (``summary.md`` beside this file: the commands run, the conditions, the findings.)
@@ -35,7 +39,12 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 SCALE = 1.5
-COLUMNS = ("old", "rti", "ipopt")
+COLUMNS = ("old", "rti_shared", "rti", "ipopt", "rti_converged")
+CONVERGED_ITERATIONS = 30
+"""``rti_converged``: Gauss-Newton iterations at most per step (``MPCConfig.rti_iterations``);
+they stop when the step is below ``MPCConfig.tolerance``."""
+IN_WORKTREE = {"old": "3d3f4f6", "rti_shared": "f237097"}
+"""The columns that run an older commit, from a worktree of it (``--old-tree``)."""
 DT = 0.05
 
 
@@ -109,10 +118,21 @@ def run_one(impl: str, layout: int, seed: int) -> dict:
         env.close()
         summary = rec.summary()
         summary["cbf_slack_steps"] = int(sum(s > SLACK_TOLERANCE for s in policy.slacks))
+    elif impl == "rti_converged":  # every step's QP iterated until the step is small
+        from agents.evaluate import rollout
+        from agents.mpc_policy import MPCPolicy
+        from safety.mpc import MPCConfig
+
+        env = _head_episode(layout, seed, "rti").make_env()
+        config = MPCConfig(rti_iterations=CONVERGED_ITERATIONS)
+        rec = rollout(env, MPCPolicy(env, "rcbf", mpc_config=config), seed=seed)
+        env.close()
+        summary = rec.summary()
     else:
         from agents.episode import run_episode
 
-        rec = run_episode(_head_episode(layout, seed, impl))
+        solver = "rti" if impl == "rti_shared" else impl  # rti_shared: f237097's RTI
+        rec = run_episode(_head_episode(layout, seed, solver))
         summary = rec.summary()
     wall = time.perf_counter() - t0
     keep = (
@@ -264,7 +284,10 @@ REPORT_SETS = (
     ("(a) random:93, seeds 0-9", "93:0-9"),
     ("(a+) random:93, seeds 10-29", "93:10-29"),
     ("(b) random:10-39, seed 0", "10-39:0"),
-    ("(c) random:18,35,37 (where HEAD RTI alone collided in (b)), seeds 1-5", "18,35,37:1-5"),
+    (
+        "(c) random:18,35,37 (where RTI with a slack per stage alone collided in (b)), seeds 1-5",
+        "18,35,37:1-5",
+    ),
     ("random:93, every seed run: (a) and (a+) pooled", "93:0-29"),
     ("(a) and (b) pooled: the episodes the brief named", "93:0-9;10-39:0"),
     ("(a), (a+) and (b) pooled", "93:0-29;10-39:0"),
@@ -274,7 +297,13 @@ REPORT_SETS = (
 
 def report(results: Path, sets: dict[str, list[tuple[int, int]]]) -> str:
     cols = {c: load(c, results) for c in COLUMNS}
-    names = {"old": "OLD 3d3f4f6, ipopt", "rti": "HEAD, RTI", "ipopt": "HEAD, ipopt"}
+    names = {
+        "old": "OLD 3d3f4f6, ipopt",
+        "rti_shared": "f237097, RTI, a slack per stage",
+        "rti": "RTI, a slack per row",
+        "ipopt": "ipopt",
+        "rti_converged": "RTI, a slack per row, converged",
+    }
     lines = []
     for title, eps in sets.items():
         common = [e for e in eps if all(e in cols[c] for c in COLUMNS)]
@@ -311,7 +340,9 @@ def report(results: Path, sets: dict[str, list[tuple[int, int]]]) -> str:
             "P(c or more, no difference) | clearance - reference's, median (m) |",
             "|---|---|---|---|---|---|---|---|",
         ]
-        for ref, c in (("old", "rti"), ("old", "ipopt"), ("ipopt", "rti")):
+        pairs = [("old", "rti"), ("old", "ipopt"), ("rti_shared", "rti"), ("ipopt", "rti")]
+        pairs += [("old", "rti_converged"), ("rti", "rti_converged")]
+        for ref, c in pairs:
             o = [cols[ref][e]["collided"] for e in common]
             h = [cols[c][e]["collided"] for e in common]
             both = sum(x and y for x, y in zip(o, h, strict=True))
@@ -346,11 +377,12 @@ def report(results: Path, sets: dict[str, list[tuple[int, int]]]) -> str:
 
 def _subprocess(args: list[str], old_tree: str | None, impl: str, **kw):
     env = dict(os.environ)
-    if impl == "old":
+    if impl in IN_WORKTREE:
+        commit = IN_WORKTREE[impl]
         if not old_tree:
-            raise SystemExit("the old column needs --old-tree PATH (a worktree of 3d3f4f6)")
+            raise SystemExit(f"the {impl} column needs --old-tree PATH (a worktree of {commit})")
         env["PYTHONPATH"] = str(Path(old_tree).resolve())
-        env["AUV_SAFE_GYM_CACHE"] = env.get("OLD_CACHE", "/tmp/auv_safe_gym_cache_3d3f4f6")
+        env["AUV_SAFE_GYM_CACHE"] = f"/tmp/auv_safe_gym_cache_{commit}"
     return subprocess.run([sys.executable, str(Path(__file__).resolve()), *args], env=env, **kw)
 
 

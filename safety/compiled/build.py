@@ -149,10 +149,10 @@ def _c(value: float) -> str:
 
 def arena_bytes(N: int, K: int) -> int:
     """Bytes of the buffer DAQP's workspace is served from: four times what its largest
-    problem (the slack form, n = 6 N variables, m = n + (6 + K) N bounds and rows) takes by
-    DAQP's allocations, about n m + 2 n^2 doubles (71 kB of 327 kB for N = K = 8, measured
-    over the soft steps of a closed loop)."""
-    n = 6 * N
+    problem (the slack form, n = (7 + K) N variables, m = n + (6 + K) N bounds and rows)
+    takes by DAQP's allocations, about n m + 2 n^2 doubles (241 kB of 1.37 MB for N = K = 8,
+    measured over the soft steps of a closed loop)."""
+    n = (7 + K) * N
     m = n + (6 + K) * N
     return 4 * 8 * (n + 1) * (n + m + 1)
 

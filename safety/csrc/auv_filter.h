@@ -30,7 +30,8 @@ extern "C" {
 #define AF_NV (4 * AF_N)                 /* QP variables (inputs of the horizon) */
 #define AF_RPS (6 + AF_K)                /* rows per stage: 6 speed rows, K CBF rows */
 #define AF_NR (AF_RPS * AF_N)            /* QP rows */
-#define AF_NS (2 * AF_N)                 /* slack variables of the soft form */
+#define AF_NS ((AF_K + 3) * AF_N)        /* slack variables of the soft form: one per CBF row,
+                                            one per speed axis (both signs), every stage */
 #define AF_NVS (AF_NV + AF_NS)
 
 /* What auv_filter_step returns (and out.status holds). */
@@ -45,7 +46,7 @@ typedef struct {
     double tau[4];               /* the input to apply now */
     int status;                  /* AF_SOLVED, AF_SHIFTED_PLAN or AF_BRAKE */
     int success;                 /* the QP was solved and the plan is finite */
-    int soft;                    /* the hard rows were infeasible; the slack form solved */
+    int soft;                    /* the hard QP was infeasible (or failed): the slack form solved */
     int qp_exitflag;             /* DAQP's exit flag of the last QP (1: solved) */
     int mpc_iterations;          /* Gauss-Newton steps of this RTI step */
     int qp_iterations;           /* active-set iterations of the last QP (hard + soft) */

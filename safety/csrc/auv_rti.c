@@ -92,7 +92,7 @@ static int qp_step(auv_filter *s, const double *U, const double *p, const double
     int flag = auv_qp_solve(&s->ws->arena, NV, NV + NR, NV, s->ws->H, s->ws->f, s->ws->JgT, s->ws->upper, s->ws->lower, s->ws->sense,
                             lam0, s->ws->dU, s->ws->qp_lam, &it);
     int iterations = it;
-    if (flag == -1) {
+    if (flag != 1) { /* infeasible, or cycling on nearly dependent rows: the slack form */
         soft = 1;
         memset(s->ws->H_s, 0, sizeof s->ws->H_s);
         for (int r = 0; r < NV; r++) memcpy(s->ws->H_s + r * AF_NVS, s->ws->H + r * NV, NV * sizeof(double));
@@ -100,16 +100,16 @@ static int qp_step(auv_filter *s, const double *U, const double *p, const double
                                                                  : AF_SPEED_SLACK_WEIGHT;
         for (int i = NV; i < AF_NVS; i++) s->ws->H_s[i * AF_NVS + i] = 1e-6 * top * 1.0;
         memcpy(s->ws->f_s, s->ws->f, NV * sizeof(double));
-        for (int k = 0; k < AF_N; k++) {
-            s->ws->f_s[NV + k] = AF_CBF_SLACK_WEIGHT;
-            s->ws->f_s[NV + AF_N + k] = AF_SPEED_SLACK_WEIGHT;
-        }
+        /* the slacks of soft_slack_map: every stage's K CBF slacks, then every stage's 3
+         * speed-axis slacks */
+        for (int i = 0; i < AF_N * AF_K; i++) s->ws->f_s[NV + i] = AF_CBF_SLACK_WEIGHT;
+        for (int i = AF_N * AF_K; i < AF_NS; i++) s->ws->f_s[NV + i] = AF_SPEED_SLACK_WEIGHT;
         for (int r = 0; r < NR; r++) {
             double *row = s->ws->A_s + r * AF_NVS;
             memcpy(row, s->ws->JgT + r * NV, NV * sizeof(double));
             memset(row + NV, 0, AF_NS * sizeof(double));
-            int k = r / RPS;
-            row[NV + ((r % RPS) < 6 ? AF_N + k : k)] = 1.0;
+            int k = r / RPS, j = r % RPS;
+            row[NV + (j < 6 ? AF_N * AF_K + 3 * k + j % 3 : AF_K * k + j - 6)] = 1.0;
         }
         for (int i = 0; i < NV; i++) {
             s->ws->lower_s[i] = s->ws->lower[i];
