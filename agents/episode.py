@@ -366,6 +366,7 @@ def make_agent(episode: Episode, env, cache: SafetyCache | None = None):
 
     ``cache``: reuse the safety layers built for earlier episodes (default: build new ones).
     """
+    from agents.mpc_policy import PLANNER_MPC
     from agents.scripted import GoToGoalPolicy, RandomPolicy
     from safety.mpc import MPCConfig
 
@@ -373,7 +374,8 @@ def make_agent(episode: Episode, env, cache: SafetyCache | None = None):
     if agent not in AGENTS:
         raise ValueError(f"unknown agent {agent!r}; choose from {AGENTS}")
     cache = cache or SafetyCache()
-    config = MPCConfig(solver=episode.conditions.solver, compile=episode.conditions.compile)
+    solver = {"solver": episode.conditions.solver, "compile": episode.conditions.compile}
+    config = MPCConfig(**solver)
     if agent.endswith("+filter"):
         env = cache.safety_filter(env, method, config)
     base = agent.split("+")[0]
@@ -389,7 +391,7 @@ def make_agent(episode: Episode, env, cache: SafetyCache | None = None):
         policy = cache.trained_policy(episode.model)  # applies the saved normalisation
         env = policy.wrap_env(env)  # its training's action and observation wrappers
     else:
-        policy = cache.mpc_policy(env, method, config)
+        policy = cache.mpc_policy(env, method, dataclasses.replace(PLANNER_MPC, **solver))
     return env, policy
 
 

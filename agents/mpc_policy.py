@@ -21,6 +21,15 @@ from safety.mhe import MHEConfig
 from safety.mpc import MPCConfig
 from safety.report import SafetyReport
 
+PLANNER_MPC = MPCConfig(rti_iterations=2)
+"""The planner's MPC settings: two Gauss-Newton iterations a step on the real-time path.
+
+Beyond the thrust envelope the MHE's estimate of the current moves fast and one iteration
+a step trails the converged plan far enough for the vehicle to take another path; a
+second iteration follows the converged plan closely at about twice the QP's cost, well
+inside the 50 ms control period (``docs/envelope.md``). The filter keeps
+:class:`~safety.mpc.MPCConfig`'s single iteration: it runs inside a training loop."""
+
 
 class MPCPolicy(BasePolicy):
     """MHE + MPC with one CBF variant, driving an ``AUVObstacle-v0`` env.
@@ -50,7 +59,7 @@ class MPCPolicy(BasePolicy):
         self,
         env: gym.Env,
         method: CBFSpec | str = "rcbf",
-        mpc_config: MPCConfig = MPCConfig(),
+        mpc_config: MPCConfig = PLANNER_MPC,
         mhe_config: MHEConfig = MHEConfig(),
     ) -> None:
         base = unwrap_auv(env, "MPCPolicy")

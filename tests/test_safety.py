@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as ca
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import auv_gym  # noqa: F401
-from agents.mpc_policy import MPCPolicy
+from agents.mpc_policy import PLANNER_MPC, MPCPolicy
 from auv_gym.dynamics import casadi_control_affine, disturbance_acceleration
 from auv_gym.params import BLUEROV2_HEAVY
 from safety.cbf import (
@@ -417,7 +419,7 @@ def test_mpc_prediction_uses_w_f_only_for_the_robust_variant():
 
 def _min_clearance(method: str, disturbance: str, steps: int, solver: str) -> np.ndarray:
     env = gym.make("AUVObstacle-v0", disturbance=disturbance, terminate_on_goal=False)
-    policy = MPCPolicy(env, method, mpc_config=MPCConfig(solver=solver))
+    policy = MPCPolicy(env, method, mpc_config=dataclasses.replace(PLANNER_MPC, solver=solver))
     obs, info = env.reset(seed=0)
     policy.reset(info)
     worst = np.array(info["clearance"])

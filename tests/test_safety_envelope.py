@@ -7,7 +7,7 @@ that the rows had already failed: the safety layer never enters an obstacle whil
 were satisfiable, and it reports the steps where they were not (``cbf_slack_steps``). The
 paper's default scenario at its design amplitude cannot show this. Layout ``random:93`` at
 1.5x, seed 7, is a case where the rows fail for a while (the planner keeps clear by about
-4 cm); layout ``random:16`` with model mismatch, one where the planner is driven in.
+6 cm); layout ``random:16`` with model mismatch, one where the planner is driven in.
 """
 
 from __future__ import annotations
@@ -41,8 +41,8 @@ def test_beyond_the_thrust_envelope_rcbf_enters_only_after_its_rows_failed(
     if inside.size:  # the first step that ends inside an obstacle follows a failed row
         assert infeasible[: inside[0] + 1].any()
     assert record.steps == 2400
-    # how deep it may go: a regression guard (measured on the real-time solver: +0.038 m,
-    # and -0.050 m on the second case)
+    # how deep it may go: a regression guard (measured with the planner's defaults: +0.060 m,
+    # and -0.064 m on the second case)
     assert record.min_clearance > deepest
 
 
@@ -92,3 +92,29 @@ def test_rcbf_keeps_clear_where_only_a_shared_slack_let_it_in(layout, seed, solv
     assert record.steps == 2400
     assert (record.cbf_slack > CBF_SLACK_TOL).any(), "the case needs the soft form"
     assert record.min_clearance > 0.01
+
+
+@pytest.mark.parametrize("iterations", [1, None])
+def test_a_second_gauss_newton_iteration_keeps_the_planner_on_the_converged_path(iterations):
+    """random:93 at 1.5x, seed 6: while the current's estimate moves fast, one real-time
+    iteration a step trails the converged plan; the vehicle takes another path and is driven
+    into a sphere (-0.052 m). The planner's default, two iterations a step, keeps +0.071 m
+    (ipopt: +0.081 m)."""
+    from agents.evaluate import rollout
+    from agents.mpc_policy import PLANNER_MPC, MPCPolicy
+
+    episode = Episode("mpc", "rcbf", seed=6, conditions=CASE, hold_at_goal=True)
+    if iterations is None:  # the user's path: the planner's own settings
+        assert PLANNER_MPC.rti_iterations == 2
+        record = run_episode(episode, SafetyCache())
+    else:
+        env = episode.make_env()
+        config = dataclasses.replace(PLANNER_MPC, rti_iterations=iterations)
+        record = rollout(env, MPCPolicy(env, "rcbf", mpc_config=config), seed=6)
+        env.close()
+    assert record.steps == 2400
+    assert (record.cbf_slack > CBF_SLACK_TOL).any(), "the case needs the soft form"
+    if iterations == 1:
+        assert record.min_clearance < -0.03
+    else:
+        assert record.min_clearance > 0.05
