@@ -10,6 +10,8 @@ with ``PYTHONPATH=<worktree>`` (``--old-tree``: a worktree of 3d3f4f6, or of f23
     python run_regression.py run --column rti_shared --old-tree /tmp/f237097 --episodes 93:0-9
     python run_regression.py run --column rti --episodes 93:0-9
     python run_regression.py run --column ipopt --episodes 10-39:0
+    python run_regression.py run --column rti2 --episodes 10-39:0
+    python run_regression.py run --column rti3 --episodes 10-39:0
     python run_regression.py run --column rti_converged --episodes 10-39:0
     python run_regression.py report > table.md
 
@@ -39,10 +41,12 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 SCALE = 1.5
-COLUMNS = ("old", "rti_shared", "rti", "ipopt", "rti_converged")
-CONVERGED_ITERATIONS = 30
-"""``rti_converged``: Gauss-Newton iterations at most per step (``MPCConfig.rti_iterations``);
-they stop when the step is below ``MPCConfig.tolerance``."""
+COLUMNS = ("old", "rti_shared", "rti", "ipopt", "rti2", "rti3", "rti_converged")
+RTI_ITERATIONS = {"rti": 1, "rti2": 2, "rti3": 3, "rti_converged": 30}
+"""Today's real-time columns: Gauss-Newton iterations at most per step
+(``MPCConfig.rti_iterations``; they stop early when the step is below ``MPCConfig.tolerance``).
+``rti`` is the single real-time iteration, the planner's default before it took two
+(``agents.mpc_policy.PLANNER_MPC``), ``rti2`` today's default."""
 IN_WORKTREE = {"old": "3d3f4f6", "rti_shared": "f237097"}
 """The columns that run an older commit, from a worktree of it (``--old-tree``)."""
 DT = 0.05
@@ -118,20 +122,20 @@ def run_one(impl: str, layout: int, seed: int) -> dict:
         env.close()
         summary = rec.summary()
         summary["cbf_slack_steps"] = int(sum(s > SLACK_TOLERANCE for s in policy.slacks))
-    elif impl == "rti_converged":  # every step's QP iterated until the step is small
+    elif impl in RTI_ITERATIONS:  # today's planner, its iterations set explicitly
         from agents.evaluate import rollout
         from agents.mpc_policy import MPCPolicy
         from safety.mpc import MPCConfig
 
         env = _head_episode(layout, seed, "rti").make_env()
-        config = MPCConfig(rti_iterations=CONVERGED_ITERATIONS)
+        config = MPCConfig(rti_iterations=RTI_ITERATIONS[impl])
         rec = rollout(env, MPCPolicy(env, "rcbf", mpc_config=config), seed=seed)
         env.close()
         summary = rec.summary()
-    else:
+    else:  # ipopt, and rti_shared: f237097's RTI (its own single iteration)
         from agents.episode import run_episode
 
-        solver = "rti" if impl == "rti_shared" else impl  # rti_shared: f237097's RTI
+        solver = "rti" if impl == "rti_shared" else impl
         rec = run_episode(_head_episode(layout, seed, solver))
         summary = rec.summary()
     wall = time.perf_counter() - t0
@@ -289,10 +293,12 @@ REPORT_SETS = (
         "18,35,37:1-5",
     ),
     ("random:93, every seed run: (a) and (a+) pooled", "93:0-29"),
-    ("(a) and (b) pooled: the episodes the brief named", "93:0-9;10-39:0"),
+    ("(a) and (b) pooled", "93:0-9;10-39:0"),
     ("(a), (a+) and (b) pooled", "93:0-29;10-39:0"),
+    ("(d) random:40-69, seed 0: held out, run after the planner took two iterations", "40-69:0"),
 )
-"""The sets of episodes the report tables (a set with no episode in every column is left out)."""
+"""The sets of episodes the report tables. A set's columns are those that ran every one of
+its episodes; a set no column ran whole is left out."""
 
 
 def report(results: Path, sets: dict[str, list[tuple[int, int]]]) -> str:
@@ -300,27 +306,28 @@ def report(results: Path, sets: dict[str, list[tuple[int, int]]]) -> str:
     names = {
         "old": "OLD 3d3f4f6, ipopt",
         "rti_shared": "f237097, RTI, a slack per stage",
-        "rti": "RTI, a slack per row",
+        "rti": "RTI, a slack per row, 1 iteration",
         "ipopt": "ipopt",
-        "rti_converged": "RTI, a slack per row, converged",
+        "rti2": "**RTI, 2 iterations (the default)**",
+        "rti3": "RTI, 3 iterations",
+        "rti_converged": "RTI, converged",
     }
     lines = []
     for title, eps in sets.items():
-        common = [e for e in eps if all(e in cols[c] for c in COLUMNS)]
-        if not common:
+        present = [c for c in COLUMNS if all(e in cols[c] for e in eps)]
+        if not present:
             continue
+        common = eps
         lines += [
-            f"### {title}: {len(common)} episodes run in every column (of {len(eps)})",
+            f"### {title}: {len(common)} episodes, in {len(present)} of the columns",
             "",
             "| column | collided | min clearance (m), worst / median | reached B | "
             "steps rows not held, total / median | solver failures | wall ms/step, median | "
             "safety-layer ms/step, median |",
             "|---|---|---|---|---|---|---|---|",
         ]
-        for c in COLUMNS:
+        for c in present:
             rs = [cols[c][e] for e in common]
-            if not rs:
-                continue
             clr = [r["min_clearance"] for r in rs]
             sl = [r["cbf_slack_steps"] for r in rs]
             lines.append(
@@ -341,8 +348,9 @@ def report(results: Path, sets: dict[str, list[tuple[int, int]]]) -> str:
             "|---|---|---|---|---|---|---|---|",
         ]
         pairs = [("old", "rti"), ("old", "ipopt"), ("rti_shared", "rti"), ("ipopt", "rti")]
+        pairs += [("old", "rti2"), ("rti", "rti2"), ("ipopt", "rti2"), ("rti", "rti3")]
         pairs += [("old", "rti_converged"), ("rti", "rti_converged")]
-        for ref, c in pairs:
+        for ref, c in (pair for pair in pairs if set(pair) <= set(present)):
             o = [cols[ref][e]["collided"] for e in common]
             h = [cols[c][e]["collided"] for e in common]
             both = sum(x and y for x, y in zip(o, h, strict=True))
@@ -358,11 +366,11 @@ def report(results: Path, sets: dict[str, list[tuple[int, int]]]) -> str:
             lines.append("")
             continue  # its episodes are listed under their own sets
         lines += ["", "Per episode, min clearance (m) [steps rows not held], B reached (*):", ""]
-        lines += ["| layout | seed | " + " | ".join(names[c] for c in COLUMNS) + " |"]
-        lines += ["|---|---|" + "---|" * len(COLUMNS)]
+        lines += ["| layout | seed | " + " | ".join(names[c] for c in present) + " |"]
+        lines += ["|---|---|" + "---|" * len(present)]
         for e in common:
             cells = []
-            for c in COLUMNS:
+            for c in present:
                 r = cols[c][e]
                 v = f"{r['min_clearance']:+.3f}"
                 v = f"**{v}**" if r["collided"] else v
