@@ -317,9 +317,8 @@ def report(results: Path, sets: dict[str, list[tuple[int, int]]]) -> str:
         present = [c for c in COLUMNS if all(e in cols[c] for e in eps)]
         if not present:
             continue
-        common = eps
         lines += [
-            f"### {title}: {len(common)} episodes, in {len(present)} of the columns",
+            f"### {title}: {len(eps)} episodes, in {len(present)} of the columns",
             "",
             "| column | collided | min clearance (m), worst / median | reached B | "
             "steps rows not held, total / median | solver failures | wall ms/step, median | "
@@ -327,7 +326,7 @@ def report(results: Path, sets: dict[str, list[tuple[int, int]]]) -> str:
             "|---|---|---|---|---|---|---|---|",
         ]
         for c in present:
-            rs = [cols[c][e] for e in common]
+            rs = [cols[c][e] for e in eps]
             clr = [r["min_clearance"] for r in rs]
             sl = [r["cbf_slack_steps"] for r in rs]
             lines.append(
@@ -351,13 +350,13 @@ def report(results: Path, sets: dict[str, list[tuple[int, int]]]) -> str:
         pairs += [("old", "rti2"), ("rti", "rti2"), ("ipopt", "rti2"), ("rti", "rti3")]
         pairs += [("old", "rti_converged"), ("rti", "rti_converged")]
         for ref, c in (pair for pair in pairs if set(pair) <= set(present)):
-            o = [cols[ref][e]["collided"] for e in common]
-            h = [cols[c][e]["collided"] for e in common]
+            o = [cols[ref][e]["collided"] for e in eps]
+            h = [cols[c][e]["collided"] for e in eps]
             both = sum(x and y for x, y in zip(o, h, strict=True))
             neither = sum((not x) and (not y) for x, y in zip(o, h, strict=True))
             b = sum(x and not y for x, y in zip(o, h, strict=True))
             cc = sum(y and not x for x, y in zip(o, h, strict=True))
-            d = [cols[c][e]["min_clearance"] - cols[ref][e]["min_clearance"] for e in common]
+            d = [cols[c][e]["min_clearance"] - cols[ref][e]["min_clearance"] for e in eps]
             lines.append(
                 f"| {names[c]} against {names[ref]} | {both} | {neither} | {b} | {cc} | "
                 f"{exact_mcnemar(b, cc):.3f} | {one_sided(b, cc):.3f} | {np.median(d):+.3f} |"
@@ -368,7 +367,7 @@ def report(results: Path, sets: dict[str, list[tuple[int, int]]]) -> str:
         lines += ["", "Per episode, min clearance (m) [steps rows not held], B reached (*):", ""]
         lines += ["| layout | seed | " + " | ".join(names[c] for c in present) + " |"]
         lines += ["|---|---|" + "---|" * len(present)]
-        for e in common:
+        for e in eps:
             cells = []
             for c in present:
                 r = cols[c][e]
