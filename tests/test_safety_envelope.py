@@ -76,7 +76,14 @@ def test_rcbf_warns_before_its_rows_fail():
 
 @pytest.mark.parametrize(
     ("layout", "seed", "solver", "mismatch"),
-    [(18, 1, "rti", ()), (35, 3, "rti", ()), (21, 0, "rti", MISMATCH), (18, 1, "ipopt", ())],
+    [
+        (18, 1, "rti", ()),
+        (35, 3, "rti", ()),
+        (21, 0, "rti", MISMATCH),
+        # ipopt's episode takes about ten times the real-time one; tests/test_slack_form.py
+        # holds the slack form on ipopt in CI
+        pytest.param(18, 1, "ipopt", (), marks=pytest.mark.slow),
+    ],
 )
 def test_rcbf_keeps_clear_where_only_a_shared_slack_let_it_in(layout, seed, solver, mismatch):
     """Random layouts at 1.5x where some rows cannot hold for a while: rcbf keeps clear
@@ -94,7 +101,8 @@ def test_rcbf_keeps_clear_where_only_a_shared_slack_let_it_in(layout, seed, solv
     assert record.min_clearance > 0.01
 
 
-@pytest.mark.parametrize("iterations", [1, None])
+# the one-iteration half shows the mechanism; the default half is the regression guard
+@pytest.mark.parametrize("iterations", [pytest.param(1, marks=pytest.mark.slow), None])
 def test_a_second_gauss_newton_iteration_keeps_the_planner_on_the_converged_path(iterations):
     """random:93 at 1.5x, seed 6: while the current's estimate moves fast, one real-time
     iteration a step trails the converged plan; the vehicle takes another path and is driven
