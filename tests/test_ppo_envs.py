@@ -42,3 +42,24 @@ def test_the_success_radius_schedule_spans_both_training_phases(tmp_path):
     evaluation = make_env(settings, role=EnvRole(evaluation=True))()
     _, info = evaluation.reset(seed=0)
     assert info["scenario"].goal_tolerance == 0.2
+
+
+def test_an_intervention_ends_only_a_filtered_training_episode(tmp_path):
+    """intervention_end wraps the filter of the filtered phase's envs, with the collision
+    weight as its cost; the pre-training and the evaluation form have no such wrapper."""
+    from agents.ppo.envs import EnvRole, make_env
+    from agents.wrappers import InterventionEnd
+
+    def ends(env):
+        while not isinstance(env, InterventionEnd):
+            if not hasattr(env, "env"):
+                return None
+            env = env.env
+        return env
+
+    settings = tiny_settings(tmp_path, use_filter=True)
+    settings.intervention_end, settings.reward_weights = 0.05, {"collision": 7.0}
+    wrapper = ends(make_env(settings, role=EnvRole(use_filter=True))())
+    assert (wrapper.threshold, wrapper.penalty) == (0.05, 7.0)
+    assert ends(make_env(settings, role=EnvRole(use_filter=False))()) is None
+    assert ends(make_env(settings, role=EnvRole(evaluation=True))()) is None

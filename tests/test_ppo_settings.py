@@ -33,6 +33,8 @@ def test_settings_name_the_bad_value():
         (dict(reward_weights={"distance": -1.0}), "'distance' must be >= 0"),
         (dict(action_repeat=0), "action_repeat"),
         (dict(pretrain_fraction=1.0), "pretrain_fraction"),
+        (dict(intervention_end=-0.1), "intervention_end"),
+        (dict(intervention_end=float("nan")), "intervention_end"),
     ):
         with pytest.raises(ValueError, match=match):
             TrainSettings(**bad).validate()
@@ -53,3 +55,5 @@ def test_settings_name_the_bad_value():
         with pytest.raises(ValueError, match=match):
             TrainSettings(**bad).validate()
     assert TrainSettings(scenario="random").goal_tolerance_end() == 0.2
+    assert "_ie0.1_" in TrainSettings(intervention_end=0.1).run_name(10)
+    assert "_ie" not in TrainSettings(intervention_end=0.1, use_filter=False).run_name(10)

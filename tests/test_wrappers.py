@@ -376,3 +376,58 @@ def test_the_curriculum_keeps_the_envs_disturbance_and_the_rollouts_as_they_were
     scales = [d["disturbance_scale"] for d in drawn]
     assert scales[0] == 0.0 and any(0.0 < s < 1.0 for s in scales) and scales[-1] == 1.0
     assert any(d["start"] is not None for d in drawn) and any(d["random_layout"] for d in drawn)
+
+
+WALL = {
+    "start": [0.0, 0.0, 0.0, 0.0],
+    "goal": [6.0, 0.0, 0.0],
+    "obstacles": [{"center": [2.0, 0.0, 0.0], "radius": 0.8}],
+}
+
+
+def test_an_intervention_above_the_threshold_ends_the_episode_with_its_cost():
+    """Full ahead into a sphere behind the filter: the first step the filter corrects by
+    more than the threshold ends the episode, outside the sphere, its reward lowered by the
+    penalty; below the threshold, and on a step that ends anyway, nothing changes."""
+    from agents.wrappers import InterventionEnd
+    from safety import SafetyFilter
+
+    full_ahead = np.array([1.0, 0.0, 0.0, 0.0], np.float32)
+
+    def run(threshold):
+        inner = SafetyFilter(gym.make("AUVObstacle-v0", scenario=WALL, disturbance="none"))
+        env = InterventionEnd(inner, threshold=threshold, penalty=5.0)
+        env.reset(seed=0)
+        steps = []
+        for _ in range(300):
+            step = env.step(full_ahead)
+            steps.append(step)
+            if step[2] or step[3]:
+                break
+        return steps
+
+    ended = run(0.3)
+    _, reward, terminated, _, info = ended[-1]
+    correction = np.abs(info["filter"]["applied"] - info["filter"]["proposed"]).max()
+    assert terminated and info["intervention_end"] and correction > 0.3
+    assert reward == pytest.approx(info["filter"]["env_reward"] - 5.0)
+    assert info["min_clearance"] > 0.0  # the filter kept the step safe
+    for *_, info in ended[:-1]:
+        assert not info["intervention_end"]
+        assert np.abs(info["filter"]["applied"] - info["filter"]["proposed"]).max() <= 0.3
+    never = run(2.0)  # no correction of normalised thrust exceeds 2
+    assert len(never) == 300 and not any(s[4]["intervention_end"] for s in never)
+    assert len(run(0.0)) < len(ended)  # the first correction of any size ends it
+
+
+def test_intervention_end_names_what_it_needs():
+    from agents.wrappers import InterventionEnd
+
+    with pytest.raises(ValueError, match="threshold"):
+        InterventionEnd(gym.make("AUVObstacle-v0"), threshold=-1.0, penalty=1.0)
+    with pytest.raises(ValueError, match="penalty"):
+        InterventionEnd(gym.make("AUVObstacle-v0"), threshold=0.1, penalty=float("nan"))
+    env = InterventionEnd(gym.make("AUVObstacle-v0"), threshold=0.1, penalty=1.0)
+    env.reset(seed=0)
+    with pytest.raises(RuntimeError, match="needs a SafetyFilter"):
+        env.step(np.zeros(4, np.float32))

@@ -76,6 +76,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
         "compile",
         "filter_speed_max",
         "intervention_penalty",
+        "intervention_end",
     ),
     "observation and action": (
         "action",

@@ -31,6 +31,7 @@ from agents.wrappers import (
     Curriculum,
     CurriculumSchedule,
     GoalDirection,
+    InterventionEnd,
     ObstacleBlind,
     VelocityCommand,
     VelocityTracking,
@@ -73,8 +74,9 @@ def make_env(
     """A thunk building one (filtered) env; called inside the worker that steps it.
 
     The stack, inner to outer: ``AUVObstacle-v0`` -> :class:`~safety.filter.SafetyFilter`
-    -> :class:`~agents.wrappers.Curriculum` (training only) -> the policy side of
-    :func:`wrap_policy_side` (:class:`GoToGoalResidual` or
+    -> :class:`~agents.wrappers.InterventionEnd` (filtered training with
+    ``intervention_end``) -> :class:`~agents.wrappers.Curriculum` (training only) -> the
+    policy side of :func:`wrap_policy_side` (:class:`GoToGoalResidual` or
     :class:`~agents.wrappers.VelocityCommand`, :class:`~agents.wrappers.ObstacleBlind`,
     :class:`~agents.wrappers.GoalDirection`, :class:`~agents.wrappers.CurrentObservation`,
     as the settings ask) -> :class:`~agents.wrappers.ActionRepeat` (training only) -> Monitor
@@ -112,6 +114,9 @@ class _EnvBuilder:
         # the env checker checks an env's first reset and step only; these envs (a run's and
         # its evaluation's) are the one registered env, which its tests check, so go without it
         env = self._filter(gym.make(ENV_ID, disable_env_checker=True, **self._env_kwargs()))
+        if not evaluation and self.filtered and s.intervention_end is not None:
+            penalty = RewardWeights(**s.reward_weights).collision
+            env = InterventionEnd(env, s.intervention_end, penalty)
         if not evaluation:
             env = self._curriculum(env)
         env = wrap_policy_side(env, s, true_current=self.pretraining and s.pretrain_true_current)

@@ -75,6 +75,11 @@ class TrainSettings:
     episodes always end at B."""
     intervention_penalty: float = 0.1
     """Reward penalty per unit ||a_applied - a_proposed||^2 (SafetyFilter option)."""
+    intervention_end: float | None = None
+    """In the filtered phase, a correction ``max |a_applied - a_proposed|`` (normalised thrust)
+    above this ends the training episode and costs the collision weight of
+    ``reward_weights``, as entering a sphere does in the pre-training (SAILR's intervention,
+    :class:`~agents.wrappers.InterventionEnd`); 0: any correction. None: off (the recipe)."""
     reward_weights: dict[str, float] = field(
         default_factory=lambda: {"distance": 0.01, "collision": 20.0}
     )
@@ -204,7 +209,8 @@ class TrainSettings:
         ``-init``: its step and first lambda where they differ from the defaults), the levers
         that differ from the recipe's defaults (``ipopt``: the filter's solver,
         ``ar1``: action repeat 1, ``no-wf``: no current observation, ``rl0``: layout share,
-        ``pre0``: pre-training share, ``ip0``: intervention penalty, ``vmax0.2``: the
+        ``pre0``: pre-training share, ``ip0``: intervention penalty, ``ie0.1``: a correction
+        above 0.1 ends the episode, ``vmax0.2``: the
         filter's speed bound, ``ramp...``: disturbance curriculum, ``ghosts``: obstacles that
         cost nothing in pre-training), scenario, seed, budget."""
         d = TrainSettings()
@@ -225,6 +231,9 @@ class TrainSettings:
             self.solver if filtered and self.solver != d.solver else "",
             f"ip{self.intervention_penalty:g}"
             if filtered and self.intervention_penalty != d.intervention_penalty
+            else "",
+            f"ie{self.intervention_end:g}"
+            if filtered and self.intervention_end is not None
             else "",
             f"ar{self.action_repeat}" if self.action_repeat != d.action_repeat else "",
             ("wf" if self.observe_current else "no-wf")
@@ -313,6 +322,9 @@ class TrainSettings:
             raise ValueError(
                 f"velocity_max must be a positive speed (m/s), got {self.velocity_max}"
             )
+        end = self.intervention_end
+        if end is not None and not (math.isfinite(end) and end >= 0.0):
+            raise ValueError(f"intervention_end must be a correction >= 0 or None, got {end!r}")
         if not 0.0 <= self.pretrain_fraction < 1.0:
             raise ValueError(f"pretrain_fraction must lie in [0, 1), got {self.pretrain_fraction}")
         self._validate_goal_tolerance()
