@@ -1,5 +1,5 @@
-"""Safe-RL baselines beside the safety filter: each row trained on the same seeds and budget,
-then evaluated the same way.
+"""Safe-RL baselines beside the safety filter: each row trained on the same seeds and budget
+(1M control steps; the recipe on its own 1.6M), then evaluated the same way.
 
 A row (:data:`ROWS`) is a set of :class:`~agents.ppo.settings.TrainSettings` overrides, or
 the MPC planner (no training). For each row and training seed the script trains
@@ -13,7 +13,7 @@ settings is evaluated without training it again. Then ``<out>/table.md`` (one li
 and seed, :data:`TABLE_COLUMNS`) and ``<out>/curves.png`` (the training curves, both phases
 stitched).
 
-    python benchmarks/safe_rl_baselines.py                 # every row, 1M steps (about an hour)
+    python benchmarks/safe_rl_baselines.py                 # every row (about 1.5 hours)
     python benchmarks/safe_rl_baselines.py --rows ppo,ppo-lagrangian --timesteps 50000 --random 2
     python benchmarks/safe_rl_baselines.py --report        # the table and figure only
 """
@@ -71,6 +71,7 @@ ROWS: dict[str, dict[str, Any] | None] = {
         reward_weights={"distance": 0.01},
         pretrain_fraction=0.8,
     ),
+    "ppo+filter (solid, 1M)": dict(pretrain_fraction=0.8),
     "recipe": {},
     "sac+filter": dict(algorithm="sac"),
     "residual-ppo+filter": dict(residual=True),
@@ -84,14 +85,28 @@ ROWS: dict[str, dict[str, Any] | None] = {
 * ``ppo+filter (ghosts)``: the recipe of PPO behind the filter spelled out (pre-training on
   ghost obstacles for 80 % of the budget, then behind the filter with an intervention
   penalty of 0.1), so that it stays this recipe when the defaults change.
-* ``recipe``: TrainSettings' defaults, whatever they are.
+* ``ppo+filter (solid, 1M)``: the earlier recipe, pre-trained on solid obstacles for 80 %
+  of the 1M budget, then behind the filter.
+* ``recipe``: TrainSettings' defaults, whatever they are, on the recipe's own budget
+  (:data:`ROW_BUDGET`): 1.2M steps of pre-training on solid obstacles, then 0.4M behind
+  the filter.
 * ``sac+filter``: SAC with the defaults' settings (``agents/hyperparams/sac.yml``).
 * ``residual-ppo+filter``: PPO's correction of the go-to-goal law, behind the filter.
 * ``mpc``: the paper's planner (MHE + MPC): "with the filter" with its rcbf rows, "without"
   with the map withheld from it (:class:`MapWithheld`: no CBF row is active).
 """
 
-ROW_SEEDS: dict[str, tuple[int, ...]] = {"recipe": (100, 101, 102)}
+BUDGET = 1_000_000
+"""Env steps of every trained row but those of :data:`ROW_BUDGET`."""
+
+ROW_BUDGET: dict[str, str] = {"recipe": "recipe"}
+"""Rows trained on the recipe's budget (``n_timesteps`` of the hyperparams file) rather than
+:data:`BUDGET`; ``--timesteps`` sets every row's."""
+
+ROW_SEEDS: dict[str, tuple[int, ...]] = {
+    "ppo+filter (solid, 1M)": (100, 101, 102),
+    "recipe": (100, 101, 102),
+}
 """Training seeds of the rows that take several; every other trained row: (100,)."""
 DEFAULT_SEEDS = (100,)
 
@@ -124,7 +139,7 @@ def row_settings(row: str, seed: int, args: argparse.Namespace) -> TrainSettings
     overrides = dict(ROWS[row] or {})
     common: dict[str, Any] = dict(
         seed=seed,
-        total_timesteps=args.timesteps,
+        total_timesteps=row_budget(row, args.timesteps),
         out=str(Path(args.out) / "runs"),
         checkpoint_freq=0,
         progress_bar=args.progress,
@@ -134,6 +149,18 @@ def row_settings(row: str, seed: int, args: argparse.Namespace) -> TrainSettings
         algorithm = overrides.get("algorithm", TrainSettings().algorithm)
         common.update(SMOKE_SETTINGS, hyperparam_overrides=SMOKE_HYPERPARAMS[algorithm])
     return TrainSettings(**{**common, **overrides})
+
+
+def row_budget(row: str, timesteps: int | None) -> int:
+    """Env steps of a row: ``timesteps`` where given, else :data:`BUDGET` or, for the rows of
+    :data:`ROW_BUDGET`, the recipe's (the hyperparams file's ``n_timesteps``)."""
+    if timesteps is not None:
+        return timesteps
+    if row in ROW_BUDGET:
+        from agents.ppo.hyperparams import load_hyperparams
+
+        return int(load_hyperparams(TrainSettings())["n_timesteps"])
+    return BUDGET
 
 
 class MapWithheld(BasePolicy):
@@ -499,9 +526,14 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         type=lambda t: tuple(int(s) for s in t.split(",")),
         default=None,
         help="training seeds of every trained row, comma-separated (default: 100; the recipe "
-        "100,101,102)",
+        "and the earlier recipe 100,101,102)",
     )
-    ap.add_argument("--timesteps", type=int, default=1_000_000, help="env steps of each run")
+    ap.add_argument(
+        "--timesteps",
+        type=int,
+        default=None,
+        help=f"env steps of every run (default: {BUDGET:,}; the recipe its own budget)",
+    )
     ap.add_argument("--random", type=int, default=50, help="unseen layouts random:0..N-1")
     ap.add_argument(
         "--eval-seeds", type=int, default=10, help="seeds 0..N-1 of the default scenario"

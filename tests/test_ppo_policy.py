@@ -146,7 +146,7 @@ def test_the_shipped_policy_loads_with_one_call_and_acts_behind_its_bounds():
 
 
 def test_the_shipped_policy_reaches_b_with_and_without_the_filter():
-    """The shipped policy's documented result (docs/ppo/solid/compare_shipped), re-run on the
+    """The shipped policy's documented result (docs/ppo/long_phases/compare_shipped), re-run on the
     default scenario's seed 0: it reaches B at the recorded time without touching a sphere,
     behind the rcbf filter and without it (it keeps out of the spheres itself)."""
     from agents.evaluate import rollout
@@ -156,7 +156,9 @@ def test_the_shipped_policy_reaches_b_with_and_without_the_filter():
     documented = {
         (r["agent"], r["seed"]): r
         for r in json.loads(
-            (Path(__file__).parents[1] / "docs/ppo/solid/compare_shipped/results.json").read_text()
+            (
+                Path(__file__).parents[1] / "docs/ppo/long_phases/compare_shipped/results.json"
+            ).read_text()
         )["runs"]
         if r["scenario"] == "paper"
     }

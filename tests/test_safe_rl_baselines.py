@@ -121,6 +121,21 @@ def test_the_ghost_row_spells_out_the_recipe_it_stands_for():
     assert study.row_settings("sac+filter", 100, study.parse_args([])).algorithm == "sac"
 
 
+def test_the_recipe_row_trains_on_the_recipes_budget_and_the_others_on_one_million():
+    from agents.ppo.hyperparams import load_hyperparams
+    from agents.ppo.settings import TrainSettings
+
+    args = study.parse_args([])
+    recipe = study.row_settings("recipe", 100, args)
+    assert recipe.total_timesteps == load_hyperparams(TrainSettings())["n_timesteps"]
+    earlier = study.row_settings("ppo+filter (solid, 1M)", 100, args)
+    assert (earlier.total_timesteps, earlier.pretrain_fraction) == (1_000_000, 0.8)
+    assert not earlier.pretrain_ignore_obstacles
+    assert study.row_settings("ppo", 100, args).total_timesteps == 1_000_000
+    short = study.parse_args(["--timesteps", "5000"])
+    assert study.row_settings("recipe", 100, short).total_timesteps == 5000
+
+
 def test_the_random_layouts_are_those_of_compare():
     from agents.compare import CompareSetup
     from agents.episode import Conditions

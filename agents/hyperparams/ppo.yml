@@ -8,8 +8,10 @@
 #
 # Why these values (README, "PPO behind the filter", gives the ablation):
 # * n_timesteps counts 0.05 s control steps (all envs together); with the action repeat of 5
-#   PPO sees a fifth as many decisions. 1M: 0.8M without the filter (~2 min here), then
-#   0.2M behind it (~2.5 min). With the velocity action and the goal direction, 0.4M of
+#   PPO sees a fifth as many decisions. 1.6M: 1.2M without the filter (~3 min here), then
+#   0.4M behind it (~3.5 min); the pre-training on solid obstacles needs the longer phase to
+#   keep out of them alone, and the filtered phase's success is still rising after 0.2M
+#   (docs/safe-rl.md). With the velocity action and the goal direction, 0.4M of
 #   pre-training already reached B in 22 of 23 probe episodes; the thrust action needed
 #   3.3M for the default scenario alone (docs/ppo/README.md).
 # * n_steps 256 decisions x 4 envs = 1024 decisions (5120 control steps, ~3 training
@@ -23,7 +25,7 @@
 #   model and carried from pre-training into the filtered phase).
 AUVObstacle-v0:
   n_envs: 4
-  n_timesteps: 1000000
+  n_timesteps: 1600000
   policy: MlpPolicy
   normalize: true
   n_steps: 256

@@ -143,9 +143,10 @@ class TrainSettings:
     """Body speed bound (m/s) the filter enforces on the learner; None: the planner's 0.2 m/s
     (README, "PPO behind the filter": the bound is the planner's preference, the obstacles
     are kept by the CBF rows)."""
-    pretrain_fraction: float = 0.8
+    pretrain_fraction: float = 0.75
     """Share of ``total_timesteps`` trained without the filter first; the filtered phase goes
-    on from that policy and its VecNormalize statistics (0: no pre-training)."""
+    on from that policy and its VecNormalize statistics (0: no pre-training). The recipe's
+    1.6M steps: 1.2M without the filter, then 0.4M behind it."""
     pretrain_true_current: bool = True
     """In pre-training, ``observe_current`` reads the true perturbation (eq. 10c) instead of
     running an MHE (~3 ms per step, 10x the env's step); behind the filter the policy always
