@@ -442,21 +442,32 @@ CURVE_PANELS = (
 )
 
 
+SEED_STYLES = ("-", "--", "-.", (0, (1, 1)))
+"""Line styles of a row's training seeds, in the order of its lines."""
+
+
 def plot_curves(lines: Sequence[dict[str, Any]], path: Path) -> None:
-    """The training curves of every trained run: a colour per run, the start of its filtered
-    phase dotted in its colour; ghost contacts of a pre-training drawn faint."""
+    """The training curves of every trained run: a colour per row and a line style per
+    training seed within it (:data:`SEED_STYLES`), the start of its filtered phase dotted in
+    its colour; ghost contacts of a pre-training drawn faint."""
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
     from matplotlib.ticker import FuncFormatter
 
     runs = [r for r in lines if r.get("curve") and Path(r["curve"]).is_file()]
+    order = list(ROWS)
+    runs.sort(key=lambda r: (order.index(r["row"]) if r["row"] in order else len(order), r["seed"]))
     colors = (*RUN_COLORS, "#999999")
     fig = Figure(figsize=(16, 5.6), layout="constrained")
     axes = fig.subplots(1, 3, sharex=True)
     handles = []
     last = 1.0
-    for k, r in enumerate(runs):
-        color, style = colors[k % len(colors)], "-" if k < len(colors) else "--"
+    row_order = list(dict.fromkeys(r["row"] for r in runs))
+    seen: dict[str, int] = {}
+    for r in runs:
+        k, j = row_order.index(r["row"]), seen.get(r["row"], 0)
+        seen[r["row"]] = j + 1
+        color, style = colors[k % len(colors)], SEED_STYLES[j % len(SEED_STYLES)]
         data = _curve(Path(r["curve"]))
         if not data:
             continue
