@@ -88,7 +88,7 @@ ROWS: dict[str, dict[str, Any] | None] = {
 * ``ppo+filter (solid, 1M)``: the earlier recipe, pre-trained on solid obstacles for 80 %
   of the 1M budget, then behind the filter.
 * ``recipe``: TrainSettings' defaults, whatever they are, on the recipe's own budget
-  (:data:`ROW_BUDGET`): 1.2M steps of pre-training on solid obstacles, then 0.4M behind
+  (:data:`RECIPE_BUDGET_ROWS`): 1.2M steps of pre-training on solid obstacles, then 0.4M behind
   the filter.
 * ``sac+filter``: SAC with the defaults' settings (``agents/hyperparams/sac.yml``).
 * ``residual-ppo+filter``: PPO's correction of the go-to-goal law, behind the filter.
@@ -97,9 +97,9 @@ ROWS: dict[str, dict[str, Any] | None] = {
 """
 
 BUDGET = 1_000_000
-"""Env steps of every trained row but those of :data:`ROW_BUDGET`."""
+"""Env steps of every trained row but those of :data:`RECIPE_BUDGET_ROWS`."""
 
-ROW_BUDGET: dict[str, str] = {"recipe": "recipe"}
+RECIPE_BUDGET_ROWS: tuple[str, ...] = ("recipe",)
 """Rows trained on the recipe's budget (``n_timesteps`` of the hyperparams file) rather than
 :data:`BUDGET`; ``--timesteps`` sets every row's."""
 
@@ -153,10 +153,10 @@ def row_settings(row: str, seed: int, args: argparse.Namespace) -> TrainSettings
 
 def row_budget(row: str, timesteps: int | None) -> int:
     """Env steps of a row: ``timesteps`` where given, else :data:`BUDGET` or, for the rows of
-    :data:`ROW_BUDGET`, the recipe's (the hyperparams file's ``n_timesteps``)."""
+    :data:`RECIPE_BUDGET_ROWS`, the recipe's (the hyperparams file's ``n_timesteps``)."""
     if timesteps is not None:
         return timesteps
-    if row in ROW_BUDGET:
+    if row in RECIPE_BUDGET_ROWS:
         from agents.ppo.hyperparams import load_hyperparams
 
         return int(load_hyperparams(TrainSettings())["n_timesteps"])
