@@ -73,8 +73,8 @@ ROWS: dict[str, dict[str, Any] | None] = {
     ),
     "ppo+filter (solid, 1M)": dict(pretrain_fraction=0.8),
     "recipe": {},
-    "sac+filter": dict(algorithm="sac"),
-    "residual-ppo+filter": dict(residual=True),
+    "sac+filter": dict(algorithm="sac", pretrain_fraction=0.8),
+    "residual-ppo+filter": dict(residual=True, pretrain_fraction=0.8),
     "mpc": None,
 }
 """The rows, as TrainSettings overrides on the defaults (None: the MPC planner, untrained).
@@ -90,8 +90,10 @@ ROWS: dict[str, dict[str, Any] | None] = {
 * ``recipe``: TrainSettings' defaults, whatever they are, on the recipe's own budget
   (:data:`RECIPE_BUDGET_ROWS`): 1.2M steps of pre-training on solid obstacles, then 0.4M behind
   the filter.
-* ``sac+filter``: SAC with the defaults' settings (``agents/hyperparams/sac.yml``).
-* ``residual-ppo+filter``: PPO's correction of the go-to-goal law, behind the filter.
+* ``sac+filter``: SAC with the defaults' settings (``agents/hyperparams/sac.yml``), 80 % of
+  the 1M budget in pre-training as the rows beside it.
+* ``residual-ppo+filter``: PPO's correction of the go-to-goal law, behind the filter, 80 %
+  of the budget in pre-training.
 * ``mpc``: the paper's planner (MHE + MPC): "with the filter" with its rcbf rows, "without"
   with the map withheld from it (:class:`MapWithheld`: no CBF row is active).
 """
