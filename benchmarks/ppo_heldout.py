@@ -15,8 +15,8 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
 from ppo_ablation import evaluate
+from safe_rl_baselines import evaluation_figures
 
 EVAL_FILTER = "rcbf"
 
@@ -41,20 +41,6 @@ def named_run(text: str) -> tuple[str, Path]:
     return name, Path(path)
 
 
-def figures(res: dict) -> dict:
-    """Counts, the share of steps the filter corrected and the mean time to B."""
-    eps = res["episodes_detail"]
-    times = [e["time_to_goal"] for e in eps if e["reached_goal"]]
-    return {
-        "episodes": len(eps),
-        "reached": sum(bool(e["reached_goal"]) for e in eps),
-        "collided": sum(bool(e["collided"]) for e in eps),
-        "corrected": sum(e["interventions"] for e in eps) / sum(e["steps"] for e in eps),
-        "mean_time_to_goal": float(np.mean(times)) if times else None,
-        "episodes_detail": eps,
-    }
-
-
 def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", type=named_run, action="append", required=True, help="NAME=PATH")
@@ -72,7 +58,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         line = {"name": name, "run_dir": str(run), "layouts": span}
         for mode in ("filter", "no-filter"):
             res = evaluate(policy, scenarios, mode == "filter", None, EVAL_FILTER)
-            line[mode] = figures(res)
+            line[mode] = evaluation_figures(res)
         with args.out.open("a") as fh:
             fh.write(json.dumps(line, default=str) + "\n")
             fh.flush()

@@ -39,7 +39,7 @@ def test_the_shipped_policy_on_a_held_out_layout_matches_its_compare_record(tmp_
         ), mode
         assert episode["steps"] == want["steps"], mode
         assert lines[0][mode]["episodes"] == 1
-    assert lines[0]["no-filter"]["corrected"] == 0.0
+    assert lines[0]["no-filter"]["interventions_per_step"] == 0.0
 
 
 @pytest.mark.parametrize(("text", "match"), [("9-3", "A <= B"), ("a-b", "A-B"), ("100", None)])
