@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ppo_common import curriculum_of, tiny_settings
+from ppo_common import curriculum_of, tiny_settings, wrapper_stack
 
 
 def test_training_episodes_may_go_on_past_b_but_evaluation_ends_there(tmp_path):
@@ -51,11 +51,7 @@ def test_an_intervention_ends_only_a_filtered_training_episode(tmp_path):
     from agents.wrappers import InterventionEnd
 
     def ends(env):
-        while not isinstance(env, InterventionEnd):
-            if not hasattr(env, "env"):
-                return None
-            env = env.env
-        return env
+        return next((w for w in wrapper_stack(env) if isinstance(w, InterventionEnd)), None)
 
     settings = tiny_settings(tmp_path, use_filter=True)
     settings.intervention_end, settings.reward_weights = 0.05, {"collision": 7.0}
