@@ -68,6 +68,8 @@ NON_DEFAULT = {
     "intervention_end": ("0.2", 0.2),
     "safe_reset": (None, True),
     "filtered_share": ("0.25", 0.25),
+    "cbf_cost": ("1.5", 1.5),
+    "cbf_cost_margin": ("0.1", 0.1),
     "reward_weights": ("{progress: 5}", {"progress": 5}),
     "residual": (None, True),
     "residual_scale": ("0.3", 0.3),

@@ -68,6 +68,8 @@ GROUPS: dict[str, tuple[str, ...]] = {
         "terminate_on_collision",
         "terminate_on_goal",
         "reward_weights",
+        "cbf_cost",
+        "cbf_cost_margin",
     ),
     "safety filter": (
         "use_filter",

@@ -122,6 +122,10 @@ class _EnvBuilder:
                 env = InterventionEnd(env, s.intervention_end, penalty)
             if s.safe_reset:
                 env = SafeReset(env, penalty)
+        if not evaluation and s.cbf_cost:
+            from agents.cbf_cost import CBFCost  # loads CasADi (safety.cbf): only when on
+
+            env = CBFCost(env, s.cbf_cost, s.cbf_cost_margin)
         if not evaluation:
             env = self._curriculum(env)
         env = wrap_policy_side(env, s, true_current=self.pretraining and s.pretrain_true_current)

@@ -98,6 +98,13 @@ class TrainSettings:
     obstacles); the recipe adds the distance penalty 0.01 and a collision cost of 20, which
     with the pre-training's terminal collisions is paid once and ends the episode (``{}``:
     the env's own weights)."""
+    cbf_cost: float = 0.0
+    """Weight of a cost on the vehicle's own breach of the robust CBF row, in every training
+    env (the pre-training's included): ``sum_n max(0, -(grad h_n^T x_dot + kappa(h_n -
+    cbf_cost_margin)))`` on the true state after each step (:class:`~agents.cbf_cost.CBFCost`),
+    so that the learner keeps the condition the filter enforces itself. 0: off."""
+    cbf_cost_margin: float = 0.07
+    """The margin (m^2, on h) of ``cbf_cost``'s row, in place of the filter's e_h."""
     goal_tolerance_start: float | None = 3.0
     """Success radius (m) around B of the first training episodes; it shrinks to the
     scenario's own (0.2 m), as ``goal_tolerance_adapt`` or, without it, geometrically over
@@ -221,7 +228,7 @@ class TrainSettings:
         that differ from the recipe's defaults (``ipopt``: the filter's solver,
         ``ar1``: action repeat 1, ``no-wf``: no current observation, ``rl0``: layout share,
         ``pre0``: pre-training share, ``ip0``: intervention penalty, ``ie0.1``: a correction
-        above 0.1 ends the episode, ``vmax0.2``: the
+        above 0.1 ends the episode, ``cbf1``: a CBF cost of weight 1, ``vmax0.2``: the
         filter's speed bound, ``ramp...``: disturbance curriculum, ``ghosts``: obstacles that
         cost nothing in pre-training), scenario, seed, budget."""
         d = TrainSettings()
@@ -247,6 +254,7 @@ class TrainSettings:
             if filtered and self.intervention_end is not None
             else "",
             "sr" if filtered and self.safe_reset else "",
+            self._cbf_cost_label(d),
             f"fs{self.filtered_share:g}"
             if filtered and self.filtered_share != d.filtered_share
             else "",
@@ -285,6 +293,13 @@ class TrainSettings:
         ]
         name = "_".join(p for p in parts if p)
         return f"{name}_{self.run_name_suffix}" if self.run_name_suffix else name
+
+    def _cbf_cost_label(self, d: TrainSettings) -> str:
+        """``cbf1`` (``cbf1-m0.1``: another margin) with a CBF cost; empty without it."""
+        if not self.cbf_cost:
+            return ""
+        margin = "" if self.cbf_cost_margin == d.cbf_cost_margin else f"-m{self.cbf_cost_margin:g}"
+        return f"cbf{self.cbf_cost:g}{margin}"
 
     def _lagrangian_label(self, d: TrainSettings) -> str:
         """``lag5`` (``lag5-lr0.05-init1``) for PPO-Lagrangian; empty without it."""
@@ -340,6 +355,10 @@ class TrainSettings:
         end = self.intervention_end
         if end is not None and not (math.isfinite(end) and end >= 0.0):
             raise ValueError(f"intervention_end must be a correction >= 0 or None, got {end!r}")
+        for name in ("cbf_cost", "cbf_cost_margin"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if not 0.0 < self.filtered_share <= 1.0:
             raise ValueError(f"filtered_share must lie in (0, 1], got {self.filtered_share}")
         if not 0.0 <= self.pretrain_fraction < 1.0:
