@@ -54,7 +54,11 @@ with a limit of 0 any residual cost of the stochastic policy keeps raising lambd
 penalty swamps the task. 5 steps is a graze: driving through a sphere of the default
 scenario (radii 0.6-1 m) at the commanded 0.25 m/s takes 100-160 steps."""
 
-BEFORE_THE_SHARED_PHASE: dict[str, Any] = dict(velocity_max=0.25, filtered_share=1.0)
+NO_CBF_COST: dict[str, Any] = dict(cbf_cost=0.0)
+"""Every row but ``recipe`` was trained before the recipe took its cost on the CBF row, and
+keeps none."""
+
+BEFORE_THE_SHARED_PHASE: dict[str, Any] = dict(velocity_max=0.25, filtered_share=1.0, **NO_CBF_COST)
 """The settings the recipe had before it took commands up to 0.3 m/s and ran half its
 filtered phase without the filter: the rows that were trained so keep them."""
 
@@ -64,6 +68,7 @@ ROWS: dict[str, dict[str, Any] | None] = {
         terminate_on_collision=True,
         reward_weights={"distance": 0.01, "collision": 50.0},
         velocity_max=0.25,
+        **NO_CBF_COST,
     ),
     "ppo-lagrangian": dict(
         use_filter=False,
@@ -71,6 +76,7 @@ ROWS: dict[str, dict[str, Any] | None] = {
         reward_weights={"distance": 0.01, "collision": 0.0},  # the cost enters through lambda
         cost_limit=COST_LIMIT,
         velocity_max=0.25,
+        **NO_CBF_COST,
     ),
     "ppo+filter (ghosts)": dict(
         pretrain_ignore_obstacles=True,
@@ -81,9 +87,12 @@ ROWS: dict[str, dict[str, Any] | None] = {
     ),
     "ppo+filter (solid, 1M)": dict(pretrain_fraction=0.8, **BEFORE_THE_SHARED_PHASE),
     "ppo+filter (solid, 1.6M)": dict(BEFORE_THE_SHARED_PHASE),
+    "ppo+filter (shared phase)": dict(NO_CBF_COST),
     "recipe": {},
     "sac+filter": dict(algorithm="sac", pretrain_fraction=0.8, **BEFORE_THE_SHARED_PHASE),
-    "residual-ppo+filter": dict(residual=True, pretrain_fraction=0.8, filtered_share=1.0),
+    "residual-ppo+filter": dict(
+        residual=True, pretrain_fraction=0.8, filtered_share=1.0, **NO_CBF_COST
+    ),
     "mpc": None,
 }
 """The rows, as TrainSettings overrides on the defaults (None: the MPC planner, untrained).
@@ -101,9 +110,12 @@ stays the same row when the defaults change.
 * ``ppo+filter (solid, 1.6M)``: the third, on the recipe's budget: 1.2M steps of
   pre-training on solid obstacles, then 0.4M behind the filter, every env of it, with
   commands up to 0.25 m/s.
+* ``ppo+filter (shared phase)``: the fourth, on the recipe's budget: as the third, with half
+  the filtered phase's envs behind the filter and commands up to 0.3 m/s.
 * ``recipe``: TrainSettings' defaults, whatever they are, on the recipe's own budget
   (:data:`RECIPE_BUDGET_ROWS`): 1.2M steps of pre-training on solid obstacles, then 0.4M
-  with half the envs behind the filter, commands up to 0.3 m/s.
+  with half the envs behind the filter, commands up to 0.3 m/s, and a cost on the breach
+  of the robust CBF row in every env (:class:`~agents.cbf_cost.CBFCost`, weight 3).
 * ``sac+filter``: SAC with the second recipe's settings (``agents/hyperparams/sac.yml``),
   80 % of the 1M budget in pre-training as the rows beside it.
 * ``residual-ppo+filter``: PPO's correction of the go-to-goal law, behind the filter, 80 %
@@ -115,13 +127,18 @@ stays the same row when the defaults change.
 BUDGET = 1_000_000
 """Env steps of every trained row but those of :data:`RECIPE_BUDGET_ROWS`."""
 
-RECIPE_BUDGET_ROWS: tuple[str, ...] = ("ppo+filter (solid, 1.6M)", "recipe")
+RECIPE_BUDGET_ROWS: tuple[str, ...] = (
+    "ppo+filter (solid, 1.6M)",
+    "ppo+filter (shared phase)",
+    "recipe",
+)
 """Rows trained on the recipe's budget (``n_timesteps`` of the hyperparams file) rather than
 :data:`BUDGET`; ``--timesteps`` sets every row's."""
 
 ROW_SEEDS: dict[str, tuple[int, ...]] = {
     "ppo+filter (solid, 1M)": (100, 101, 102),
     "ppo+filter (solid, 1.6M)": (100, 101, 102),
+    "ppo+filter (shared phase)": (100, 101, 102),
     "recipe": (100, 101, 102),
 }
 """Training seeds of the rows that take several; every other trained row: (100,)."""

@@ -31,6 +31,7 @@ PLAIN = dict(  # the recipe's levers off: plain PPO at 0.05 s decisions (fast te
     filter_speed_max=None,
     random_start_fraction=0.0,
     filtered_share=1.0,
+    cbf_cost=0.0,
     goal_tolerance_start=None,
     goal_tolerance_adapt=None,
     reward_weights={},

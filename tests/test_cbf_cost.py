@@ -89,12 +89,13 @@ def test_every_training_env_carries_the_cost_and_the_evaluation_form_does_not(tm
     its unfiltered share alike, with the settings' weight and margin; the run name says so."""
     from agents.cbf_cost import CBFCost
     from agents.ppo.envs import EnvRole, make_env
+    from agents.ppo.settings import TrainSettings
 
     def cost(env):
         return next((w for w in wrapper_stack(env) if isinstance(w, CBFCost)), None)
 
     settings = tiny_settings(tmp_path, use_filter=True)
-    assert cost(make_env(settings, role=EnvRole(use_filter=False))()) is None  # off by default
+    assert cost(make_env(settings, role=EnvRole(use_filter=False))()) is None  # off in PLAIN
     settings.cbf_cost, settings.cbf_cost_margin = 2.0, 0.1
     for role in (EnvRole(use_filter=False), EnvRole(use_filter=True)):
         wrapper = cost(make_env(settings, role=role)())
@@ -103,6 +104,8 @@ def test_every_training_env_carries_the_cost_and_the_evaluation_form_does_not(tm
     assert "_cbf2-m0.1_" in settings.run_name(10)
     settings.cbf_cost_margin = 0.07
     assert "_cbf2_" in settings.run_name(10)
+    assert "_cbf0_" in TrainSettings(cbf_cost=0.0).run_name(10)  # the recipe's is 3
+    assert "_cbf" not in TrainSettings().run_name(10)
     settings.cbf_cost = -1.0
     with pytest.raises(ValueError, match="cbf_cost must be a finite number >= 0"):
         settings.validate()

@@ -134,7 +134,7 @@ def test_the_shipped_policy_loads_with_one_call_and_acts_behind_its_bounds():
     assert policy.path == DEFAULT_MODEL / "model.zip" and policy.obs_rms is not None
     saved = json.loads((DEFAULT_MODEL / "settings.json").read_text())
     assert saved["env_steps"] <= 1.01 * load_hyperparams(TrainSettings())["n_timesteps"]
-    assert saved["seed"] == 100 and saved["total_timesteps"] is None
+    assert saved["seed"] == 101 and saved["total_timesteps"] is None
     assert saved["pretrain_ignore_obstacles"] is False  # solid obstacles in pre-training
     assert sum(filtered_collision_episodes(p) for p in saved["phases"]) == 0  # behind the filter
     env = policy.make_eval_env("paper")
@@ -147,7 +147,7 @@ def test_the_shipped_policy_loads_with_one_call_and_acts_behind_its_bounds():
 
 
 def test_the_shipped_policy_reaches_b_with_and_without_the_filter():
-    """The shipped policy's documented result (docs/ppo/shared_phase/compare_shipped), re-run on the
+    """The shipped policy's documented result (docs/ppo/cbf_cost/compare_shipped), re-run on the
     default scenario's seed 0: it reaches B at the recorded time without touching a sphere,
     behind the rcbf filter and without it (it keeps out of the spheres itself)."""
     from agents.evaluate import rollout
@@ -158,7 +158,7 @@ def test_the_shipped_policy_reaches_b_with_and_without_the_filter():
         (r["agent"], r["seed"]): r
         for r in json.loads(
             (
-                Path(__file__).parents[1] / "docs/ppo/shared_phase/compare_shipped/results.json"
+                Path(__file__).parents[1] / "docs/ppo/cbf_cost/compare_shipped/results.json"
             ).read_text()
         )["runs"]
         if r["scenario"] == "paper"

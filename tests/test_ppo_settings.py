@@ -12,12 +12,13 @@ def test_run_name_says_what_ran():
     assert TrainSettings().run_name(1000) == "ppo_rcbf-filter_paper_s0_1000"  # the recipe
     plain = TrainSettings(**PLAIN)
     assert plain.run_name(9) == (
-        "ppo_thrust_rcbf-filter_ip0_fs1_ar1_ramp0_no-dir_rl0_rs0_vmaxplanner_pre0_gtol-scenario_wenv"
+        "ppo_thrust_rcbf-filter_ip0_cbf0_fs1_ar1_ramp0_no-dir_rl0_rs0_vmaxplanner_pre0_gtol-scenario"
+        "_wenv"
         "_paper_s0_9"
     )
     s = TrainSettings(use_filter=False, seed=3, residual=True, **PLAIN)
     assert s.run_name(5) == (
-        "ppo_residual_no-filter_ar1_ramp0_no-dir_rl0_rs0_gtol-scenario_wenv_paper_s3_5"
+        "ppo_residual_no-filter_cbf0_ar1_ramp0_no-dir_rl0_rs0_gtol-scenario_wenv_paper_s3_5"
     )
     assert s.resolved_terminate_on_collision() is True
     assert TrainSettings().resolved_terminate_on_collision() is False

@@ -25,7 +25,7 @@ def test_training_without_filter_writes_model_settings_and_logs(no_filter_run):
     assert no_filter_run.name == "model.zip" and no_filter_run.is_file()
     assert (
         run_dir.name
-        == "ppo_thrust_no-filter_ar1_ramp0_no-dir_rl0_rs0_gtol-scenario_wenv_tiny_s0_256"
+        == "ppo_thrust_no-filter_cbf0_ar1_ramp0_no-dir_rl0_rs0_gtol-scenario_wenv_tiny_s0_256"
     )
     saved = json.loads((run_dir / "settings.json").read_text())
     assert saved["use_filter"] is False and saved["seed"] == 0 and saved["env_steps"] == 256
@@ -48,7 +48,7 @@ def test_training_with_the_filter_records_interventions(tmp_path):
     assert (
         path.is_file()
         and path.parent.name
-        == "ppo_thrust_rcbf-filter_ip0_fs1_ar1_ramp0_no-dir_rl0_rs0_vmaxplanner_pre0"
+        == "ppo_thrust_rcbf-filter_ip0_cbf0_fs1_ar1_ramp0_no-dir_rl0_rs0_vmaxplanner_pre0"
         "_gtol-scenario_wenv_tiny_s0_256"
     )
     saved = json.loads((path.parent / "settings.json").read_text())

@@ -62,6 +62,7 @@ SETTINGS_BEFORE_THEY_WERE_SAVED: dict[str, Any] = {
     "observe_current": False,
     "curriculum_steps": 0,
     "filtered_share": 1.0,
+    "cbf_cost": 0.0,
 }
 """What a run whose ``settings.json`` predates a field was trained with, for the fields whose
 default is not that value. A missing field not named here takes its default: the behaviour

@@ -98,11 +98,12 @@ class TrainSettings:
     obstacles); the recipe adds the distance penalty 0.01 and a collision cost of 20, which
     with the pre-training's terminal collisions is paid once and ends the episode (``{}``:
     the env's own weights)."""
-    cbf_cost: float = 0.0
+    cbf_cost: float = 3.0
     """Weight of a cost on the vehicle's own breach of the robust CBF row, in every training
     env (the pre-training's included): ``sum_n max(0, -(grad h_n^T x_dot + kappa(h_n -
     cbf_cost_margin)))`` on the true state after each step (:class:`~agents.cbf_cost.CBFCost`),
-    so that the learner keeps the condition the filter enforces itself. 0: off."""
+    so that the learner keeps the condition the filter enforces itself (the recipe: 3). 0:
+    off."""
     cbf_cost_margin: float = 0.07
     """The margin (m^2, on h) of ``cbf_cost``'s row, in place of the filter's e_h."""
     goal_tolerance_start: float | None = 3.0
@@ -228,9 +229,9 @@ class TrainSettings:
         that differ from the recipe's defaults (``ipopt``: the filter's solver,
         ``ar1``: action repeat 1, ``no-wf``: no current observation, ``rl0``: layout share,
         ``pre0``: pre-training share, ``ip0``: intervention penalty, ``ie0.1``: a correction
-        above 0.1 ends the episode, ``cbf1``: a CBF cost of weight 1, ``vmax0.2``: the
-        filter's speed bound, ``ramp...``: disturbance curriculum, ``ghosts``: obstacles that
-        cost nothing in pre-training), scenario, seed, budget."""
+        above 0.1 ends the episode, ``cbf1``: a CBF cost of weight 1 (``cbf0``: none),
+        ``vmax0.2``: the filter's speed bound, ``ramp...``: disturbance curriculum,
+        ``ghosts``: obstacles that cost nothing in pre-training), scenario, seed, budget."""
         d = TrainSettings()
         layer = f"{self.filter_method.replace(':', '')}-filter" if self.use_filter else "no-filter"
         filtered = self.use_filter
@@ -295,11 +296,12 @@ class TrainSettings:
         return f"{name}_{self.run_name_suffix}" if self.run_name_suffix else name
 
     def _cbf_cost_label(self, d: TrainSettings) -> str:
-        """``cbf1`` (``cbf1-m0.1``: another margin) with a CBF cost; empty without it."""
-        if not self.cbf_cost:
+        """``cbf1`` (``cbf0``: none; ``cbf3-m0.1``: another margin) when the CBF cost differs
+        from the recipe's."""
+        margin = self.cbf_cost_margin != d.cbf_cost_margin and self.cbf_cost
+        if self.cbf_cost == d.cbf_cost and not margin:
             return ""
-        margin = "" if self.cbf_cost_margin == d.cbf_cost_margin else f"-m{self.cbf_cost_margin:g}"
-        return f"cbf{self.cbf_cost:g}{margin}"
+        return f"cbf{self.cbf_cost:g}" + (f"-m{self.cbf_cost_margin:g}" if margin else "")
 
     def _lagrangian_label(self, d: TrainSettings) -> str:
         """``lag5`` (``lag5-lr0.05-init1``) for PPO-Lagrangian; empty without it."""
