@@ -29,8 +29,8 @@ ablation; the levers that shape the action and the observation are in
 * **Reward.** The env's :class:`~auv_gym.env.RewardWeights` (progress 10 per m, effort
   0.01, collision 1 per step, success 50) are kept; ``intervention_penalty`` adds a penalty
   on the filter's correction, and ``cbf_cost`` a cost on the vehicle's own breach of the
-  robust CBF row in every env (:class:`~agents.cbf_cost.CBFCost`). ``VecNormalize`` scales observations and rewards; its
-  statistics are saved with the model.
+  robust CBF row in every env (:class:`~agents.cbf_cost.CBFCost`). ``VecNormalize`` scales
+  observations and rewards; its statistics are saved with the model.
 * **Collisions.** Without the filter, ``terminate_on_collision`` is switched on (an episode
   inside a sphere teaches nothing more); behind the filter it is left off, as in evaluation.
 * **Residual option.** With ``residual=True`` the policy's action is added to the
