@@ -130,7 +130,7 @@ def test_pretraining_without_the_filter_then_fine_tuning_with_it(tmp_path):
 
 
 def test_the_shipped_policy_was_trained_by_the_documented_command():
-    """The training guide (docs/training.md): ``auv-safe train --seed 100`` made the shipped
+    """The training guide (docs/training.md): ``auv-safe train --seed 101`` made the shipped
     policy.
     The settings that command gives are the shipped settings.json's, but for the fields that
     change nothing that is learnt (where the run was written, its console output, the
@@ -139,7 +139,7 @@ def test_the_shipped_policy_was_trained_by_the_documented_command():
     from agents.ppo.policy import DEFAULT_MODEL, SETTINGS_FILE, load_settings
     from agents.ppo.trainer import _Run
 
-    command = "auv-safe train --seed 100"
+    command = "auv-safe train --seed 101"
     guide = (Path(__file__).parents[1] / "docs" / "training.md").read_text()
     assert f"came from `{command}`" in " ".join(guide.split())
     settings = settings_from_args(build_parser().parse_args(command.split()[1:]))
