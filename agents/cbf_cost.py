@@ -30,14 +30,12 @@ DEFAULT_MARGIN = 0.07
 acts (its floor is 0.05, :attr:`safety.mhe.MHEConfig.e_h_floor`)."""
 
 
-def cbf_breach(
-    state: np.ndarray, obstacles: list[RobustObstacle], alpha: tuple[float, ...] = (1.0, 1.0)
-) -> float:
+def cbf_breach(state: np.ndarray, obstacles: list[RobustObstacle]) -> float:
     """``sum_n max(0, -row_n)``: by how much the state's own rate breaks each sphere's robust
-    row (0 where every row holds)."""
+    row, with the row's own kappa (0 where every row holds)."""
     x = np.asarray(state, dtype=float)
     xi = np.concatenate([x[4:8], np.zeros(4)])  # x_dot's position part is x[4:7]
-    return float(sum(max(0.0, -rcbf_row(x, xi, o, alpha)) for o in obstacles))
+    return float(sum(max(0.0, -rcbf_row(x, xi, o)) for o in obstacles))
 
 
 class CBFCost(gym.Wrapper):
