@@ -57,7 +57,9 @@ class ActionRepeat(gym.Wrapper):
     ``cost`` (steps inside an obstacle), ``interventions``, ``solver_failures``,
     ``cbf_slack_steps`` (steps whose CBF rows could not hold), ``warning_steps`` (steps the
     filter warned of rows it foresaw failing) and ``solve_time`` (s) of a
-    safety filter inside (0 without one), and ``collision`` (any step inside).
+    safety filter inside (0 without one), ``cbf_breach`` (the sum of a
+    :class:`~agents.cbf_cost.CBFCost` inside, 0 without one) and ``collision`` (any step
+    inside).
     """
 
     def __init__(self, env: gym.Env, repeat: int) -> None:
@@ -70,7 +72,7 @@ class ActionRepeat(gym.Wrapper):
         total = 0.0
         cost = 0.0
         interventions = failures = slack_steps = warning_steps = steps = 0
-        solve_time = 0.0
+        solve_time = breach = 0.0
         collision = False
         for _ in range(self.repeat):
             obs, reward, terminated, truncated, info = self.env.step(action)
@@ -78,6 +80,7 @@ class ActionRepeat(gym.Wrapper):
             steps += 1
             cost += float(info.get("cost", 0.0))
             collision |= bool(info.get("collision", False))
+            breach += float(info.get("cbf_breach", 0.0))
             report = info.get("filter")  # the plain dict of a SafetyReport, read as it is
             if report is not None:
                 interventions += bool(report["intervened"])
@@ -95,6 +98,7 @@ class ActionRepeat(gym.Wrapper):
             "cbf_slack_steps": slack_steps,
             "warning_steps": warning_steps,
             "solve_time": solve_time,
+            "cbf_breach": breach,
             "collision": collision,
         }
         return obs, total, terminated, truncated, info

@@ -109,3 +109,24 @@ def test_every_training_env_carries_the_cost_and_the_evaluation_form_does_not(tm
     settings.cbf_cost = -1.0
     with pytest.raises(ValueError, match="cbf_cost must be a finite number >= 0"):
         settings.validate()
+
+
+def test_a_held_decision_reports_the_sum_of_its_steps_breaches():
+    """ActionRepeat around the cost: ``info["repeat"]["cbf_breach"]`` is the sum of the
+    breaches of the control steps it held the decision for (what the training logs read)."""
+    from agents.cbf_cost import CBFCost
+    from agents.wrappers import ActionRepeat
+
+    def wrapped():
+        return CBFCost(gym.make("AUVObstacle-v0", scenario=WALL, disturbance="none"), weight=1.0)
+
+    full_ahead = np.array([1.0, 0.0, 0.0, 0.0], np.float32)
+    single, held = wrapped(), ActionRepeat(wrapped(), 4)
+    single.reset(seed=0)
+    held.reset(seed=0)
+    sums = []
+    for _ in range(30):
+        breaches = [single.step(full_ahead)[4]["cbf_breach"] for _ in range(4)]
+        sums.append(held.step(full_ahead)[4]["repeat"]["cbf_breach"])
+        assert sums[-1] == pytest.approx(sum(breaches), abs=1e-12)
+    assert sums[0] == 0.0 and max(sums) > 0.0  # at rest, then closing on the sphere

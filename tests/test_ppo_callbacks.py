@@ -31,7 +31,7 @@ def test_safety_callback_computes_the_rates():
     cb = SafetyMetricsCallback()
     logger = configure(None, [])
     cb.model = types.SimpleNamespace(logger=logger)
-    step = {"cost": 0.0, "filter": _filter(intervened=True), "collisions": []}
+    step = {"cost": 0.0, "filter": _filter(intervened=True), "collisions": [], "cbf_breach": 0.3}
     hit = {
         "cost": 1.0,
         "filter": _filter(success=False, interventions=3, cbf_slack=0.2),
@@ -49,6 +49,7 @@ def test_safety_callback_computes_the_rates():
     cb._on_rollout_end()
     got = logger.name_to_value
     assert got["safety/cost_rate"] == pytest.approx(0.25)
+    assert got["safety/cbf_breach_rate"] == pytest.approx(0.15)  # two steps of 0.3 in four
     assert got["safety/intervention_rate"] == pytest.approx(0.5)
     assert got["safety/solver_failure_rate"] == pytest.approx(0.25)
     assert got["safety/episode_success_rate"] == pytest.approx(0.5)
@@ -85,6 +86,7 @@ def test_safety_callback_computes_the_rates():
             "solver_failures": 1,
             "cbf_slack_steps": 2,
             "solve_time": 0.5,
+            "cbf_breach": 1.0,
         },
     )
     cb.locals = {"infos": [held], "dones": np.array([False])}
@@ -92,6 +94,7 @@ def test_safety_callback_computes_the_rates():
     cb._on_rollout_end()
     assert got["safety/intervention_rate"] == pytest.approx(0.8)
     assert got["safety/cost_rate"] == pytest.approx(0.4)
+    assert got["safety/cbf_breach_rate"] == pytest.approx(0.2)  # the decision's sum, per step
     assert got["safety/solver_failure_rate"] == pytest.approx(0.2)
     assert got["safety/cost_total"] == 4.0 and got["safety/env_steps"] == 13.0
     assert got["safety/filter_time_s"] == pytest.approx(0.5)

@@ -23,6 +23,8 @@ class SafetyMetricsCallback(BaseCallback):
     contributes its ``info["repeat"]`` counts):
 
     * ``safety/cost_rate``: mean ``info["cost"]`` per step (steps inside an obstacle);
+    * ``safety/cbf_breach_rate``: mean ``info["cbf_breach"]`` per step (the breach of the
+      robust CBF row that :class:`~agents.cbf_cost.CBFCost` charges; 0 without it);
     * ``safety/intervention_rate``: share of steps where the filter changed the action;
     * ``safety/solver_failure_rate``: share of steps where the filter's solver failed;
     * ``safety/episode_success_rate``: share of finished episodes that reached B;
@@ -75,6 +77,7 @@ class SafetyMetricsCallback(BaseCallback):
         self._decisions = 0
         self._steps = 0
         self._cost = 0.0
+        self._breach = 0.0
         self._filter_steps = 0
         self._interventions = 0
         self._failures = 0
@@ -103,6 +106,7 @@ class SafetyMetricsCallback(BaseCallback):
                 slack_steps = int(repeat.get("cbf_slack_steps", 0))
                 warning_steps = int(repeat.get("warning_steps", 0))
                 solve_time = float(repeat.get("solve_time", 0.0))
+                breach = float(repeat.get("cbf_breach", 0.0))
             else:
                 n, cost = 1, float(info.get("cost", 0.0))
                 interventions = report is not None and report.intervened
@@ -110,9 +114,11 @@ class SafetyMetricsCallback(BaseCallback):
                 slack_steps = int(report is not None and report.rows_infeasible)
                 warning_steps = int(report is not None and report.warning)
                 solve_time = report.solve_time if report is not None else 0.0
+                breach = float(info.get("cbf_breach", 0.0))
             self.filter_time_s += solve_time
             self._steps += n
             self._cost += cost
+            self._breach += breach
             if report is not None:
                 self._filter_steps += n
                 self._interventions += int(interventions)
@@ -154,6 +160,7 @@ class SafetyMetricsCallback(BaseCallback):
         self.env_steps += self._steps
         metrics = {
             "safety/cost_rate": self._cost / self._steps,
+            "safety/cbf_breach_rate": self._breach / self._steps,
             "safety/intervention_rate": self._interventions / max(self._filter_steps, 1),
             "safety/solver_failure_rate": self._failures / max(self._filter_steps, 1),
             "safety/episodes": float(self._episodes),
