@@ -12,7 +12,8 @@ from ppo_common import TINY, TINY_PPO, progress_rows, tiny_settings
 from agents.cli import build_parser
 from agents.ppo.cli import settings_from_args
 from agents.ppo.settings import TrainSettings
-from agents.ppo.trainer import train
+from agents.ppo.policy import load_settings
+from agents.ppo.trainer import check_run_folder, train
 
 
 @pytest.fixture(scope="module")
@@ -38,6 +39,26 @@ def test_training_without_filter_writes_model_settings_and_logs(no_filter_run):
     # 40-step episodes: both rollouts of 2 x 64 steps end episodes
     assert all(float(r["safety/episodes"]) >= 2 for r in rows)
     assert all(float(r["safety/intervention_rate"]) == 0.0 for r in rows)  # no filter
+
+
+def test_a_run_folder_with_other_settings_is_not_trained_over(no_filter_run):
+    run_dir = no_filter_run.parent
+    saved = load_settings(run_dir)
+    before = no_filter_run.read_bytes()
+    # the run name does not encode the hyperparameters or the disturbance: same folder
+    other = dataclasses.replace(
+        saved, hyperparam_overrides={**TINY_PPO, "gamma": 0.9}, disturbance_scale=1.5
+    )
+    assert other.run_name(256) == run_dir.name
+    with pytest.raises(FileExistsError) as err:
+        train(other)
+    message = str(err.value)
+    assert str(run_dir) in message and "--run-name-suffix" in message
+    assert "disturbance_scale: 1.0 there, 1.5 now" in message and "hyperparam_overrides" in message
+    assert no_filter_run.read_bytes() == before
+    # how a run is carried out is not what it learns: a rerun may change it
+    check_run_folder(run_dir, dataclasses.replace(saved, vec_env="subproc", progress_bar=True))
+    check_run_folder(run_dir / "elsewhere", other)  # no settings.json: nothing to lose
 
 
 def test_training_with_the_filter_records_interventions(tmp_path):

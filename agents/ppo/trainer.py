@@ -31,7 +31,7 @@ from agents.ppo.callbacks import GoalToleranceCallback, SafetyMetricsCallback
 from agents.ppo.envs import EnvRole, cost_penalised, make_vec_env
 from agents.ppo.hyperparams import hyperparams_file, load_hyperparams
 from agents.ppo.lagrangian import LagrangeMultiplier, LagrangianCallback
-from agents.ppo.policy import MODEL_FILE, SETTINGS_FILE, VECNORMALIZE_FILE
+from agents.ppo.policy import MODEL_FILE, SETTINGS_FILE, VECNORMALIZE_FILE, load_settings
 from agents.ppo.progress import PhaseProgressBar, phase_decisions
 from agents.ppo.settings import TrainSettings
 
@@ -254,6 +254,7 @@ def train(settings: TrainSettings) -> Path:
     :class:`SafetyMetricsCallback`).
     """
     run = _Run.resolve(settings)
+    check_run_folder(run.run_dir, settings)
     torch.set_num_threads(settings.torch_threads)
     set_random_seed(settings.seed)
     run.run_dir.mkdir(parents=True, exist_ok=True)
@@ -275,6 +276,37 @@ def train(settings: TrainSettings) -> Path:
     _write_settings(run, model, records)
     env.close()
     return model_path
+
+
+HOW_IT_RUNS = frozenset(
+    {"out", "vec_env", "n_workers", "torch_threads", "checkpoint_freq", "progress_bar", "verbose"}
+)
+"""Settings that change how a run is carried out, not the model it gives (the vec-env kinds
+give the same model, a test compares the weights)."""
+
+
+def check_run_folder(run_dir: Path, settings: TrainSettings) -> None:
+    """Refuse to train into ``run_dir`` when it holds a run trained with other settings.
+
+    The run name encodes only the recipe's levers, so two runs that differ elsewhere (a
+    hyperparameter override, the disturbance scale, the episode length) share a folder; the
+    second would overwrite the first's model and records. A folder with the same settings
+    (a rerun, which gives the same model) or without a ``settings.json`` is trained into.
+    """
+    if not (run_dir / SETTINGS_FILE).is_file():
+        return
+
+    def plain(s: TrainSettings) -> dict[str, Any]:  # tuples as lists, as settings.json has them
+        return json.loads(json.dumps(dataclasses.asdict(s), default=str))
+
+    saved, new = plain(load_settings(run_dir)), plain(settings)
+    changed = [k for k in new if k not in HOW_IT_RUNS and saved.get(k) != new[k]]
+    if changed:
+        diffs = "; ".join(f"{k}: {saved.get(k)!r} there, {new[k]!r} now" for k in changed)
+        raise FileExistsError(
+            f"{run_dir} holds a run trained with other settings ({diffs}); train into another "
+            f"--out or with --run-name-suffix, or remove the folder"
+        )
 
 
 def _write_settings(run: _Run, model: BaseAlgorithm, records: list[dict[str, Any]]) -> None:
@@ -301,4 +333,4 @@ def _write_settings(run: _Run, model: BaseAlgorithm, records: list[dict[str, Any
     (run.run_dir / SETTINGS_FILE).write_text(json.dumps(record, indent=2, default=str))
 
 
-__all__ = ["filtered_collision_episodes", "train"]
+__all__ = ["check_run_folder", "filtered_collision_episodes", "train"]
