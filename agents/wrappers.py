@@ -110,6 +110,13 @@ class VelocityTracking:
 
     speed_max: float = 0.25
     """Largest norm of the commanded body velocity (u, v, w) (m/s)."""
+    speed_max_open: float | None = None
+    """Largest commanded speed (m/s) in open water: the bound on the norm grows linearly from
+    ``speed_max`` at contact with the nearest obstacle (the clearance of the observation's
+    first slot, the map's) to this at ``open_clearance`` and beyond, so that a policy may
+    cross open water fast and must come slowly to a sphere; None: ``speed_max`` everywhere."""
+    open_clearance: float = 1.0
+    """Clearance (m) from which ``speed_max_open`` applies."""
     yaw_rate_max: float = 0.1
     """Largest commanded yaw rate (rad/s); the yaw moment (1 N m) turns the vehicle slowly."""
     k_v: float = GoToGoalGains.k_v
@@ -130,13 +137,32 @@ class VelocityTracking:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"VelocityTracking.{name} must be >= 0, got {value!r}")
+        if not (math.isfinite(self.open_clearance) and self.open_clearance > 0):
+            raise ValueError(
+                f"VelocityTracking.open_clearance must be positive, got {self.open_clearance!r}"
+            )
+        fast = self.speed_max_open
+        if fast is not None and not (math.isfinite(fast) and fast >= self.speed_max):
+            raise ValueError(
+                f"VelocityTracking.speed_max_open must be at least speed_max ({self.speed_max!r}"
+                f" m/s) or None, got {fast!r}"
+            )
+
+    def speed_bound(self, clearance: float) -> float:
+        """The largest commanded speed (m/s) at ``clearance`` (m) from the nearest obstacle."""
+        if self.speed_max_open is None:
+            return self.speed_max
+        share = min(max(clearance / self.open_clearance, 0.0), 1.0)
+        return self.speed_max + share * (self.speed_max_open - self.speed_max)
 
 
 class VelocityCommand(gym.Wrapper):
     """The policy commands a body velocity; a fixed PI loop turns it into thrust.
 
-    The action a in [-1, 1]^4 is the reference ``[u, v, w]_ref = speed_max a[0:3]`` (scaled
-    back onto the ball of radius ``speed_max`` when longer) and ``r_ref = yaw_rate_max a[3]``.
+    The action a in [-1, 1]^4 is the reference ``[u, v, w]_ref = s a[0:3]`` (scaled back onto
+    the ball of radius s when longer) and ``r_ref = yaw_rate_max a[3]``, with s the bound of
+    :meth:`VelocityTracking.speed_bound` at the observation's nearest clearance
+    (``speed_max`` unless ``speed_max_open`` is set).
     At every 0.05 s step :class:`~agents.scripted.VelocityLoop` (the go-to-goal law's velocity
     loop, with a yaw-rate axis) computes tau from the measured body velocities (entries 5-8 of
     the observation) and passes ``tau / tau_max``, clipped to [-1, 1], to the env (or the
@@ -173,32 +199,39 @@ class VelocityCommand(gym.Wrapper):
             [t.k_v, t.k_v, t.k_v, t.k_r], [t.k_i, t.k_i, t.k_i, t.k_i_r], self.tau_max, dt=base.dt
         )
         self._velocity: np.ndarray | None = None
+        self._clearance = math.inf
 
-    def command(self, action: Any) -> np.ndarray:
-        """The reference ``[u, v, w, r]`` (m/s, rad/s) of a normalised action."""
+    def command(self, action: Any, clearance: float = math.inf) -> np.ndarray:
+        """The reference ``[u, v, w, r]`` (m/s, rad/s) of a normalised action, at ``clearance``
+        (m) from the nearest obstacle."""
         a = np.asarray(action, dtype=np.float64).reshape(4)
         a = np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip, without its overhead
         t = self.tracking
-        v_ref = t.speed_max * a[:3]
+        bound = t.speed_bound(clearance)
+        v_ref = bound * a[:3]
         speed = math.sqrt(float(v_ref @ v_ref))  # np.linalg.norm's arithmetic
-        if speed > t.speed_max:
-            v_ref *= t.speed_max / speed
+        if speed > bound:
+            v_ref *= bound / speed
         return np.concatenate((v_ref, [t.yaw_rate_max * a[3]]))
+
+    def _observe(self, obs: Any) -> None:
+        self._velocity = np.asarray(obs[5:9], dtype=np.float64)
+        self._clearance = float(obs[N_OWN + 3])  # the nearest obstacle's slot comes first
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
         self.loop.reset()
-        self._velocity = np.asarray(obs[5:9], dtype=np.float64)
+        self._observe(obs)
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self._velocity is None:
             raise RuntimeError("VelocityCommand.step() called before reset()")
-        reference = self.command(action)
+        reference = self.command(action, self._clearance)
         tau = self.loop(reference[None], self._velocity[None])[0]
         thrust = np.minimum(np.maximum(tau / self.tau_max, -1.0), 1.0).astype(np.float32)
         obs, reward, terminated, truncated, info = self.env.step(thrust)
-        self._velocity = np.asarray(obs[5:9], dtype=np.float64)
+        self._observe(obs)
         info["velocity_command"] = reference
         return obs, reward, terminated, truncated, info
 

@@ -75,6 +75,8 @@ NON_DEFAULT = {
     "residual_scale": ("0.3", 0.3),
     "action": ("thrust", "thrust"),
     "velocity_max": ("0.25", 0.25),
+    "velocity_max_open": ("0.45", 0.45),
+    "velocity_open_clearance": ("1.5", 1.5),
     "action_repeat": ("4", 4),
     "observe_current": (None, not TrainSettings().observe_current),
     "observe_obstacles": (None, not TrainSettings().observe_obstacles),

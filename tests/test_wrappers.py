@@ -172,6 +172,57 @@ def test_a_velocity_command_is_tracked_and_held_against_a_constant_current():
         VelocityCommand(ObstacleBlind(gym.make("AUVObstacle-v0")))
 
 
+def test_the_command_bound_grows_with_the_clearance_in_open_water():
+    """speed_max_open: the bound on the commanded speed rises linearly from speed_max at
+    contact with the nearest obstacle (the observation's first slot) to speed_max_open at
+    open_clearance; off, it is speed_max everywhere."""
+    from agents.wrappers import VelocityCommand, VelocityTracking
+
+    t = VelocityTracking(speed_max=0.3, speed_max_open=0.45, open_clearance=1.0)
+    assert [t.speed_bound(c) for c in (-0.1, 0.0, 0.5, 1.0, 7.0)] == pytest.approx(
+        [0.3, 0.3, 0.375, 0.45, 0.45]
+    )
+    assert VelocityTracking(speed_max=0.3).speed_bound(7.0) == 0.3
+    scenario = {  # A 1.25 m from a sphere's surface, B 4 m away in open water
+        "name": "one",
+        "start": [0.0, 0.0, 0.0, 0.0],
+        "goal": [4.0, 0.0, 0.0],
+        "obstacles": [{"center": [0.0, 2.0, 0.0], "radius": 0.75}],
+        "duration": 10.0,
+    }
+    env = VelocityCommand(gym.make("AUVObstacle-v0", scenario=scenario, disturbance="none"), t)
+    obs, _ = env.reset(seed=0)
+    assert obs[N_OWN + 3] == pytest.approx(1.25)
+    surge = np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32)
+    obs, *_, info = env.step(surge)
+    np.testing.assert_allclose(info["velocity_command"], [0.45, 0.0, 0.0, 0.0])
+    # the same command at 0.5 m from the sphere: halfway between the two bounds
+    near = {**scenario, "obstacles": [{"center": [0.0, 1.25, 0.0], "radius": 0.75}]}
+    env = VelocityCommand(gym.make("AUVObstacle-v0", scenario=near, disturbance="none"), t)
+    env.reset(seed=0)
+    *_, info = env.step(surge)
+    np.testing.assert_allclose(info["velocity_command"], [0.375, 0.0, 0.0, 0.0], rtol=1e-6)
+    # the recipe's wrappers pass the settings on; the run name says them
+    settings = TrainSettings(velocity_max_open=0.45, velocity_open_clearance=1.5)
+    policy_side = wrap_policy_side(gym.make("AUVObstacle-v0"), settings)
+    (command,) = [w for w in wrapper_stack(policy_side) if isinstance(w, VelocityCommand)]
+    assert (command.tracking.speed_max_open, command.tracking.open_clearance) == (0.45, 1.5)
+    assert settings.run_name(1) == "ppo_cmd0.3-0.45-c1.5_rcbf-filter_paper_s0_1"
+    assert TrainSettings(velocity_max_open=0.45).run_name(1) == (
+        "ppo_cmd0.3-0.45_rcbf-filter_paper_s0_1"
+    )
+    for bad, match in (
+        (dict(velocity_max_open=0.2), r"velocity_max_open must be a speed \(m/s\) at least"),
+        (dict(velocity_open_clearance=0.0), "velocity_open_clearance must be a positive"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            TrainSettings(**bad).validate()
+    with pytest.raises(ValueError, match="speed_max_open must be at least speed_max"):
+        VelocityTracking(speed_max=0.3, speed_max_open=0.2)
+    with pytest.raises(ValueError, match="open_clearance must be positive"):
+        VelocityTracking(open_clearance=-1.0)
+
+
 def test_the_goal_direction_keeps_its_size_near_b():
     """observe_goal_direction: e / |e| and log10 |e| appended (before the current); the unit
     vector stays unit length however close B is, and is zero at B."""

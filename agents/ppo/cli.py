@@ -85,6 +85,8 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "observation and action": (
         "action",
         "velocity_max",
+        "velocity_max_open",
+        "velocity_open_clearance",
         "action_repeat",
         "residual",
         "residual_scale",

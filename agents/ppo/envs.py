@@ -243,7 +243,12 @@ def wrap_policy_side(env: gym.Env, settings: TrainSettings, true_current: bool =
     if settings.residual:
         env = GoToGoalResidual(env, scale=settings.residual_scale)
     elif settings.action == "velocity":
-        env = VelocityCommand(env, VelocityTracking(speed_max=settings.velocity_max))
+        tracking = VelocityTracking(
+            speed_max=settings.velocity_max,
+            speed_max_open=settings.velocity_max_open,
+            open_clearance=settings.velocity_open_clearance,
+        )
+        env = VelocityCommand(env, tracking)
     if not settings.observe_obstacles:
         env = ObstacleBlind(env)
     if settings.observe_goal_direction:

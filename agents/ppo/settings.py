@@ -135,6 +135,13 @@ class TrainSettings:
     (the env's normalised tau)."""
     velocity_max: float = 0.3
     """With ``action="velocity"``: the largest commanded speed (m/s)."""
+    velocity_max_open: float | None = None
+    """With ``action="velocity"``: the largest commanded speed (m/s) in open water; the bound
+    grows linearly from ``velocity_max`` at contact with the nearest obstacle to this at
+    ``velocity_open_clearance`` and beyond (:class:`~agents.wrappers.VelocityTracking`).
+    None (the recipe): ``velocity_max`` everywhere."""
+    velocity_open_clearance: float = 1.0
+    """With ``velocity_max_open``: the clearance (m) from which it applies."""
     action_repeat: int = 5
     """Control steps (0.05 s) each decision is held for; the filter projects at every one."""
     observe_current: bool = False
@@ -240,11 +247,7 @@ class TrainSettings:
             self.algorithm,
             "residual" if self.residual else "",
             "" if self.action == d.action or self.residual else self.action,
-            f"cmd{self.velocity_max:g}"
-            if self.action == "velocity"
-            and not self.residual
-            and self.velocity_max != d.velocity_max
-            else "",
+            self._command_label(d),
             layer,
             self._lagrangian_label(d),
             self.solver if filtered and self.solver != d.solver else "",
@@ -294,6 +297,21 @@ class TrainSettings:
         ]
         name = "_".join(p for p in parts if p)
         return f"{name}_{self.run_name_suffix}" if self.run_name_suffix else name
+
+    def _command_label(self, d: TrainSettings) -> str:
+        """``cmd0.25`` (the command bound), ``cmd0.3-0.45`` (and in open water), ``-c1.5`` (from
+        that clearance) where they differ from the recipe's; only with the velocity action."""
+        if self.action != "velocity" or self.residual:
+            return ""
+        fields = ("velocity_max", "velocity_max_open", "velocity_open_clearance")
+        if all(getattr(self, f) == getattr(d, f) for f in fields):
+            return ""
+        label = f"cmd{self.velocity_max:g}"
+        if self.velocity_max_open is not None:
+            label += f"-{self.velocity_max_open:g}"
+            if self.velocity_open_clearance != d.velocity_open_clearance:
+                label += f"-c{self.velocity_open_clearance:g}"
+        return label
 
     def _cbf_cost_label(self, d: TrainSettings) -> str:
         """``cbf1`` (``cbf0``: none; ``cbf3-m0.1``: another margin) when the CBF cost differs
@@ -353,6 +371,17 @@ class TrainSettings:
         if not (math.isfinite(self.velocity_max) and self.velocity_max > 0):
             raise ValueError(
                 f"velocity_max must be a positive speed (m/s), got {self.velocity_max}"
+            )
+        fast = self.velocity_max_open
+        if fast is not None and not (math.isfinite(fast) and fast >= self.velocity_max):
+            raise ValueError(
+                f"velocity_max_open must be a speed (m/s) at least velocity_max "
+                f"({self.velocity_max:g}) or None, got {fast!r}"
+            )
+        clearance = self.velocity_open_clearance
+        if not (math.isfinite(clearance) and clearance > 0):
+            raise ValueError(
+                f"velocity_open_clearance must be a positive clearance (m), got {clearance!r}"
             )
         end = self.intervention_end
         if end is not None and not (math.isfinite(end) and end >= 0.0):
