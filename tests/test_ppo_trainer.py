@@ -11,8 +11,8 @@ from ppo_common import TINY, TINY_PPO, progress_rows, tiny_settings
 
 from agents.cli import build_parser
 from agents.ppo.cli import settings_from_args
-from agents.ppo.settings import TrainSettings
 from agents.ppo.policy import load_settings
+from agents.ppo.settings import TrainSettings
 from agents.ppo.trainer import check_run_folder, train
 
 
@@ -41,7 +41,7 @@ def test_training_without_filter_writes_model_settings_and_logs(no_filter_run):
     assert all(float(r["safety/intervention_rate"]) == 0.0 for r in rows)  # no filter
 
 
-def test_a_run_folder_with_other_settings_is_not_trained_over(no_filter_run):
+def test_a_run_folder_with_other_settings_is_not_trained_over(no_filter_run, tmp_path):
     run_dir = no_filter_run.parent
     saved = load_settings(run_dir)
     before = no_filter_run.read_bytes()
@@ -54,11 +54,20 @@ def test_a_run_folder_with_other_settings_is_not_trained_over(no_filter_run):
         train(other)
     message = str(err.value)
     assert str(run_dir) in message and "--run-name-suffix" in message
-    assert "disturbance_scale: 1.0 there, 1.5 now" in message and "hyperparam_overrides" in message
+    assert "disturbance_scale: 1.0 there, 1.5 now" in message
+    assert "hyperparameter gamma: 0.995 there, 0.9 now" in message
     assert no_filter_run.read_bytes() == before
     # how a run is carried out is not what it learns: a rerun may change it
-    check_run_folder(run_dir, dataclasses.replace(saved, vec_env="subproc", progress_bar=True))
-    check_run_folder(run_dir / "elsewhere", other)  # no settings.json: nothing to lose
+    rerun = dataclasses.replace(saved, vec_env="subproc", progress_bar=True)
+    check_run_folder(rerun)
+    # the same hyperparameters from a file elsewhere (another checkout): compared by value
+    copy = tmp_path / "ppo.yml"
+    copy.write_text(Path(saved.hyperparams).read_text())
+    check_run_folder(dataclasses.replace(rerun, hyperparams=str(copy)))
+    more_epochs = dataclasses.replace(saved, hyperparam_overrides={**TINY_PPO, "n_epochs": 3})
+    with pytest.raises(FileExistsError, match="hyperparameter n_epochs: 2 there, 3 now"):
+        check_run_folder(more_epochs)
+    check_run_folder(dataclasses.replace(other, out=str(tmp_path)))  # nothing there to lose
 
 
 def test_training_with_the_filter_records_interventions(tmp_path):

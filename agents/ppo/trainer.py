@@ -253,8 +253,8 @@ def train(settings: TrainSettings) -> Path:
     (``progress.csv``, one row per rollout, with the safety metrics of
     :class:`SafetyMetricsCallback`).
     """
+    check_run_folder(settings)
     run = _Run.resolve(settings)
-    check_run_folder(run.run_dir, settings)
     torch.set_num_threads(settings.torch_threads)
     set_random_seed(settings.seed)
     run.run_dir.mkdir(parents=True, exist_ok=True)
@@ -285,28 +285,54 @@ HOW_IT_RUNS = frozenset(
 give the same model, a test compares the weights)."""
 
 
-def check_run_folder(run_dir: Path, settings: TrainSettings) -> None:
-    """Refuse to train into ``run_dir`` when it holds a run trained with other settings.
+def check_run_folder(settings: TrainSettings) -> None:
+    """Refuse to train ``settings`` into their run folder when it holds a run trained with
+    other settings.
 
     The run name encodes only the recipe's levers, so two runs that differ elsewhere (a
-    hyperparameter override, the disturbance scale, the episode length) share a folder; the
-    second would overwrite the first's model and records. A folder with the same settings
-    (a rerun, which gives the same model) or without a ``settings.json`` is trained into.
+    hyperparameter, the disturbance scale, the episode length) share a folder; the second
+    would overwrite the first's model and records. A folder with the same settings (a rerun,
+    which gives the same model) or without a ``settings.json`` is trained into. The
+    hyperparameters are compared by value (``hyperparams``, as resolved from the file and
+    the overrides, against the record's ``hyperparams_used``), not by the file's path.
     """
-    if not (run_dir / SETTINGS_FILE).is_file():
+    run = _Run.resolve(settings)
+    run_dir = run.run_dir
+    record_file = run_dir / SETTINGS_FILE
+    if not record_file.is_file():
         return
 
     def plain(s: TrainSettings) -> dict[str, Any]:  # tuples as lists, as settings.json has them
         return json.loads(json.dumps(dataclasses.asdict(s), default=str))
 
     saved, new = plain(load_settings(run_dir)), plain(settings)
-    changed = [k for k in new if k not in HOW_IT_RUNS and saved.get(k) != new[k]]
-    if changed:
-        diffs = "; ".join(f"{k}: {saved.get(k)!r} there, {new[k]!r} now" for k in changed)
+    skip = HOW_IT_RUNS
+    diffs = []
+    used = json.loads(record_file.read_text()).get("hyperparams_used")
+    if used is not None:
+        skip = skip | {"hyperparams", "hyperparam_overrides"}
+        now = json.loads(json.dumps(_hyperparams_record(run.hp), default=str))
+        diffs += [
+            f"hyperparameter {k}: {used.get(k)!r} there, {now.get(k)!r} now"
+            for k in sorted(set(used) | set(now))
+            if used.get(k) != now.get(k)
+        ]
+    diffs += [
+        f"{k}: {saved.get(k)!r} there, {new[k]!r} now"
+        for k in new
+        if k not in skip and saved.get(k) != new[k]
+    ]
+    if diffs:
         raise FileExistsError(
-            f"{run_dir} holds a run trained with other settings ({diffs}); train into another "
-            f"--out or with --run-name-suffix, or remove the folder"
+            f"{run_dir} holds a run trained with other settings ({'; '.join(diffs)}); train "
+            f"into another --out or with --run-name-suffix, or remove the folder"
         )
+
+
+def _hyperparams_record(hp: dict[str, Any]) -> dict[str, Any]:
+    """The resolved hyperparameters as ``settings.json`` keeps them (``policy_kwargs`` as its
+    repr: it holds classes)."""
+    return {k: repr(v) if k == "policy_kwargs" else v for k, v in hp.items()}
 
 
 def _write_settings(run: _Run, model: BaseAlgorithm, records: list[dict[str, Any]]) -> None:
@@ -320,7 +346,7 @@ def _write_settings(run: _Run, model: BaseAlgorithm, records: list[dict[str, Any
         resolved_n_envs=run.n_envs,
         resolved_normalize=run.normalize,
         resolved_hyperparams=str(hyperparams_file(run.settings)),
-        hyperparams_used={k: repr(v) if k == "policy_kwargs" else v for k, v in run.hp.items()},
+        hyperparams_used=_hyperparams_record(run.hp),
         train_wall_s=wall,
         env_steps=env_steps,
         policy_decisions=int(model.num_timesteps),
