@@ -253,8 +253,8 @@ def train(settings: TrainSettings) -> Path:
     (``progress.csv``, one row per rollout, with the safety metrics of
     :class:`SafetyMetricsCallback`).
     """
-    check_run_folder(settings)
     run = _Run.resolve(settings)
+    _check_run_folder(run)
     torch.set_num_threads(settings.torch_threads)
     set_random_seed(settings.seed)
     run.run_dir.mkdir(parents=True, exist_ok=True)
@@ -296,7 +296,11 @@ def check_run_folder(settings: TrainSettings) -> None:
     hyperparameters are compared by value (``hyperparams``, as resolved from the file and
     the overrides, against the record's ``hyperparams_used``), not by the file's path.
     """
-    run = _Run.resolve(settings)
+    _check_run_folder(_Run.resolve(settings))
+
+
+def _check_run_folder(run: _Run) -> None:
+    """:func:`check_run_folder` of a resolved run."""
     run_dir = run.run_dir
     record_file = run_dir / SETTINGS_FILE
     if not record_file.is_file():
@@ -305,7 +309,7 @@ def check_run_folder(settings: TrainSettings) -> None:
     def plain(s: TrainSettings) -> dict[str, Any]:  # tuples as lists, as settings.json has them
         return json.loads(json.dumps(dataclasses.asdict(s), default=str))
 
-    saved, new = plain(load_settings(run_dir)), plain(settings)
+    saved, new = plain(load_settings(run_dir)), plain(run.settings)
     skip = HOW_IT_RUNS
     diffs = []
     used = json.loads(record_file.read_text()).get("hyperparams_used")
@@ -318,9 +322,9 @@ def check_run_folder(settings: TrainSettings) -> None:
             if used.get(k) != now.get(k)
         ]
     diffs += [
-        f"{k}: {saved.get(k)!r} there, {new[k]!r} now"
+        f"{k}: {saved[k]!r} there, {new[k]!r} now"
         for k in new
-        if k not in skip and saved.get(k) != new[k]
+        if k not in skip and saved[k] != new[k]
     ]
     if diffs:
         raise FileExistsError(
