@@ -74,6 +74,14 @@ CBF_SLACK_TOL = 1e-6
 DEFAULT_SLOTS = 8
 """Obstacle slots: twice the obstacles of every built-in scenario."""
 
+REPAIR_ITERATIONS = 4
+"""RTI's further Gauss-Newton iterations at most, on a stretched grid, where the nonlinear
+prediction breaks a CBF row (:meth:`ProblemSpec.repair_iterations`)."""
+
+REPAIR_TOL = 1e-2
+"""A CBF row of the nonlinear prediction below -this counts as broken (m^2/s, the rows' unit:
+1 m from a sphere's centre, an approach 5 mm/s faster than the row allows)."""
+
 
 @dataclass(frozen=True)
 class MPCConfig:
@@ -109,6 +117,11 @@ class MPCConfig:
     rti_iterations: int = 1
     """RTI: Gauss-Newton iterations at most per warm step (1: the real-time iteration;
     more converge further at more cost; ``benchmarks/bench_safety.py --iterations``)."""
+    repair_iterations: int | None = None
+    """RTI: Gauss-Newton iterations at most, beyond ``rti_iterations``, on a warm step whose
+    plan breaks a CBF row of the nonlinear prediction by more than :data:`REPAIR_TOL` (the
+    linearised rows held, the model's do not); they stop once the rows hold. None: the
+    grid's default (:meth:`ProblemSpec.repair_iterations`)."""
     solver_options: dict = field(default_factory=dict)
     """Extra options passed to ``casadi.nlpsol`` (ipopt; merged over the defaults)."""
     compile: bool = True
@@ -136,6 +149,8 @@ class MPCConfig:
             raise ValueError(f"horizon must be >= 1, got {self.horizon}")
         if self.obstacle_slots < 1:
             raise ValueError(f"obstacle_slots must be >= 1, got {self.obstacle_slots}")
+        if self.repair_iterations is not None and self.repair_iterations < 0:
+            raise ValueError(f"repair_iterations must be >= 0, got {self.repair_iterations}")
 
     @property
     def toolchain(self) -> Compiler:
@@ -190,6 +205,17 @@ class ProblemSpec:
     def uniform(self) -> bool:
         """Whether every stage lasts one control period (the paper's grid)."""
         return len(set(self.stage_durations)) == 1
+
+    @property
+    def repair_iterations(self) -> int:
+        """RTI's Gauss-Newton iterations beyond ``rti_iterations`` where the nonlinear
+        prediction breaks a row (:attr:`MPCConfig.repair_iterations`). By default
+        :data:`REPAIR_ITERATIONS` on a stretched grid (``vrcbf``), whose later stages last up
+        to a second and more, so that one linearisation misjudges where they end; none on the
+        paper's grid of dt, whose step stays the paper's real-time iteration."""
+        if self.config.repair_iterations is not None:
+            return self.config.repair_iterations
+        return 0 if self.uniform else REPAIR_ITERATIONS
 
     @property
     def lookahead(self) -> float:

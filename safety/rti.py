@@ -41,7 +41,7 @@ from auv_gym.dynamics import N_INPUTS, N_STATES
 from safety.cbf import RATE_NORM_EPS
 from safety.codegen import compiled_function
 from safety.fastcall import BufferedFunction, RebuildsFunctions
-from safety.ocp import N_SPEED_ROWS, Parameters, ProblemSpec, StageModel
+from safety.ocp import N_SPEED_ROWS, REPAIR_TOL, Parameters, ProblemSpec, StageModel
 
 INF = 1e30
 """What DAQP reads as an absent bound."""
@@ -150,6 +150,7 @@ class RTISolver(RebuildsFunctions):
         self.N, self.K = horizon, slots
         self._shift = spec.shift_index()
         """The previous plan's stage each stage's warm start takes (one stage on)."""
+        self._repair = spec.repair_iterations
         self._build()
         self._tau_max = spec.bounds.tau_max_array
         self._rows_per_stage = N_SPEED_ROWS + slots
@@ -234,6 +235,16 @@ class RTISolver(RebuildsFunctions):
         c = w[active] / norm
         return np.einsum("k,ikj,ikl->jl", c, J, J) - np.einsum("k,kj,kl->jl", c / norm**2, Jx, Jx)
 
+    def _rows_broken(self, U: np.ndarray, p: np.ndarray) -> bool:
+        """Whether a CBF row of the nonlinear prediction from inputs U is below -REPAIR_TOL.
+
+        At an active row the linearisation's second-order error leaves a small violation of
+        either sign; the tolerance lets that pass, so that only a plan that misjudged where
+        its stages end is iterated. A softened QP (rows that cannot hold) is not repaired:
+        more iterations cannot make its rows hold."""
+        g = self._qp(U, p)[2][:, 0].reshape(self.N, self._rows_per_stage)
+        return bool(g[:, N_SPEED_ROWS:].min() < -REPAIR_TOL)
+
     def qp_data(self, U: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, ...]:
         """Copies of the Gauss-Newton QP at inputs U: H, f, g and J_g (no curvature term)."""
         H, f, g, J_gT = self._qp(U, p)
@@ -291,8 +302,10 @@ class RTISolver(RebuildsFunctions):
     def solve(
         self, p: np.ndarray, u_guess: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, QPResult, int]:
-        """One RTI step: one Gauss-Newton step (``warm_iterations``), or on a cold start
-        up to ``cold_iterations`` until the step is small.
+        """One RTI step: ``rti_iterations`` Gauss-Newton steps, or on a cold start up to
+        ``cold_iterations`` until the step is small. On a warm step whose plan breaks a CBF
+        row of the nonlinear prediction, up to
+        :attr:`~safety.ocp.ProblemSpec.repair_iterations` more, until the rows hold.
 
         Returns (U, X, last QP, Gauss-Newton iterations). ``u_guess`` (4,) seeds a cold
         start (the filter seeds it with the proposal); otherwise the plan of the last step,
@@ -308,7 +321,10 @@ class RTISolver(RebuildsFunctions):
             U = np.asfortranarray(self._U[:, self._shift])
             lam0 = None if self._lam is None else self._shift_duals(self._lam)
             iterations = self.spec.config.rti_iterations
-        for it in range(1, iterations + 1):
+        repair = self._repair if self._U is not None else 0
+        it = 0
+        while it < iterations:
+            it += 1
             qp = self._qp_step(U, p, lam0)
             if qp.exitflag != QP_SOLVED:
                 self.reset()
@@ -321,5 +337,7 @@ class RTISolver(RebuildsFunctions):
             lam0 = self._lam
             if np.max(np.abs(step) / tau_max) < self.spec.config.tolerance:
                 break
+            if it == iterations and repair and self._rows_broken(U, p):
+                iterations, repair = iterations + 1, repair - 1
         self._U = U
         return U, self._rollout(U, p)[0].copy(), qp, it

@@ -151,6 +151,12 @@ def test_uncovered_problems_run_the_python_step():
     assert type(env.controller) is SafetyController
     with pytest.raises(ValueError, match="unknown step"):
         MPCConfig(step="fortran")
+    env = SafetyFilter(
+        gym.make("AUVObstacle-v0"), "rcbf", MPCConfig(repair_iterations=2, step="compiled")
+    )
+    with pytest.warns(RuntimeWarning, match="no repair iterations"):
+        env.reset(seed=0)
+    assert type(env.controller) is SafetyController
 
 
 def test_failed_solves_fall_back_alike():

@@ -13,12 +13,18 @@ paper's default scenario at its design amplitude cannot show this. Layout ``rand
 from __future__ import annotations
 
 import dataclasses
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from agents.episode import Conditions, Episode, SafetyCache, run_episode
+from safety.mpc import MPCConfig
 from safety.report import CBF_SLACK_TOL
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from replay_filter_episode import load_episode, replay  # noqa: E402
 
 CASE = Conditions(scenario="random:93", disturbance_scale=1.5)
 MISMATCH = (("damping", 0.8), ("inertia", 1.2))
@@ -44,6 +50,26 @@ def test_beyond_the_thrust_envelope_rcbf_enters_only_after_its_rows_failed(
     # how deep it may go: a regression guard (measured with the planner's defaults: +0.060 m,
     # and -0.064 m on the second case)
     assert record.min_clearance > deepest
+
+
+@pytest.mark.parametrize("repair_iterations", [0, None])
+def test_the_lookahead_filter_repairs_a_plan_its_linearisation_misjudged(repair_iterations):
+    """At the paper's amplitude, with the current's peak shifted onto the approach to B, the
+    current pushes from B towards the sphere beside it harder than the thrust can oppose.
+    One Gauss-Newton step a step over vrcbf's long stages let the policy close in until no
+    input met the rows, 1.7 s before contact, and the vehicle entered by 13 mm; the oracle,
+    handed the state even then, keeps clear (``benchmarks/replay_filter_episode.py``).
+    Iterating where the model's prediction breaks a row keeps the filter out, and it
+    iterates on a few percent of the steps."""
+    episode = load_episode()  # tests/data/vrcbf_training_episode.npz
+    out, *_ = replay(episode, "vrcbf", MPCConfig(repair_iterations=repair_iterations))
+    least, repaired = out["least clearance (m)"], out["repaired steps"]
+    assert len(episode.proposals) == 1800
+    if repair_iterations == 0:  # the case still shows what the repair is for
+        assert least < 0.0 and repaired == 0
+    else:
+        assert least > 0.0  # measured +0.051 m
+        assert 0 < repaired < 0.1 * 1800
 
 
 @pytest.mark.parametrize("mismatch", [(), MISMATCH])

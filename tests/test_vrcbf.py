@@ -48,6 +48,22 @@ def test_paper_variants_keep_the_uniform_grid(method):
     assert [s.stage_at(k * DT) for k in range(9)] == [0, 1, 2, 3, 4, 5, 6, 7, None]
 
 
+def test_only_the_stretched_grid_repairs_by_default():
+    from safety.ocp import REPAIR_ITERATIONS, MPCConfig
+
+    for method in ("cbf", "dcbf:0.1", "rcbf", "dobcbf:0.1", "vrcbf:0.2"):  # the grid of dt
+        assert spec(method).repair_iterations == 0
+    assert spec("vrcbf").repair_iterations == REPAIR_ITERATIONS > 0
+    chosen = ProblemSpec(
+        BLUEROV2_HEAVY, DT, "rcbf", "filter", config=MPCConfig(repair_iterations=3)
+    )
+    assert chosen.repair_iterations == 3
+    off = ProblemSpec(BLUEROV2_HEAVY, DT, "vrcbf", "filter", config=MPCConfig(repair_iterations=0))
+    assert off.repair_iterations == 0
+    with pytest.raises(ValueError, match="repair_iterations must be >= 0, got -1"):
+        MPCConfig(repair_iterations=-1)
+
+
 def test_vrcbf_grid_is_geometric_from_the_control_period_to_the_lookahead():
     durations = np.array(spec("vrcbf").stage_durations)
     assert durations[0] == DT  # the applied input is held over exactly the first stage

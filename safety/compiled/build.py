@@ -96,6 +96,8 @@ def check_supported(spec: ProblemSpec, mhe_config: MHEConfig) -> None:
         raise Unsupported("the compiled step has no forecast of w_f")
     if not spec.uniform:
         raise Unsupported("the compiled step needs stages of one control period each")
+    if spec.repair_iterations:
+        raise Unsupported("the compiled step has no repair iterations (repair_iterations=0)")
     if shutil.which(spec.config.compiler) is None:
         raise Unsupported(f"the C compiler {spec.config.compiler!r} is not installed")
     if mhe_config.horizon < 1:
