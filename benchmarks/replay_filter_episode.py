@@ -1,20 +1,23 @@
 """Replay a recorded episode's proposals through safety filters, and ask the oracle about it.
 
-The episode (``tests/data/vrcbf_training_episode.npz``) is a PPO training episode behind the
-``vrcbf`` filter that entered a sphere: the policy's proposals, the reset's options (the
-paper's layout from a random start, the current's phase shifted) and the env's random state
-before the reset, so that the yaw noise is the episode's own. Each filter projects the same
-proposals from the same reset (open loop: the policy does not react to another filter), in
-the training env's form (its 0.5 m/s speed bound, 90 s, ending at B). Printed per filter:
+An episode is what ``benchmarks/record_collisions.py`` writes: a training episode behind
+the filter that entered a sphere, with the policy's proposals, the reset's scenario and
+options, the training env's arguments and the env's random state before the reset (the
+yaw noise is the episode's own). The default, ``tests/data/vrcbf_training_episode.npz``, is
+the one of ``auv-safe train --seed 106 --filter-method vrcbf``: the paper's layout from a
+random start, the current's phase shifted, behind ``vrcbf``. Each filter projects the
+same proposals from the same reset (open loop: the policy does not react to another
+filter), in the training env's form (for that run a 0.5 m/s speed bound, 90 s, ending at
+B). Printed per filter:
 the least clearance, the steps whose rows could not hold, the warnings, the corrected
 steps, and the warm steps whose RTI solve took more than one Gauss-Newton iteration (the
 repair of :attr:`safety.ocp.ProblemSpec.repair_iterations`).
 
-``--oracle-from K,...``: replay the default filter up to step K, then let the oracle
-(:mod:`agents.oracle`) drive from the state it reached: whether the collision was still
-avoidable from there.
+``--oracle-from K,...``: replay the filter that collided (``vrcbf`` without the repair) up to
+step K, then let the oracle (:mod:`agents.oracle`) drive from the state it reached:
+whether the collision was still avoidable from there.
 
-    python benchmarks/replay_filter_episode.py [--episode NPZ] [--oracle-from 1600,1700,1710]
+    python benchmarks/replay_filter_episode.py [--episode NPZ] [--oracle-from 1700,1710,1730]
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ import numpy as np
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from auv_gym.params import InputBounds
-from auv_gym.scenario import make_scenario
+from auv_gym.scenario import Scenario, Sphere
 from safety import SafetyFilter
 from safety.mpc import MPCConfig
 from safety.report import CBF_SLACK_TOL
@@ -48,40 +51,54 @@ FILTERS: dict[str, tuple[str, MPCConfig]] = {
 
 @dataclasses.dataclass(frozen=True)
 class RecordedEpisode:
+    """An episode as ``benchmarks/record_collisions.py`` writes it."""
+
     proposals: np.ndarray
     """(T, 4) normalised actions, as the policy proposed them."""
+    scenario: Scenario
     options: dict[str, Any]
-    """The reset's options."""
-    rng_state: dict[str, Any]
-    """The env's ``np_random`` state before the reset."""
+    """The reset's other options (the current's shift and scale, the success radius)."""
+    env: dict[str, Any]
+    """The training env's arguments (``record_collisions.env_record``)."""
+    seed: int | None
+    rng_state: dict[str, Any] | None
+    """The env's ``np_random`` state before an unseeded reset."""
+    method: str
     source: str
 
 
 def load_episode(path: str | Path = EPISODE) -> RecordedEpisode:
     data = np.load(path)
     meta = json.loads(str(data["meta"]))
-    scenario = dataclasses.replace(make_scenario("paper"), start=tuple(meta["start"]))
-    options = {
-        "scenario": scenario,
-        "current_time_shift": meta["current_time_shift"],
-        "disturbance_scale": meta["disturbance_scale"],
-        "goal_tolerance": meta["goal_tolerance"],
-    }
-    return RecordedEpisode(data["proposals"], options, meta["rng_state"], meta["source"])
+    s = meta["scenario"]
+    scenario = Scenario(
+        **{
+            **s,
+            "start": tuple(s["start"]),
+            "goal": tuple(s["goal"]),
+            "obstacles": tuple(Sphere(tuple(o["center"]), o["radius"]) for o in s["obstacles"]),
+        }
+    )
+    return RecordedEpisode(
+        data["proposals"], scenario, meta["options"], meta["env"], meta["seed"],
+        meta["rng_state"], meta["method"], meta["source"],
+    )  # fmt: skip
 
 
 def make_filtered(episode: RecordedEpisode, method: str, config: MPCConfig) -> SafetyFilter:
-    """The training env's form, behind ``method``, reset as the episode was."""
-    env = gym.make(
-        "AUVObstacle-v0",
-        terminate_on_goal=True,
-        bounds=InputBounds(speed_max=0.5),
-        max_episode_steps=len(episode.proposals),
-    )
+    """The training env behind ``method``, its random state the episode's."""
+    args = dict(episode.env)
+    speed_max = args.pop("speed_max", None)
+    if speed_max is not None:
+        args["bounds"] = InputBounds(speed_max=speed_max)
+    if args.get("max_episode_steps") is None:
+        args.pop("max_episode_steps", None)
+    env = gym.make("AUVObstacle-v0", **args)
     filtered = SafetyFilter(env, method=method, mpc_config=config)
-    rng = np.random.Generator(np.random.PCG64())
-    rng.bit_generator.state = episode.rng_state
-    env.unwrapped.np_random = rng
+    if episode.rng_state is not None:
+        rng = np.random.Generator(np.random.PCG64())
+        rng.bit_generator.state = episode.rng_state
+        env.unwrapped.np_random = rng
     return filtered
 
 
@@ -94,7 +111,8 @@ def replay(
     """The proposals (the first ``steps``, default all) through the filter: the counts,
     the filtered env and the last step's info."""
     filtered = make_filtered(episode, method, config)
-    _, info = filtered.reset(options=dict(episode.options))
+    options = {**episode.options, "scenario": episode.scenario}
+    _, info = filtered.reset(seed=episode.seed, options=options)
     out: dict[str, Any] = {"least clearance (m)": np.inf, "rows failed": 0, "warnings": 0}
     out.update({"corrected": 0, "repaired steps": 0})
     for k, action in enumerate(episode.proposals[:steps]):
@@ -110,15 +128,20 @@ def replay(
     return out, filtered, info
 
 
+COLLIDED = "vrcbf, no repair"
+"""The filter the episode collided behind."""
+
+
 def oracle_from(episode: RecordedEpisode, k: int, horizon_steps: int = 300) -> float:
-    """Least clearance when the oracle drives from step ``k`` of the default filter's replay
-    (until B, the episode's end, or ``horizon_steps`` more steps)."""
+    """Least clearance when the oracle drives from step ``k`` of the replay behind
+    :data:`COLLIDED` (until B, the episode's end, or ``horizon_steps`` more steps)."""
     from agents.oracle import OraclePolicy
 
-    _, filtered, info = replay(episode, steps=k)
+    method, config = FILTERS[COLLIDED]
+    _, filtered, info = replay(episode, method, config, steps=k)
     env = filtered.env  # the plant, no filter
     oracle = OraclePolicy(env)
-    oracle.reset({**info, "scenario": episode.options["scenario"]})
+    oracle.reset({**info, "scenario": episode.scenario})
     obs, least = None, np.inf
     for _ in range(horizon_steps):
         action, _ = oracle.predict(obs, info=info)
@@ -151,7 +174,7 @@ def main() -> None:
         ]
         print(f"| {name} | " + " | ".join(cells) + " |", flush=True)
     for k in [int(s) for s in args.oracle_from.split(",") if s]:
-        print(f"oracle from step {k} (t = {k * 0.05:.2f} s): least clearance "
+        print(f"oracle from step {k} (t = {k * 0.05:.2f} s) of {COLLIDED!r}: least clearance "
               f"{oracle_from(episode, k):+.3f} m", flush=True)  # fmt: skip
 
 

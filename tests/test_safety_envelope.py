@@ -57,14 +57,14 @@ def test_the_lookahead_filter_repairs_a_plan_its_linearisation_misjudged(repair_
     """At the paper's amplitude, with the current's peak shifted onto the approach to B, the
     current pushes from B towards the sphere beside it harder than the thrust can oppose.
     One Gauss-Newton step a step over vrcbf's long stages let the policy close in until no
-    input met the rows, 1.7 s before contact, and the vehicle entered by 13 mm; the oracle,
+    input met the rows, 1.9 s before contact, and the vehicle entered by 13 mm; the oracle,
     handed the state even then, keeps clear (``benchmarks/replay_filter_episode.py``).
     Iterating where the model's prediction breaks a row keeps the filter out, and it
     iterates on a few percent of the steps."""
     episode = load_episode()  # tests/data/vrcbf_training_episode.npz
     out, *_ = replay(episode, "vrcbf", MPCConfig(repair_iterations=repair_iterations))
     least, repaired = out["least clearance (m)"], out["repaired steps"]
-    assert len(episode.proposals) == 1800
+    assert len(episode.proposals) == 1800 and episode.method == "vrcbf"
     if repair_iterations == 0:  # the case still shows what the repair is for
         assert least < 0.0 and repaired == 0
     else:
