@@ -210,12 +210,16 @@ class ProblemSpec:
     def repair_iterations(self) -> int:
         """RTI's Gauss-Newton iterations beyond ``rti_iterations`` where the nonlinear
         prediction breaks a row (:attr:`MPCConfig.repair_iterations`). By default
-        :data:`REPAIR_ITERATIONS` on a stretched grid (``vrcbf``), whose later stages last up
-        to a second and more, so that one linearisation misjudges where they end; none on the
-        paper's grid of dt, whose step stays the paper's real-time iteration."""
+        :data:`REPAIR_ITERATIONS` for the filter on a stretched grid (``vrcbf``), whose later
+        stages last up to a second and more, so that one linearisation misjudges where they
+        end. None for the paper's grid of dt, whose step stays the paper's real-time
+        iteration, and none for the planner's cost: it takes two iterations a step
+        (``agents.mpc_policy.PLANNER_MPC``), and its tracking cost holds the plan on active
+        rows, where the check would fire on a tenth of the steps for the second-order error
+        alone."""
         if self.config.repair_iterations is not None:
             return self.config.repair_iterations
-        return 0 if self.uniform else REPAIR_ITERATIONS
+        return REPAIR_ITERATIONS if self.cost == "filter" and not self.uniform else 0
 
     @property
     def lookahead(self) -> float:

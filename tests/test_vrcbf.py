@@ -48,12 +48,14 @@ def test_paper_variants_keep_the_uniform_grid(method):
     assert [s.stage_at(k * DT) for k in range(9)] == [0, 1, 2, 3, 4, 5, 6, 7, None]
 
 
-def test_only_the_stretched_grid_repairs_by_default():
+def test_only_the_filter_on_the_stretched_grid_repairs_by_default():
     from safety.ocp import REPAIR_ITERATIONS, MPCConfig
 
     for method in ("cbf", "dcbf:0.1", "rcbf", "dobcbf:0.1", "vrcbf:0.2"):  # the grid of dt
         assert spec(method).repair_iterations == 0
     assert spec("vrcbf").repair_iterations == REPAIR_ITERATIONS > 0
+    planner = ProblemSpec(BLUEROV2_HEAVY, DT, "vrcbf", "track")
+    assert planner.repair_iterations == 0  # the planner iterates twice a step instead
     chosen = ProblemSpec(
         BLUEROV2_HEAVY, DT, "rcbf", "filter", config=MPCConfig(repair_iterations=3)
     )
