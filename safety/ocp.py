@@ -75,8 +75,8 @@ DEFAULT_SLOTS = 8
 """Obstacle slots: twice the obstacles of every built-in scenario."""
 
 REPAIR_ITERATIONS = 4
-"""RTI's further Gauss-Newton iterations at most, on a stretched grid, where the nonlinear
-prediction breaks a CBF row (:meth:`ProblemSpec.repair_iterations`)."""
+"""RTI's further Gauss-Newton iterations at most, for the filter on a stretched grid, where
+the nonlinear prediction breaks a CBF row (:meth:`ProblemSpec.repair_iterations`)."""
 
 REPAIR_TOL = 1e-2
 """A CBF row of the nonlinear prediction below -this counts as broken (m^2/s, the rows' unit:
@@ -212,7 +212,7 @@ class ProblemSpec:
         prediction breaks a row (:attr:`MPCConfig.repair_iterations`). By default
         :data:`REPAIR_ITERATIONS` for the filter on a stretched grid (``vrcbf``), whose later
         stages last up to a second and more, so that one linearisation misjudges where they
-        end. None for the paper's grid of dt, whose step stays the paper's real-time
+        end. No repair on the paper's grid of dt, whose step stays the paper's real-time
         iteration, and none for the planner's cost: it takes two iterations a step
         (``agents.mpc_policy.PLANNER_MPC``), and its tracking cost holds the plan on active
         rows, where the check would fire on a tenth of the steps for the second-order error

@@ -240,8 +240,9 @@ class RTISolver(RebuildsFunctions):
 
         At an active row the linearisation's second-order error leaves a small violation of
         either sign; the tolerance lets that pass, so that only a plan that misjudged where
-        its stages end is iterated. A softened QP (rows that cannot hold) is not repaired:
-        more iterations cannot make its rows hold."""
+        its stages end is iterated. The trigger is the prediction alone: a softened QP
+        (rows that could not all hold) whose prediction keeps them within the tolerance is
+        not iterated."""
         g = self._qp(U, p)[2][:, 0].reshape(self.N, self._rows_per_stage)
         return bool(g[:, N_SPEED_ROWS:].min() < -REPAIR_TOL)
 
