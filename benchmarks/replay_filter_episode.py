@@ -13,9 +13,10 @@ the least clearance, the steps whose rows could not hold, the warnings, the corr
 steps, and the warm steps whose RTI solve took more than one Gauss-Newton iteration (the
 repair of :attr:`safety.ocp.ProblemSpec.repair_iterations`).
 
-``--oracle-from K,...``: replay the filter that collided (``vrcbf`` without the repair) up to
-step K, then let the oracle (:mod:`agents.oracle`) drive from the state it reached:
-whether the collision was still avoidable from there.
+``--oracle-from K,...``: replay the filter that collided (``--oracle-behind``, by default
+``vrcbf`` without the repair, the default episode's) up to step K, then let the oracle
+(:mod:`agents.oracle`) drive from the state it reached: whether the collision was still
+avoidable from there.
 
     python benchmarks/replay_filter_episode.py [--episode NPZ] [--oracle-from 1700,1710,1730]
 """
@@ -129,15 +130,18 @@ def replay(
 
 
 COLLIDED = "vrcbf, no repair"
-"""The filter the episode collided behind."""
+"""The filter the default episode collided behind (the ``vrcbf`` filter before its repair)."""
 
 
-def oracle_from(episode: RecordedEpisode, k: int, horizon_steps: int = 300) -> float:
-    """Least clearance when the oracle drives from step ``k`` of the replay behind
-    :data:`COLLIDED` (until B, the episode's end, or ``horizon_steps`` more steps)."""
+def oracle_from(
+    episode: RecordedEpisode, k: int, behind: str = COLLIDED, horizon_steps: int = 300
+) -> float:
+    """Least clearance when the oracle drives from step ``k`` of the replay behind the
+    filter ``behind`` (a key of :data:`FILTERS`), until B, the episode's end, or
+    ``horizon_steps`` more steps."""
     from agents.oracle import OraclePolicy
 
-    method, config = FILTERS[COLLIDED]
+    method, config = FILTERS[behind]
     _, filtered, info = replay(episode, method, config, steps=k)
     env = filtered.env  # the plant, no filter
     oracle = OraclePolicy(env)
@@ -156,6 +160,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episode", default=str(EPISODE))
     ap.add_argument("--oracle-from", default="", help="steps K,... to hand the oracle over at")
+    ap.add_argument(
+        "--oracle-behind",
+        default=COLLIDED,
+        choices=list(FILTERS),
+        help="the filter whose replay the oracle takes over (default: %(default)s)",
+    )
     args = ap.parse_args()
     episode = load_episode(args.episode)
     print(f"{episode.source}; {len(episode.proposals)} proposals")
@@ -174,8 +184,9 @@ def main() -> None:
         ]
         print(f"| {name} | " + " | ".join(cells) + " |", flush=True)
     for k in [int(s) for s in args.oracle_from.split(",") if s]:
-        print(f"oracle from step {k} (t = {k * 0.05:.2f} s) of {COLLIDED!r}: least clearance "
-              f"{oracle_from(episode, k):+.3f} m", flush=True)  # fmt: skip
+        least = oracle_from(episode, k, args.oracle_behind)
+        print(f"oracle from step {k} (t = {k * 0.05:.2f} s) behind {args.oracle_behind!r}: "
+              f"least clearance {least:+.3f} m", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":
