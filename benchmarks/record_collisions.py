@@ -34,11 +34,6 @@ class Enough(Exception):
     """Raised from inside the training loop once ``--max`` episodes are written."""
 
 
-def scenario_record(scenario) -> dict[str, Any]:
-    """A :class:`~auv_gym.scenario.Scenario` as JSON-able values."""
-    return dataclasses.asdict(scenario)
-
-
 def env_record(settings) -> dict[str, Any]:
     """The arguments of a run's training env behind the filter, as a replay needs them."""
     return {
@@ -115,7 +110,7 @@ def _write(
     meta = {
         "source": source,
         "method": env.method.label,
-        "scenario": scenario_record(scenario),
+        "scenario": scenario.to_dict(),
         "options": options,
         "seed": episode["seed"],
         "env": env_args,

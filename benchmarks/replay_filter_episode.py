@@ -34,7 +34,7 @@ import numpy as np
 
 import auv_gym  # noqa: F401  (registers AUVObstacle-v0)
 from auv_gym.params import InputBounds
-from auv_gym.scenario import Scenario, Sphere
+from auv_gym.scenario import Scenario
 from safety import SafetyFilter
 from safety.mpc import MPCConfig
 from safety.report import CBF_SLACK_TOL
@@ -71,18 +71,9 @@ class RecordedEpisode:
 def load_episode(path: str | Path = EPISODE) -> RecordedEpisode:
     data = np.load(path)
     meta = json.loads(str(data["meta"]))
-    s = meta["scenario"]
-    scenario = Scenario(
-        **{
-            **s,
-            "start": tuple(s["start"]),
-            "goal": tuple(s["goal"]),
-            "obstacles": tuple(Sphere(tuple(o["center"]), o["radius"]) for o in s["obstacles"]),
-        }
-    )
     return RecordedEpisode(
-        data["proposals"], scenario, meta["options"], meta["env"], meta["seed"],
-        meta["rng_state"], meta["method"], meta["source"],
+        data["proposals"], Scenario.from_dict(meta["scenario"]), meta["options"], meta["env"],
+        meta["seed"], meta["rng_state"], meta["method"], meta["source"],
     )  # fmt: skip
 
 
