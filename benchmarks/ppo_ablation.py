@@ -300,10 +300,12 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
 
 def write_curve(run_dir: Path, path: Path) -> None:
-    """The learning curve of a run (both phases after a pre-training) as a small CSV."""
+    """The learning curve of a run (every phase: on ghosts, pre-training, behind the filter)
+    as a small CSV."""
     rows: list[dict[str, float]] = []
     offset = 0.0
-    for part_path in (run_dir / "pretrain" / "progress.csv", run_dir / "progress.csv"):
+    parts = ("ghosts/progress.csv", "pretrain/progress.csv", "progress.csv")
+    for part_path in (run_dir / part for part in parts):
         if not part_path.is_file():
             continue
         with part_path.open() as fh:

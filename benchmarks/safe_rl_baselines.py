@@ -313,7 +313,7 @@ def training_figures(run_dir: Path) -> dict[str, Any]:
         ),
         "env_steps": int(record["env_steps"]),
         "train_wall_s": float(record["train_wall_s"]),
-        "pretrain_env_steps": int(unfiltered[0]["env_steps"]) if unfiltered and filtered else 0,
+        "pretrain_env_steps": sum(int(p["env_steps"]) for p in unfiltered) if filtered else 0,
         "collided_episodes_unfiltered": sum(
             p["collision_episodes"] - filtered_collision_episodes(p) for p in record["phases"]
         )

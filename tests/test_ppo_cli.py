@@ -86,6 +86,7 @@ NON_DEFAULT = {
     "filter_speed_max": ("0.4", 0.4),
     "pretrain_fraction": ("0.5", 0.5),
     "pretrain_ignore_obstacles": (None, not TrainSettings().pretrain_ignore_obstacles),
+    "pretrain_ghost_fraction": ("0.25", 0.25),
     "pretrain_true_current": (None, False),
     "normalize": ("no", False),
     "hyperparams": ("h.yml", "h.yml"),

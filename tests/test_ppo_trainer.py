@@ -189,3 +189,61 @@ def test_the_shipped_policy_was_trained_by_the_documented_command():
     )
     used = {k: repr(v) if k == "policy_kwargs" else v for k, v in run.hp.items()}
     assert used == saved["hyperparams_used"]
+
+
+def test_pretraining_can_begin_on_ghost_obstacles_then_go_on_solid(tmp_path):
+    """``pretrain_ghost_fraction``: a phase on ghost obstacles (no termination, no collision
+    cost, no CBF cost) before the solid pre-training and the filtered phase, the policy and
+    the normalisation carried through all three."""
+    from agents.cbf_cost import CBFCost
+    from agents.ppo.envs import EnvRole, make_env
+    from agents.ppo.trainer import _Run
+
+    settings = tiny_settings(tmp_path, use_filter=True)
+    settings.total_timesteps, settings.pretrain_fraction = 384, 2 / 3
+    settings.pretrain_ghost_fraction, settings.cbf_cost = 1 / 3, 3.0
+    model = train(settings)
+    saved = json.loads((model.parent / "settings.json").read_text())
+    assert [(p["ghosts"], p["use_filter"]) for p in saved["phases"]] == [
+        (True, False),
+        (False, False),
+        (False, True),
+    ]
+    assert [p["env_steps"] for p in saved["phases"]] == [128, 128, 128]
+    for log in ("ghosts", "pretrain", "."):
+        assert (model.parent / log / "progress.csv").is_file()
+    assert "_ghosts0.333333_" in model.parent.name
+
+    def layers(env) -> list[type]:
+        found = []
+        while hasattr(env, "env"):
+            found.append(type(env))
+            env = env.env
+        return found
+
+    ghosts = make_env(settings, role=EnvRole(use_filter=False, ghosts=True))()
+    solid = make_env(settings, role=EnvRole(use_filter=False))()
+    assert not ghosts.unwrapped.terminate_on_collision
+    assert ghosts.unwrapped.reward_weights.collision == 0.0 and CBFCost not in layers(ghosts)
+    assert solid.unwrapped.terminate_on_collision and CBFCost in layers(solid)
+    # PPO-Lagrangian's multiplier stays out of the ghosts' phase
+    run = _Run.resolve(dataclasses.replace(settings, cost_limit=5.0))
+    assert [run.penalised(p) for p in run.phases()] == [False, True, True]
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"pretrain_ghost_fraction": 0.75}, r"lie in \[0, pretrain_fraction = 0.75\)"),
+        ({"pretrain_ghost_fraction": -0.1}, r"lie in \[0, pretrain_fraction"),
+        ({"pretrain_ghost_fraction": True}, "must be a number"),
+        ({"pretrain_ghost_fraction": 0.25, "use_filter": False}, "needs the filter"),
+        (
+            {"pretrain_ghost_fraction": 0.25, "pretrain_ignore_obstacles": True},
+            "on ghosts already",
+        ),
+    ],
+)
+def test_a_ghost_pretraining_that_cannot_run_is_refused(changes, message):
+    with pytest.raises(ValueError, match=message):
+        TrainSettings(**changes).validate()

@@ -56,6 +56,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
         "pretrain_fraction",
         "pretrain_true_current",
         "pretrain_ignore_obstacles",
+        "pretrain_ghost_fraction",
         "cost_limit",
         "lagrangian_lr",
         "lagrangian_init",

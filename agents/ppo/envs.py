@@ -67,6 +67,9 @@ class EnvRole:
     goal_tolerance: float | None = None
     """With ``settings.goal_tolerance_adapt``: the radius where the success-driven curriculum
     stands (None: ``goal_tolerance_start``)."""
+    ghosts: bool = False
+    """A pre-training phase on ghost obstacles (``settings.pretrain_ghost_fraction``'s):
+    entering one neither ends the episode nor costs, and no ``cbf_cost`` is charged."""
 
 
 def make_env(
@@ -107,6 +110,12 @@ class _EnvBuilder:
         return not self.role.evaluation and is_pretraining(self.settings, self.filtered)
 
     @property
+    def ghosts(self) -> bool:
+        """A pre-training env whose obstacles are ghosts: the whole pre-training's
+        (``pretrain_ignore_obstacles``) or its first part's (``pretrain_ghost_fraction``)."""
+        return self.pretraining and (self.settings.pretrain_ignore_obstacles or self.role.ghosts)
+
+    @property
     def penalised(self) -> bool:
         """A training env of PPO-Lagrangian (:func:`cost_penalised`)."""
         return not self.role.evaluation and cost_penalised(self.settings, self.filtered)
@@ -122,7 +131,7 @@ class _EnvBuilder:
                 env = InterventionEnd(env, s.intervention_end, penalty)
             if s.safe_reset:
                 env = SafeReset(env, penalty)
-        if not evaluation and s.cbf_cost:
+        if not evaluation and s.cbf_cost and not self.role.ghosts:
             from agents.cbf_cost import CBFCost  # loads CasADi (safety.cbf): only when on
 
             env = CBFCost(env, s.cbf_cost, s.cbf_cost_margin)
@@ -142,7 +151,7 @@ class _EnvBuilder:
         s, role = self.settings, self.role
         terminate = False if role.evaluation else s.resolved_terminate_on_collision(self.filtered)
         weights = dict(s.reward_weights)
-        if self.pretraining and s.pretrain_ignore_obstacles:  # obstacles are ghosts
+        if self.ghosts:
             terminate, weights["collision"] = False, 0.0
         kwargs: dict[str, Any] = dict(
             terminate_on_goal=True if role.evaluation else s.terminate_on_goal,

@@ -182,6 +182,13 @@ class TrainSettings:
     (the recipe): pre-training collisions end the episode and cost ``reward_weights``'
     collision weight, so that the policy learns to keep out of the spheres itself and the
     filter stays a net."""
+    pretrain_ghost_fraction: float = 0.0
+    """Share of ``total_timesteps``, at the start of the pre-training, on ghost obstacles (no
+    termination, no collision cost, no ``cbf_cost``), before the rest of the pre-training on
+    solid ones: the policy first learns the direct way to B, then to keep out of the spheres
+    along it, rather than settling on the first detour that keeps it alive. Logs under
+    ``ghosts/``. 0 (the recipe): none. Needs the filter (a pre-training) and solid
+    pre-training obstacles, and less than ``pretrain_fraction``."""
     normalize: bool | None = None
     """VecNormalize observations and rewards; None: ``normalize`` of the hyperparams file."""
     hyperparams: str = str(DEFAULT_HYPERPARAMS)
@@ -289,6 +296,7 @@ class TrainSettings:
             ("ghosts" if self.pretrain_ignore_obstacles else "solid")
             if filtered and self.pretrain_ignore_obstacles != d.pretrain_ignore_obstacles
             else "",
+            f"ghosts{self.pretrain_ghost_fraction:g}" if self.pretrain_ghost_fraction else "",
             self._goal_label(d),
             self._weights_label(d),
             self.scenario_label(),
@@ -394,6 +402,7 @@ class TrainSettings:
             raise ValueError(f"filtered_share must lie in (0, 1], got {self.filtered_share}")
         if not 0.0 <= self.pretrain_fraction < 1.0:
             raise ValueError(f"pretrain_fraction must lie in [0, 1), got {self.pretrain_fraction}")
+        self._validate_ghosts()
         self._validate_goal_tolerance()
         self._validate_algorithm()
         if not 0.0 <= self.random_start_fraction <= 1.0:
@@ -405,6 +414,28 @@ class TrainSettings:
         if unknown:
             raise ValueError(f"reward_weights: unknown weights {unknown}; known: {sorted(known)}")
         RewardWeights(**self.reward_weights)  # its own checks name the weight
+
+    def _validate_ghosts(self) -> None:
+        """``pretrain_ghost_fraction`` (part of :meth:`validate`)."""
+        ghosts = self.pretrain_ghost_fraction
+        if isinstance(ghosts, bool) or not isinstance(ghosts, (int, float)):
+            raise ValueError(f"pretrain_ghost_fraction must be a number, got {ghosts!r}")
+        if ghosts == 0:
+            return
+        if not 0.0 < ghosts < self.pretrain_fraction:
+            raise ValueError(
+                f"pretrain_ghost_fraction must lie in [0, pretrain_fraction = "
+                f"{self.pretrain_fraction:g}), got {ghosts!r}"
+            )
+        if not self.use_filter:
+            raise ValueError(
+                "pretrain_ghost_fraction needs the filter: without it a run has no pre-training"
+            )
+        if self.pretrain_ignore_obstacles:
+            raise ValueError(
+                "pretrain_ghost_fraction is for a pre-training on solid obstacles: with "
+                "pretrain_ignore_obstacles the whole pre-training is on ghosts already"
+            )
 
     def _validate_algorithm(self) -> None:
         """The algorithm and its Lagrangian's settings (part of :meth:`validate`)."""

@@ -2,8 +2,9 @@
 
 A training script in CleanRL's manner: one :class:`~agents.ppo.settings.TrainSettings`,
 env thunks (:mod:`agents.ppo.envs`), explicit seeding, a run name that says what ran,
-TensorBoard and CSV logs. A run has one or two phases (pre-training without the filter, then
-behind it), each on a fresh vector env, the policy, the VecNormalize statistics (and SAC's
+TensorBoard and CSV logs. A run has one to three phases (pre-training without the filter,
+its first part on ghost obstacles where the settings ask, then behind it), each on a fresh
+vector env, the policy, the VecNormalize statistics (and SAC's
 replay buffer) carried over; the run folder gets the model, the statistics and
 ``settings.json`` (the settings, what they resolved to, and each phase's figures). With
 ``cost_limit`` PPO learns as PPO-Lagrangian (:mod:`agents.ppo.lagrangian`).
@@ -34,6 +35,18 @@ from agents.ppo.lagrangian import LagrangeMultiplier, LagrangianCallback
 from agents.ppo.policy import MODEL_FILE, SETTINGS_FILE, VECNORMALIZE_FILE, load_settings
 from agents.ppo.progress import PhaseProgressBar, phase_decisions
 from agents.ppo.settings import TrainSettings
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One training phase: its env steps (all envs), whether it runs behind the filter, its
+    log folder, and whether its obstacles are ghosts (``pretrain_ghost_fraction``)."""
+
+    env_steps: int
+    use_filter: bool
+    log_dir: Path
+    ghosts: bool = False
+
 
 OFF_POLICY_LOG_DECISIONS = 1024
 """Decisions (all envs) per row of an off-policy run's ``progress.csv``: PPO's rollout of
@@ -98,21 +111,26 @@ class _Run:
             lagrangian_cb=lagrangian_cb,
         )
 
-    def phases(self) -> list[tuple[int, bool, Path]]:
-        """(env steps, filtered, log folder) of each phase: pre-training without the filter
-        (``pretrain_fraction``, logs under ``pretrain/``) and the rest as the settings say."""
+    def phases(self) -> list[Phase]:
+        """The phases in order: on ghost obstacles (``pretrain_ghost_fraction``, logs under
+        ``ghosts/``), pre-training without the filter (``pretrain_fraction`` in all, logs
+        under ``pretrain/``) and the rest as the settings say."""
         s = self.settings
         pretrain = int(round(s.pretrain_fraction * self.total)) if s.use_filter else 0
         if not pretrain:
-            return [(self.total, s.use_filter, self.run_dir)]
-        return [
-            (pretrain, False, self.run_dir / "pretrain"),
-            (self.total - pretrain, True, self.run_dir),
+            return [Phase(self.total, s.use_filter, self.run_dir)]
+        ghosts = int(round(s.pretrain_ghost_fraction * self.total))
+        phases = [Phase(ghosts, False, self.run_dir / "ghosts", ghosts=True)] if ghosts else []
+        return phases + [
+            Phase(pretrain - ghosts, False, self.run_dir / "pretrain"),
+            Phase(self.total - pretrain, True, self.run_dir),
         ]
 
-    def callbacks(
-        self, log_dir: Path, use_filter: bool
-    ) -> tuple[SafetyMetricsCallback, CallbackList]:
+    def penalised(self, phase: Phase) -> bool:
+        """Whether PPO-Lagrangian's multiplier acts in ``phase`` (not on ghost obstacles)."""
+        return cost_penalised(self.settings, phase.use_filter) and not phase.ghosts
+
+    def callbacks(self, phase: Phase) -> tuple[SafetyMetricsCallback, CallbackList]:
         """The safety metrics (a fresh count per phase; an off-policy run writes a row per
         :data:`OFF_POLICY_LOG_DECISIONS`), the curriculum, the Lagrangian where the phase's
         reward is penalised, the checkpoints."""
@@ -124,26 +142,27 @@ class _Run:
         callbacks: list[BaseCallback] = [safety_cb]
         if self.goal_cb is not None:
             callbacks.append(self.goal_cb)
-        if self.lagrangian_cb is not None and cost_penalised(s, use_filter):
+        if self.lagrangian_cb is not None and self.penalised(phase):
             callbacks.append(self.lagrangian_cb)
         if s.checkpoint_freq > 0:
             decisions = s.checkpoint_freq // s.action_repeat
             callbacks.append(
                 CheckpointCallback(
                     save_freq=max(decisions // self.n_envs, 1),
-                    save_path=str(log_dir / "checkpoints"),
+                    save_path=str(phase.log_dir / "checkpoints"),
                     name_prefix=s.algorithm,
                     save_vecnormalize=self.normalize,
                 )
             )
         return safety_cb, CallbackList(callbacks)
 
-    def vec_env(self, use_filter: bool, start_step: int, previous: VecEnv | None) -> VecEnv:
+    def vec_env(self, phase: Phase, start_step: int, previous: VecEnv | None) -> VecEnv:
         """A phase's vector env, normalised with the previous phase's statistics carried."""
         s = self.settings
         radius = self.goal_cb.tolerance if self.goal_cb is not None else None
         role = EnvRole(
-            use_filter=use_filter,
+            use_filter=phase.use_filter,
+            ghosts=phase.ghosts,
             n_envs=self.n_envs,
             start_step=start_step,
             total_timesteps=self.total,
@@ -163,15 +182,15 @@ class _Run:
 def _learn_phase(
     run: _Run,
     model: BaseAlgorithm | None,
-    phase: tuple[int, bool, Path],
+    phase: Phase,
     start_step: int,
     previous: VecEnv | None,
 ) -> tuple[BaseAlgorithm, VecEnv, dict[str, Any]]:
     """One training phase on a fresh vector env; a given model goes on learning (SAC with its
     replay buffer). Returns the model, the phase's env and its record for ``settings.json``."""
     s = run.settings
-    env_steps, use_filter, log_dir = phase
-    env = run.vec_env(use_filter, start_step, previous)
+    env_steps, use_filter = phase.env_steps, phase.use_filter
+    env = run.vec_env(phase, start_step, previous)
     if model is None:
         model = algorithm_class(s.algorithm)(
             run.policy, env, seed=s.seed, device=s.device, verbose=s.verbose, **run.hp
@@ -179,14 +198,14 @@ def _learn_phase(
     else:
         model.set_env(env)
     formats = ["csv", "tensorboard"] + (["stdout"] if s.verbose else [])
-    model.set_logger(configure(str(log_dir), formats))
-    safety_cb, callbacks = run.callbacks(log_dir, use_filter)
+    model.set_logger(configure(str(phase.log_dir), formats))
+    safety_cb, callbacks = run.callbacks(phase)
     decisions = max(env_steps // s.action_repeat, 1)
     if s.progress_bar:  # counts the whole rollouts it runs (SB3's bar counts past its total)
         total = phase_decisions(decisions, rollout_steps(model), env.num_envs)
-        bar = PhaseProgressBar(total, _phase_name(use_filter, s))
+        bar = PhaseProgressBar(total, _phase_name(phase, s))
         callbacks = CallbackList([callbacks, bar])
-    lagrangian = run.lagrangian_cb if cost_penalised(s, use_filter) else None
+    lagrangian = run.lagrangian_cb if run.penalised(phase) else None
     updates_before = len(lagrangian.multiplier.history) if lagrangian is not None else 0
     # an off-policy run's rows are written by its SafetyMetricsCallback (dump_logs)
     log_interval = None if isinstance(model, OffPolicyAlgorithm) else 1
@@ -199,6 +218,7 @@ def _learn_phase(
     )
     record = {
         "use_filter": use_filter,
+        "ghosts": phase.ghosts,
         "env_steps": safety_cb.env_steps,
         "wall_s": time.perf_counter() - start,
         "collision_episodes": safety_cb.collision_episodes_total,
@@ -232,9 +252,11 @@ def filtered_collision_episodes(phase: dict[str, Any]) -> int:
     return int(phase["collision_episodes"]) if phase["use_filter"] else 0
 
 
-def _phase_name(use_filter: bool, settings: TrainSettings) -> str:
+def _phase_name(phase: Phase, settings: TrainSettings) -> str:
     """A phase's progress bar label."""
-    if not use_filter:
+    if phase.ghosts:
+        return "pre-training on ghosts"
+    if not phase.use_filter:
         return "pre-training" if settings.use_filter else "training"
     return "behind the filter"
 
@@ -246,7 +268,9 @@ def train(settings: TrainSettings) -> Path:
     The budget ``total_timesteps`` counts control steps of 0.05 s (with ``action_repeat``
     k, the learner sees a k-th as many decisions). With ``pretrain_fraction`` the run has two
     phases: that share of the steps without the filter, then the rest with it, from the same policy
-    and VecNormalize statistics (logs of the first phase under ``pretrain/``).
+    and VecNormalize statistics (logs of the first phase under ``pretrain/``). With
+    ``pretrain_ghost_fraction`` the pre-training's first part is a phase of its own, on ghost
+    obstacles (logs under ``ghosts/``).
 
     The run folder ``<out>/<run name>/`` holds ``model.zip``, ``settings.json``,
     ``vecnormalize.pkl`` (when normalising), ``checkpoints/``, and the TensorBoard and CSV logs
@@ -363,4 +387,4 @@ def _write_settings(run: _Run, model: BaseAlgorithm, records: list[dict[str, Any
     (run.run_dir / SETTINGS_FILE).write_text(json.dumps(record, indent=2, default=str))
 
 
-__all__ = ["check_run_folder", "filtered_collision_episodes", "train"]
+__all__ = ["Phase", "check_run_folder", "filtered_collision_episodes", "train"]
