@@ -296,6 +296,9 @@ REPORT_SETS = (
     ("(a) and (b) pooled", "93:0-9;10-39:0"),
     ("(a), (a+) and (b) pooled", "93:0-29;10-39:0"),
     ("(d) random:40-69, seed 0: held out, run after the planner took two iterations", "40-69:0"),
+    ("(e) random:70-129, seed 0: held out, run after every choice above", "70-129:0"),
+    ("(d) and (e) pooled: the 90 held-out layouts", "40-129:0"),
+    ("(a) to (e) pooled: every episode", "93:0-29;10-39:0;18,35,37:1-5;40-129:0"),
 )
 """The sets of episodes the report tables. A set's columns are those that ran every one of
 its episodes; a set no column ran whole is left out."""
