@@ -226,9 +226,16 @@ def test_pretraining_can_begin_on_ghost_obstacles_then_go_on_solid(tmp_path):
     assert not ghosts.unwrapped.terminate_on_collision
     assert ghosts.unwrapped.reward_weights.collision == 0.0 and CBFCost not in layers(ghosts)
     assert solid.unwrapped.terminate_on_collision and CBFCost in layers(solid)
-    # PPO-Lagrangian's multiplier stays out of the ghosts' phase
-    run = _Run.resolve(dataclasses.replace(settings, cost_limit=5.0))
+    # PPO-Lagrangian's multiplier and its penalised reward stay out of the ghosts' phase
+    lagrangian = dataclasses.replace(settings, cost_limit=5.0)
+    run = _Run.resolve(lagrangian)
     assert [run.penalised(p) for p in run.phases()] == [False, True, True]
+    from agents.ppo.lagrangian import CostPenalty
+
+    assert CostPenalty not in layers(
+        make_env(lagrangian, role=EnvRole(use_filter=False, ghosts=True))()
+    )
+    assert CostPenalty in layers(make_env(lagrangian, role=EnvRole(use_filter=False))())
 
 
 @pytest.mark.parametrize(

@@ -118,7 +118,9 @@ class _EnvBuilder:
     @property
     def penalised(self) -> bool:
         """A training env of PPO-Lagrangian (:func:`cost_penalised`)."""
-        return not self.role.evaluation and cost_penalised(self.settings, self.filtered)
+        return not self.role.evaluation and cost_penalised(
+            self.settings, self.filtered, self.role.ghosts
+        )
 
     def __call__(self) -> gym.Env:
         s, evaluation = self.settings, self.role.evaluation
@@ -235,11 +237,13 @@ def is_pretraining(settings: TrainSettings, use_filter: bool) -> bool:
     return settings.use_filter and not use_filter and settings.pretrain_fraction > 0
 
 
-def cost_penalised(settings: TrainSettings, use_filter: bool) -> bool:
-    """Whether a training phase (with the filter or not) learns from PPO-Lagrangian's
-    penalised reward: with ``cost_limit``, except in a pre-training whose obstacles are ghosts
-    (``pretrain_ignore_obstacles``: entering one costs nothing there)."""
-    ghosts = is_pretraining(settings, use_filter) and settings.pretrain_ignore_obstacles
+def cost_penalised(settings: TrainSettings, use_filter: bool, ghosts: bool = False) -> bool:
+    """Whether a training phase (with the filter or not; on ``ghosts``, the first phase of
+    ``pretrain_ghost_fraction``) learns from PPO-Lagrangian's penalised reward: with
+    ``cost_limit``, except where the obstacles are ghosts (that phase, or a pre-training with
+    ``pretrain_ignore_obstacles``: entering one costs nothing there)."""
+    pretraining = is_pretraining(settings, use_filter)
+    ghosts = pretraining and (ghosts or settings.pretrain_ignore_obstacles)
     return settings.cost_limit is not None and not ghosts
 
 

@@ -128,7 +128,7 @@ class _Run:
 
     def penalised(self, phase: Phase) -> bool:
         """Whether PPO-Lagrangian's multiplier acts in ``phase`` (not on ghost obstacles)."""
-        return cost_penalised(self.settings, phase.use_filter) and not phase.ghosts
+        return cost_penalised(self.settings, phase.use_filter, phase.ghosts)
 
     def callbacks(self, phase: Phase) -> tuple[SafetyMetricsCallback, CallbackList]:
         """The safety metrics (a fresh count per phase; an off-policy run writes a row per
