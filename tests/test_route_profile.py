@@ -36,7 +36,7 @@ def test_the_route_of_the_shipped_policy_matches_its_compare_record(tmp_path, ca
     assert 0.0 < episode["corrected"] < 0.05
     assert line["time_to_goal"] == episode["time_to_goal"] and line["reached"] == 1
     printed = capsys.readouterr().out
-    assert "| ppo_rcbf | 1/1 | 47.0 |" in printed
+    assert f"| ppo_rcbf | 1/1 | {compare['time_to_goal']:.1f} |" in printed
 
 
 def test_a_policy_argument_names_a_shipped_policy_or_a_run():
